@@ -1,0 +1,96 @@
+"""PNG figures of one run, laid out like the paper's Figs. 2-5 (4.1) and 6-9 (4.2).
+
+Needs matplotlib (the `plots` extra). Paper frame (z up), SI units.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from sitl.batch import Trace
+
+POS_LABELS = ("x (m)", "y (m)", "z (m)")
+ANG_LABELS = ("phi (rad)", "theta (rad)", "psi (rad)")
+S_LABELS = ("s1", "s2", "s3", "s4")
+U_LABELS = ("u1 (N)", "u2 (N m)", "u3 (N m)", "u4 (N m)")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _dof_figure(plt, tr: Trace, run: int, cols: slice, labels, title: str):
+    fig, axes = plt.subplots(len(labels), 1, sharex=True, figsize=(8, 2.2 * len(labels)))
+    for i, (ax, label) in enumerate(zip(axes, labels)):
+        j = cols.start + i
+        ax.plot(tr.t, tr.y[run, :, j], ".", ms=2, color="0.6", label="measurement")
+        ax.plot(tr.t, tr.truth[run, :, j], "-", lw=1.5, label="truth")
+        ax.plot(tr.t, tr.est[run, :, j], "--", lw=1.2, label="OKF estimate")
+        ax.axhline(tr.ref[run, j], color="k", lw=0.8, ls=":", label="reference")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="lower right", fontsize=8, ncol=4)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("t (s)")
+    return fig
+
+
+def _series_figure(plt, t, values: np.ndarray, labels, title: str):
+    fig, axes = plt.subplots(len(labels), 1, sharex=True, figsize=(8, 2.0 * len(labels)))
+    for i, (ax, label) in enumerate(zip(axes, labels)):
+        ax.plot(t, values[:, i], lw=1.2)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("t (s)")
+    return fig
+
+
+def write_run_figures(tr: Trace, out: Path, title: str, run: int = 0) -> list[Path]:
+    """positions.png, angles.png, sliding.png, controls.png for run `run` of the trace."""
+    plt = _pyplot()
+    out.mkdir(parents=True, exist_ok=True)
+    figures = {
+        "positions.png": _dof_figure(plt, tr, run, slice(0, 3), POS_LABELS, f"Positions, {title}"),
+        "angles.png": _dof_figure(plt, tr, run, slice(3, 6), ANG_LABELS, f"Euler angles, {title}"),
+        "sliding.png": _series_figure(plt, tr.t, tr.s[run], S_LABELS, f"Sliding variables, {title}"),
+        "controls.png": _series_figure(plt, tr.t, tr.u[run], U_LABELS, f"Controls, {title}"),
+    }
+    paths = []
+    for name, fig in figures.items():
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=90)
+        plt.close(fig)
+        paths.append(out / name)
+    return paths
+
+
+def write_spread_figure(tr: Trace, out: Path, title: str) -> Path:
+    """montecarlo.png: position error of every run against time, with the median."""
+    plt = _pyplot()
+    out.mkdir(parents=True, exist_ok=True)
+    err = np.linalg.norm(tr.truth[..., 0:3] - tr.ref[:, None, 0:3], axis=-1)
+    est_err = np.linalg.norm(tr.est[..., 0:3] - tr.truth[..., 0:3], axis=-1)
+    fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
+    for ax, data, label in ((axes[0], err, "|truth - reference| (m)"),
+                            (axes[1], est_err, "|estimate - truth| (m)")):
+        ax.plot(tr.t, data.T, color="C0", alpha=0.15, lw=0.8)
+        ax.plot(tr.t, np.nanmedian(data, axis=0), color="k", lw=1.5, label="median")
+        ax.set_ylabel(label)
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    axes[0].set_title(f"{title}: {tr.truth.shape[0]} runs")
+    axes[-1].set_xlabel("t (s)")
+    fig.tight_layout()
+    path = out / "montecarlo.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

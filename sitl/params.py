@@ -1,0 +1,230 @@
+"""Every parameter of the vehicle, declared once: value, unit, allowed range, paper reference.
+
+The numerics read parameters from a plain mapping `{symbol: float}` (``defaults()``), in the
+paper's symbols. The MAVLink parameter table (``sitl.mav.params``), the TOML config file
+(``load_overrides``) and ``docs/params.md`` (``markdown_table``) are all derived from ``PARAMS``.
+
+Choice-valued options (controller form, filter preset, ...) are integers with named choices, so
+that they can be MAVLink parameters too.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Mapping
+
+
+@dataclass(frozen=True)
+class Param:
+    """One declared parameter.
+
+    symbol: the name the numerics use (the paper's symbol where it has one).
+    mav_name: the MAVLink param_id (<= 16 characters).
+    choices: for option parameters, the names of the integer values 0, 1, ...
+    live: True when a change takes effect in flight; False when it needs a restart.
+    """
+
+    symbol: str
+    mav_name: str
+    value: float
+    unit: str
+    low: float
+    high: float
+    ref: str
+    doc: str
+    choices: tuple[str, ...] = field(default=())
+    is_int: bool = False
+    live: bool = True
+
+    def check(self, value: float) -> float:
+        """The value as stored, or ValueError naming the parameter and the allowed range."""
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"{self.mav_name}: {value} is not a finite number")
+        if not self.low <= value <= self.high:
+            raise ValueError(f"{self.mav_name}: {value:g} is outside [{self.low:g}, {self.high:g}]")
+        if (self.is_int or self.choices) and value != int(value):
+            raise ValueError(f"{self.mav_name}: {value:g} is not a whole number")
+        return value
+
+    def choice_name(self, value: float) -> str:
+        """The name of an option value (for docs and messages)."""
+        return self.choices[int(value)] if self.choices else f"{value:g}"
+
+
+def _p(symbol, mav, value, unit, low, high, ref, doc, **kw) -> Param:
+    return Param(symbol, mav, float(value), unit, float(low), float(high), ref, doc, **kw)
+
+
+def _opt(symbol, mav, value, choices, ref, doc, live=True) -> Param:
+    return Param(symbol, mav, float(value), "", 0.0, float(len(choices) - 1), ref, doc,
+                 choices=tuple(choices), live=live)
+
+
+PLANT = (
+    _p("m", "QUAD_M", 2.0, "kg", 0.1, 50.0, "Table 1", "total mass"),
+    _p("l", "QUAD_L", 0.2, "m", 0.01, 5.0, "Table 1", "rotor arm length"),
+    _p("Ix", "QUAD_IX", 1.2, "N s^2/rad", 1e-3, 100.0, "Table 1", "moment of inertia about x"),
+    _p("Iy", "QUAD_IY", 1.2, "N s^2/rad", 1e-3, 100.0, "Table 1", "moment of inertia about y"),
+    _p("Iz", "QUAD_IZ", 2.2, "N s^2/rad", 1e-3, 100.0, "Table 1", "moment of inertia about z"),
+    _p("Jr", "QUAD_JR", 0.2, "N s^2/rad", 0.0, 10.0, "Table 1", "rotor moment of inertia"),
+    _p("K1", "QUAD_K1", 0.01, "N s/m", 0.0, 10.0, "Table 1", "translational drag x"),
+    _p("K2", "QUAD_K2", 0.01, "N s/m", 0.0, 10.0, "Table 1", "translational drag y"),
+    _p("K3", "QUAD_K3", 0.01, "N s/m", 0.0, 10.0, "Table 1", "translational drag z"),
+    _p("K4", "QUAD_K4", 0.012, "N s/rad", 0.0, 10.0, "Table 1", "rotational drag roll"),
+    _p("K5", "QUAD_K5", 0.012, "N s/rad", 0.0, 10.0, "Table 1", "rotational drag pitch"),
+    _p("K6", "QUAD_K6", 0.012, "N s/rad", 0.0, 10.0, "Table 1", "rotational drag yaw"),
+    _p("g", "QUAD_G", 9.8, "m/s^2", 0.0, 20.0, "Table 1", "gravity"),
+    _p("b", "QUAD_B", 5.0, "N s^2", 1e-3, 100.0, "Table 1", "rotor thrust coefficient, F = b Omega^2"),
+    _p("d", "QUAD_D", 2.0, "N m s^2", 1e-3, 100.0, "Table 1", "rotor drag coefficient"),
+)
+
+SMC = (
+    _p("cz", "SMC_CZ", 1.0, "1/s", 0.0, 50.0, "Table 2", "altitude surface slope s1"),
+    _p("cpsi", "SMC_CPSI", 1.0, "1/s", 0.0, 50.0, "Table 2", "yaw surface slope s2"),
+    _p("eps1", "SMC_EPS1", 0.8, "m/s^2", 0.0, 50.0, "Table 2", "reaching gain sgn(s1)"),
+    _p("eps2", "SMC_EPS2", 0.8, "rad/s^2", 0.0, 50.0, "Table 2", "reaching gain sgn(s2)"),
+    _p("eta1", "SMC_ETA1", 2.0, "1/s", 0.0, 50.0, "Table 2", "reaching gain s1"),
+    _p("eta2", "SMC_ETA2", 2.0, "1/s", 0.0, 50.0, "Table 2", "reaching gain s2"),
+    _p("k1", "SMC_K1", 11.0, "1/s", 0.0, 100.0, "Table 2",
+       "c1 = k1 m / (u1 cos(phi) cos(psi)) (x velocity)"),
+    _p("k2", "SMC_K2", 6.0, "1/s^2", 0.0, 100.0, "Table 2",
+       "c2 = k2 m / (u1 cos(phi) cos(psi)) (x position)"),
+    _p("k5", "SMC_K5", 11.0, "1/s", 0.0, 100.0, "Table 2",
+       "c5 = -k5 m / (u1 cos(psi)) (y velocity)"),
+    _p("k6", "SMC_K6", 6.0, "1/s^2", 0.0, 100.0, "Table 2",
+       "c6 = -k6 m / (u1 cos(psi)) (y position)"),
+    _p("c3", "SMC_C3", 1.0, "-", 1e-3, 100.0, "Table 2", "pitch rate weight in s3"),
+    _p("c4", "SMC_C4", 6.0, "1/s", 0.0, 100.0, "Table 2", "pitch weight in s3"),
+    _p("c7", "SMC_C7", 1.0, "-", 1e-3, 100.0, "Table 2", "roll rate weight in s4"),
+    _p("c8", "SMC_C8", 6.0, "1/s", 0.0, 100.0, "Table 2", "roll weight in s4"),
+    _p("eps3", "SMC_EPS3", 0.5, "rad/s^2", 0.0, 50.0, "Table 2", "reaching gain sgn(s3)"),
+    _p("eps4", "SMC_EPS4", 0.5, "rad/s^2", 0.0, 50.0, "Table 2", "reaching gain sgn(s4)"),
+    _p("eta3", "SMC_ETA3", 5.0, "1/s", 0.0, 50.0, "Table 2", "reaching gain s3"),
+    _p("eta4", "SMC_ETA4", 5.0, "1/s", 0.0, 50.0, "Table 2", "reaching gain s4"),
+)
+
+FIXED = (
+    _p("fix_margin", "SMC_FIX_MARGIN", 0.25, "-", 0.05, 0.95, "docs/paper.md",
+       "fixed form: keeps (c4/c3 + eta3 + eps3/phi3) T <= 2 margin (sampled-data limit is 2)"),
+    _p("phi1", "SMC_PHI1", 0.5, "m/s", 1e-4, 10.0, "docs/paper.md",
+       "fixed form: boundary layer of s1 (sat(s/phi) replaces sgn)"),
+    _p("phi2", "SMC_PHI2", 0.5, "rad/s", 1e-4, 10.0, "docs/paper.md", "fixed form: boundary layer of s2"),
+    _p("phi3", "SMC_PHI3", 0.5, "rad/s", 1e-4, 10.0, "docs/paper.md", "fixed form: boundary layer of s3"),
+    _p("phi4", "SMC_PHI4", 0.5, "rad/s", 1e-4, 10.0, "docs/paper.md", "fixed form: boundary layer of s4"),
+    _p("tilt_max", "SMC_TILT_MAX", 0.35, "rad", 0.01, 1.2, "docs/paper.md",
+       "fixed form: limit of the attitude the x/y channels may ask for"),
+)
+
+OKF = (
+    _opt("filter", "OKF_PRESET", 1, ("paper", "tuned"), "Sec. 4.1",
+         "paper: Q = R = P(0) = 1; tuned: Q, R from the noise model (OKF_* below)"),
+    _opt("okf_b", "OKF_B_FORM", 1, ("euler", "zoh"), "Eq. 5",
+         "input matrix: Euler B = [0, T]' as Eq. 5, or exact zero-order hold [T^2/2, T]'"),
+    _p("q_pos", "OKF_Q_POS", 0.09, "(m/s^2)^2", 1e-9, 1e3, "Eq. 9",
+       "tuned: acceleration noise variance, position DOFs (G = [T^2/2, T]')"),
+    _p("q_ang", "OKF_Q_ANG", 0.09, "(rad/s^2)^2", 1e-9, 1e3, "Eq. 9",
+       "tuned: acceleration noise variance, angle DOFs"),
+    _p("r_pos", "OKF_R_POS", 0.1 ** 2 / 3, "m^2", 1e-12, 1e3, "Eq. 10",
+       "tuned: position measurement variance (uniform +-a has a^2/3)"),
+    _p("r_ang", "OKF_R_ANG", 0.01 ** 2 / 3, "rad^2", 1e-12, 1e3, "Eq. 10",
+       "tuned: angle measurement variance"),
+    _p("p0", "OKF_P0", 1.0, "m^2 | rad^2", 1e-9, 1e6, "Sec. 4.1", "initial covariance P_i(0) = p0 I"),
+)
+
+OPTIONS = (
+    _opt("controller", "SMC_FORM", 1, ("paper", "fixed"), "Eq. 4",
+         "paper: Eq. 4 as printed (misprints corrected); fixed: sampled-data safe gains, "
+         "boundary layer, heading-frame x/y, tilt and thrust limits"),
+    _opt("rotor_clip", "QUAD_ROTOR_CLIP", 0, ("ideal", "clip"), "Eq. 3",
+         "ideal: the plant applies u as Eqs. 1-2 do; clip: squared rotor speeds are clipped at 0 "
+         "and u is what the clipped rotors give"),
+    _opt("ground", "QUAD_GROUND", 0, ("off", "on"), "-", "ground plane at z = 0"),
+    _p("dt", "SIM_DT", 0.02, "s", 0.001, 0.5, "Sec. 4", "control period T", live=False),
+    _p("h_max", "SIM_H_MAX", 0.005, "s", 1e-4, 0.05, "-",
+       "largest RK4 step inside one control period", live=False),
+)
+
+VEHICLE = (
+    _p("takeoff_alt", "MIS_TAKEOFF_ALT", 2.5, "m", 0.1, 100.0, "PX4", "default takeoff altitude"),
+    _p("of_loss_t", "COM_OF_LOSS_T", 1.0, "s", 0.0, 60.0, "PX4", "offboard setpoint loss timeout"),
+    _opt("obl_act", "COM_OBL_RC_ACT", 5,
+         ("position", "altitude", "manual", "return", "land", "hold"), "PX4",
+         "action on offboard loss (0-2 hold here, as there is no RC)"),
+    _p("rc_in_mode", "COM_RC_IN_MODE", 4, "", 0, 4, "PX4", "4: no RC required", is_int=True),
+    _p("land_speed", "MPC_LAND_SPEED", 0.5, "m/s", 0.1, 5.0, "PX4", "descent speed when landing"),
+    _p("rtl_alt", "RTL_RETURN_ALT", 2.5, "m", 0.5, 100.0, "PX4", "altitude of the return leg"),
+)
+
+PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + OPTIONS + VEHICLE
+BY_SYMBOL: dict[str, Param] = {p.symbol: p for p in PARAMS}
+BY_MAV_NAME: dict[str, Param] = {p.mav_name: p for p in PARAMS}
+
+assert len(BY_SYMBOL) == len(PARAMS) and len(BY_MAV_NAME) == len(PARAMS)
+assert all(len(p.mav_name) <= 16 for p in PARAMS)
+
+
+def defaults() -> dict[str, float]:
+    """A fresh mapping {symbol: value} of every declared default."""
+    return {p.symbol: p.value for p in PARAMS}
+
+
+def with_overrides(base: Mapping[str, float], overrides: Mapping[str, object]) -> dict[str, float]:
+    """A copy of `base` with overrides applied, keyed by symbol or MAVLink name.
+
+    Option values may be given by choice name ("fixed"). Raises ValueError naming the key and
+    the allowed range for an unknown key or an out-of-range value.
+    """
+    out = dict(base)
+    for key, raw in overrides.items():
+        param = BY_SYMBOL.get(key) or BY_MAV_NAME.get(key)
+        if param is None:
+            raise ValueError(f"unknown parameter {key!r}")
+        if param.choices and isinstance(raw, str):
+            if raw not in param.choices:
+                raise ValueError(f"{param.mav_name}: {raw!r} is not one of {', '.join(param.choices)}")
+            raw = param.choices.index(raw)
+        if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+            raise ValueError(f"{param.mav_name}: {raw!r} is not a number")
+        out[param.symbol] = param.check(raw)
+    return out
+
+
+def load_overrides(path: Path) -> dict[str, object]:
+    """The overrides of a TOML file: a flat table of `symbol_or_mav_name = value`."""
+    with open(path, "rb") as f:
+        data = tomllib.load(f)
+    flat: dict[str, object] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            flat.update(value)
+        else:
+            flat[key] = value
+    return flat
+
+
+def markdown_table() -> str:
+    """docs/params.md, generated from PARAMS (a test fails when the committed file is stale)."""
+    lines = [
+        "# Parameters",
+        "",
+        "Generated from `sitl/params.py` by `python -m sitl.params > docs/params.md`; do not edit.",
+        "Every row is a MAVLink parameter (PARAM_SET takes effect at once unless *restart*), a key of",
+        "the `--config` TOML file (by symbol or MAVLink name) and a key the numerics read.",
+        "",
+        "| MAVLink name | symbol | default | unit | range | source | meaning |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for p in PARAMS:
+        default = p.choice_name(p.value) if p.choices else f"{p.value:g}"
+        rng = " / ".join(f"{i} {c}" for i, c in enumerate(p.choices)) if p.choices else f"{p.low:g} .. {p.high:g}"
+        doc = p.doc + ("" if p.live else " (*restart*)")
+        lines.append(f"| `{p.mav_name}` | `{p.symbol}` | {default} | {p.unit} | {rng} | {p.ref} | {doc} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    print(markdown_table(), end="")

@@ -1,0 +1,103 @@
+"""The one step function: determinism, the paper's Section 4 numbers, the golden trace."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sitl import batch, loop, metrics, params, scenarios, smc
+
+GOLDEN = Path(__file__).parent / "golden" / "trace_4.2_seed7.json"
+
+
+def _summary(scenario, runs=20, **over):
+    p = params.with_overrides(params.defaults(), over)
+    p = batch.scenario_params(p, scenarios.SCENARIOS[scenario])
+    return metrics.summarise(metrics.compute(batch.run(p, scenarios.SCENARIOS[scenario], range(runs))))
+
+
+def _med(summary, key):
+    return summary[key]["median"]
+
+
+def test_same_seed_same_run_bit_for_bit_and_another_seed_differs():
+    p = batch.scenario_params(params.defaults(), scenarios.SCENARIOS["4.2"])
+    a = batch.run(p, scenarios.SCENARIOS["4.2"], [3, 4])
+    b = batch.run(p, scenarios.SCENARIOS["4.2"], [3, 4])
+    single = batch.run(p, scenarios.SCENARIOS["4.2"], [4])
+    for field in ("truth", "est", "P", "u"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+        np.testing.assert_array_equal(getattr(a, field)[1], getattr(single, field)[0])
+    assert not np.array_equal(a.truth[0], a.truth[1])
+
+
+def test_step_never_hands_the_plant_a_non_finite_command():
+    p = params.with_overrides(params.defaults(), {"controller": "paper", "dt": 0.2})
+    s = loop.initial_state(p)
+    ref = smc.hold(np.array(scenarios.PAPER_REF))
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        s, sample = loop.step(s, ref, p, scenarios.SCENARIOS["none"].noise, rng)
+        assert np.all(np.isfinite(sample.u))
+    assert s.fault  # the printed controller at T = 0.2 s diverges, and says so
+
+
+def test_none_fixed_at_paper_period_settles():
+    s = _summary("none", runs=1, dt=0.2, controller="fixed")
+    assert s["n_stable"] == 1
+    assert _med(s, "settle_time_s") <= 6.0
+    assert _med(s, "final_error_m") < 0.01
+    assert _med(s, "max_tilt_rad") < 0.1
+
+
+def test_none_paper_form_flies_at_10_ms():
+    s = _summary("none", runs=1, dt=0.01, controller="paper")
+    assert s["n_stable"] == 1 and _med(s, "settle_time_s") <= 6.0 and _med(s, "max_tilt_rad") < 0.1
+
+
+def test_paper_form_at_paper_period_diverges_visibly():
+    s = _summary("none", runs=1, dt=0.2, controller="paper")
+    assert s["n_stable"] == 0
+
+
+@pytest.mark.parametrize("scenario,ratio,track", [("4.1", 0.7, 0.08), ("4.2", 0.8, 0.25)])
+def test_section_4_at_paper_period_with_the_tuned_filter(scenario, ratio, track):
+    s = _summary(scenario, dt=0.2, controller="fixed", filter="tuned")
+    assert s["n_stable"] == 20
+    assert _med(s, "rms_est_pos_m") <= ratio * _med(s, "rms_meas_pos_m")
+    assert _med(s, "track_rms_m") <= track
+
+
+@pytest.mark.parametrize("scenario", ["4.1", "4.2"])
+def test_section_4_at_10_ms_filter_is_consistent(scenario):
+    s = _summary(scenario, runs=20, dt=0.01, controller="fixed", filter="tuned")
+    assert _med(s, "rms_est_pos_m") <= 0.35 * _med(s, "rms_meas_pos_m")
+    assert 1.0 <= _med(s, "nees_mean") <= 3.0
+
+
+def test_paper_filter_does_not_track_4_2():
+    s = _summary("4.2", dt=0.2, controller="fixed", filter="paper")
+    assert _med(s, "track_rms_m") > 1.0
+
+
+def golden_trace() -> dict:
+    """A short fixed-seed run of scenario 4.2 (first 80 periods at T = 0.2 s), rounded to 1e-9."""
+    p = batch.scenario_params(params.defaults(), scenarios.SCENARIOS["4.2"])
+    p["dt"] = 0.2
+    sc = scenarios.SCENARIOS["4.2"]._replace(duration_s=16.0)
+    tr = batch.run(p, sc, [7])
+    pick = lambda a: np.round(a[0], 9).tolist()
+    return {"t": np.round(tr.t, 9).tolist(), "truth": pick(tr.truth), "est": pick(tr.est), "u": pick(tr.u)}
+
+
+def test_golden_trace_unchanged():
+    """Regenerate after a reviewed behaviour change: python -m tests.test_loop"""
+    want = json.loads(GOLDEN.read_text())
+    got = golden_trace()
+    for key in want:
+        np.testing.assert_allclose(np.array(got[key]), np.array(want[key]), rtol=0, atol=2e-9, err_msg=key)
+
+
+if __name__ == "__main__":
+    GOLDEN.write_text(json.dumps(golden_trace()) + "\n")
