@@ -1,0 +1,203 @@
+"""The only conversion between the paper's frame and MAVLink's frames (and local NED <-> geodetic).
+
+Owns: paper (world North-West-Up, body Forward-Left-Up, Z-Y-X Euler angles, Euler-angle rates) to
+MAVLink (world local North-East-Down, body Forward-Right-Down, body rates) and back, and the
+flat-earth map between local NED and geodetic coordinates about home. Must not import pymavlink,
+socket, time or rich: pure numpy functions that broadcast over leading axes.
+
+The paper's state x (..., 12) = [x, y, z, phi, theta, psi, x', y', z', phi', theta', psi'] (see
+sitl.plant) has R = Rz(psi) Ry(theta) Rx(phi), rotating body FLU vectors into world NWU. Both frame
+changes are the same 180 degree turn about North/Forward, D = diag(1, -1, -1) (D = D' = D^-1):
+
+    pos_ned = D pos,   vel_ned = D vel,   R_ned_frd = D R D = Rz(-psi) Ry(-theta) Rx(phi),
+
+so (roll, pitch, yaw) = (phi, -theta, -psi) exactly. The rates are Euler-angle rates; MAVLink's
+rollspeed, pitchspeed, yawspeed are body rates: omega_frd = D W(phi, theta) [phi', theta', psi'].
+See docs/frames.md for the matrices and worked examples.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+D_DIAG = np.array([1.0, -1.0, -1.0])
+"""The diagonal of D = diag(1, -1, -1): NWU <-> NED and FLU <-> FRD (both ways)."""
+DOF_SIGNS = np.concatenate([D_DIAG, D_DIAG])
+"""Signs taking the six DOFs (x, y, z, phi, theta, psi) to (north, east, down, roll, pitch, yaw)."""
+EARTH_RADIUS_M = 6378137.0
+"""WGS-84 equatorial radius, the radius of the flat-earth approximation (m); as in gcs/geo.py."""
+
+
+def _as_float(a) -> np.ndarray:
+    return np.asarray(a, dtype=float)
+
+
+def wrap_pi_rad(angle_rad):
+    """An angle (rad) wrapped into (-pi, pi]; pi stays pi, -pi becomes pi."""
+    return np.pi - np.mod(np.pi - _as_float(angle_rad), 2.0 * np.pi)
+
+
+def pos_ned_m(x) -> np.ndarray:
+    """Position (..., 3) [north, east, down] in local NED (m) of the paper state x (..., 12)."""
+    return D_DIAG * _as_float(x)[..., 0:3]
+
+
+def vel_ned_m_s(x) -> np.ndarray:
+    """Velocity (..., 3) [vn, ve, vd] in local NED (m/s) of the paper state x (..., 12)."""
+    return D_DIAG * _as_float(x)[..., 6:9]
+
+
+def accel_ned_m_s2(acc6) -> np.ndarray:
+    """Acceleration (..., 3) in local NED (m/s^2) from the paper's (..., 6) [x'', y'', z'', ...]."""
+    return D_DIAG * _as_float(acc6)[..., 0:3]
+
+
+def euler_ned_frd_rad(x) -> np.ndarray:
+    """Z-Y-X Euler angles (..., 3) [roll, pitch, yaw] (rad) of the FRD body in local NED.
+
+    (roll, pitch, yaw) = (phi, -theta, -psi), yaw wrapped into (-pi, pi]; roll and pitch are the
+    paper's angles with the sign flip only. Pitch > 0 is nose up, yaw > 0 turns the nose east.
+    """
+    x = _as_float(x)
+    return np.stack([x[..., 3], -x[..., 4], wrap_pi_rad(-x[..., 5])], axis=-1)
+
+
+def body_rates_flu_rad_s(x) -> np.ndarray:
+    """Body angular velocity (..., 3) [p, q, r] (rad/s) in the FLU body from the Euler-angle rates.
+
+    The Z-Y-X map W(phi, theta): p = phi' - sin(theta) psi',
+    q = cos(phi) theta' + sin(phi) cos(theta) psi', r = -sin(phi) theta' + cos(phi) cos(theta) psi'.
+    """
+    x = _as_float(x)
+    phi, theta = x[..., 3], x[..., 4]
+    phid, thetad, psid = x[..., 9], x[..., 10], x[..., 11]
+    p = phid - np.sin(theta) * psid
+    q = np.cos(phi) * thetad + np.sin(phi) * np.cos(theta) * psid
+    r = -np.sin(phi) * thetad + np.cos(phi) * np.cos(theta) * psid
+    return np.stack([p, q, r], axis=-1)
+
+
+def body_rates_frd_rad_s(x) -> np.ndarray:
+    """Body angular velocity (..., 3) [rollspeed, pitchspeed, yawspeed] (rad/s) in the FRD body.
+
+    omega_frd = D W(phi, theta) [phi', theta', psi'] (see body_rates_flu_rad_s). These are the
+    body rates MAVLink expects; the paper's Euler-angle rates are never sent as they are.
+    """
+    return D_DIAG * body_rates_flu_rad_s(x)
+
+
+def quaternion_from_euler_ned_frd(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
+    """Unit quaternion (..., 4) [w, x, y, z] (Hamilton) rotating FRD body vectors into NED.
+
+    From Z-Y-X Euler angles (rad): R = Rz(yaw) Ry(pitch) Rx(roll), MAVLink's order and convention.
+    """
+    hr, hp, hy = 0.5 * _as_float(roll_rad), 0.5 * _as_float(pitch_rad), 0.5 * _as_float(yaw_rad)
+    cr, sr, cp, sp, cy, sy = np.cos(hr), np.sin(hr), np.cos(hp), np.sin(hp), np.cos(hy), np.sin(hy)
+    return np.stack([
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    ], axis=-1)
+
+
+def quaternion_ned_frd(x) -> np.ndarray:
+    """Attitude quaternion (..., 4) [w, x, y, z] (FRD body -> local NED) of the paper state x."""
+    euler = euler_ned_frd_rad(x)
+    return quaternion_from_euler_ned_frd(euler[..., 0], euler[..., 1], euler[..., 2])
+
+
+def dof_pos_from_ned(north_m, east_m, down_m, yaw_rad) -> np.ndarray:
+    """Paper setpoint (..., 4) [x, y, z, psi] (m, rad; NWU, psi about Up) from local NED and yaw.
+
+    psi = -yaw is not wrapped; pass it through unwrap_yaw_near before it becomes a setpoint.
+    """
+    return np.stack(np.broadcast_arrays(
+        _as_float(north_m), -_as_float(east_m), -_as_float(down_m), yaw_paper_from_ned(yaw_rad)), axis=-1)
+
+
+def vel_paper_from_ned(vn_m_s, ve_m_s, vd_m_s) -> np.ndarray:
+    """Paper velocity (..., 3) [x', y', z'] (m/s, NWU) from a local NED velocity (m/s)."""
+    return np.stack(np.broadcast_arrays(_as_float(vn_m_s), -_as_float(ve_m_s), -_as_float(vd_m_s)), axis=-1)
+
+
+def yaw_paper_from_ned(yaw_rad):
+    """The paper's psi (rad, about Up, positive turns the nose west) from a NED yaw (rad): -yaw."""
+    return -_as_float(yaw_rad)
+
+
+def unwrap_yaw_near(psi_target_rad, psi_now_rad):
+    """psi_target + 2 pi k (rad) nearest to psi_now, so a yaw setpoint never asks for a full turn.
+
+    Both in the same frame (the paper's psi); the result is within pi of psi_now.
+    """
+    psi_now_rad = _as_float(psi_now_rad)
+    return psi_now_rad + wrap_pi_rad(_as_float(psi_target_rad) - psi_now_rad)
+
+
+def cov_ned_from_paper(P6) -> np.ndarray:
+    """A (..., 6, 6) covariance over (x, y, z, phi, theta, psi) (or their rates) in NED order.
+
+    Returns S P S with S = diag(1, -1, -1, 1, -1, -1), over (north, east, down, roll, pitch, yaw):
+    variances are unchanged, off-diagonals between a flipped and an unflipped axis change sign.
+    """
+    return DOF_SIGNS[..., :, None] * _as_float(P6) * DOF_SIGNS[..., None, :]
+
+
+def variances_ned_from_dof_cov(P) -> tuple[np.ndarray, np.ndarray]:
+    """(pose variances (..., 6), velocity variances (..., 6)) in NED order from per-DOF filter covariances.
+
+    P (..., 6, 2, 2): one [position, velocity] covariance per DOF (x, y, z, phi, theta, psi), as in
+    sitl.okf. Outputs are ordered (north, east, down, roll, pitch, yaw) in m^2, rad^2 and
+    (m/s)^2, (rad/s)^2; sign flips leave variances unchanged. The angular velocity variances are
+    those of the Euler-angle rates, equal to the body-rate variances at level attitude (W = I).
+    """
+    P = _as_float(P)
+    return P[..., 0, 0].copy(), P[..., 1, 1].copy()
+
+
+def upper_triangle_21(diag6) -> np.ndarray:
+    """MAVLink's 21-element row-major upper triangle (..., 21) of the 6x6 matrix diag(diag6).
+
+    As in ODOMETRY.pose_covariance / velocity_covariance: the units are those of diag6 and every
+    off-diagonal entry is 0. The diagonal sits at indices 0, 6, 11, 15, 18, 20.
+    """
+    diag6 = _as_float(diag6)
+    rows, cols = np.triu_indices(6)
+    return np.where(rows == cols, diag6[..., rows], 0.0)
+
+
+class Home(NamedTuple):
+    """The geodetic point of the local NED origin: WGS-84 degrees and metres AMSL."""
+
+    lat0_deg: float
+    lon0_deg: float
+    alt0_m: float
+
+
+def ned_from_geodetic(lat_deg, lon_deg, alt_m, home) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Local NED (north_m, east_m, down_m) of a geodetic point (deg, deg, m AMSL) about home.
+
+    Equirectangular flat earth with R = EARTH_RADIUS_M: north = radians(lat - lat0) R,
+    east = radians(lon - lon0) R cos(radians(lat0)), down = -(alt - alt0); the ground station
+    (gcs/geo.py) uses the same formula. home is a Home or any (lat0_deg, lon0_deg, alt0_m).
+    """
+    lat0_deg, lon0_deg, alt0_m = home
+    north_m = np.radians(_as_float(lat_deg) - lat0_deg) * EARTH_RADIUS_M
+    east_m = np.radians(_as_float(lon_deg) - lon0_deg) * EARTH_RADIUS_M * np.cos(np.radians(lat0_deg))
+    down_m = -(_as_float(alt_m) - alt0_m)
+    return north_m, east_m, down_m
+
+
+def geodetic_from_ned(north_m, east_m, down_m, home) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Geodetic (lat_deg, lon_deg, alt_m AMSL) of a local NED point (m) about home.
+
+    The exact inverse of ned_from_geodetic (same flat-earth formula as the ground station).
+    """
+    lat0_deg, lon0_deg, alt0_m = home
+    lat_deg = lat0_deg + np.degrees(_as_float(north_m) / EARTH_RADIUS_M)
+    lon_deg = lon0_deg + np.degrees(_as_float(east_m) / (EARTH_RADIUS_M * np.cos(np.radians(lat0_deg))))
+    alt_m = alt0_m - _as_float(down_m)
+    return lat_deg, lon_deg, alt_m
