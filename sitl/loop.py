@@ -63,9 +63,30 @@ def estimate_vector(xh: np.ndarray) -> np.ndarray:
     return np.concatenate([xh[..., 0], xh[..., 1]], axis=-1)
 
 
+def above_ground(xh: np.ndarray) -> np.ndarray:
+    """The estimate constrained by the ground plane: never below z = 0, never sinking there."""
+    below = xh[..., 2, 0] < 0.0
+    if not np.any(below):
+        return xh
+    out = xh.copy()
+    out[..., 2, 0] = np.where(below, 0.0, xh[..., 2, 0])
+    out[..., 2, 1] = np.where(below, np.maximum(xh[..., 2, 1], 0.0), xh[..., 2, 1])
+    return out
+
+
+def resting_on_ground(est: np.ndarray, acc: np.ndarray) -> np.ndarray:
+    """The filter's input where the estimate rests on the ground plane (z <= 2 cm) and the
+    command would push it down: the ground holds it, so every acceleration is zero there."""
+    resting = (est[..., 2] <= 0.02) & (acc[..., 2] < 0.0)
+    return np.where(resting[..., None], 0.0, acc)
+
+
 def step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sensors.NoiseModel,
-         rng: np.random.Generator) -> tuple[VehicleState, Sample]:
-    """One control period T = p["dt"]: returns the next state and the record of this period."""
+         rng: np.random.Generator, armed: bool | np.ndarray = True) -> tuple[VehicleState, Sample]:
+    """One control period T = p["dt"]: returns the next state and the record of this period.
+
+    Where not `armed` the motors are off (u = 0) whatever the controller asks.
+    """
     T = p["dt"]
     model = okf.model_from_params(p, T)
     batch = s.x.shape[:-1]
@@ -73,16 +94,20 @@ def step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sen
     y = sensors.measure(s.x[..., plant.DOF_POS], t, noise, rng)  # sense
     xp, Pp = okf.predict(s.xh, s.P, s.acc_cmd, model)  # estimate, Eqs. 8-9
     xh, P, nu, S = okf.update(xp, Pp, y, model)  # Eqs. 10-12
+    if p["ground"]:
+        xh = above_ground(xh)
     est = estimate_vector(xh)
     with np.errstate(all="ignore"):
         u, sliding = smc.control(est, ref, s.omega, p, T)  # control, Eq. 4
     bad = ~np.all(np.isfinite(u), axis=-1)
-    u = np.where(bad[..., None], 0.0, u)
+    u = np.where((bad | ~np.asarray(armed, dtype=bool))[..., None], 0.0, u)
     delivered, omega = plant.applied_input(u, p)
     w = sensors.process(batch, t, noise, rng)
     with np.errstate(all="ignore"):
         x = plant.rk4(s.x, u, p, T, p["h_max"], w, ground=bool(p["ground"]))  # integrate
         acc_cmd = plant.accelerations(est, delivered, omega, p)
     acc_cmd = np.where(np.isfinite(acc_cmd), acc_cmd, 0.0)
+    if p["ground"]:
+        acc_cmd = resting_on_ground(est, acc_cmd)
     nxt = VehicleState(s.k + 1, x, xh, P, acc_cmd, omega, s.fault | bad)
     return nxt, Sample(t, s.x, y, est, P, nu, S, u, sliding)

@@ -124,9 +124,9 @@ OKF = (
          "paper: Q = R = P(0) = 1; tuned: Q, R from the noise model (OKF_* below)"),
     _opt("okf_b", "OKF_B_FORM", 1, ("euler", "zoh"), "Eq. 5",
          "input matrix: Euler B = [0, T]' as Eq. 5, or exact zero-order hold [T^2/2, T]'"),
-    _p("q_pos", "OKF_Q_POS", 0.09, "(m/s^2)^2", 1e-9, 1e3, "Eq. 9",
+    _p("q_pos", "OKF_Q_POS", 0.003, "(m/s^2)^2", 1e-9, 1e3, "Eq. 9",
        "tuned: acceleration noise variance, position DOFs (G = [T^2/2, T]')"),
-    _p("q_ang", "OKF_Q_ANG", 0.09, "(rad/s^2)^2", 1e-9, 1e3, "Eq. 9",
+    _p("q_ang", "OKF_Q_ANG", 0.003, "(rad/s^2)^2", 1e-9, 1e3, "Eq. 9",
        "tuned: acceleration noise variance, angle DOFs"),
     _p("r_pos", "OKF_R_POS", 0.1 ** 2 / 3, "m^2", 1e-12, 1e3, "Eq. 10",
        "tuned: position measurement variance (uniform +-a has a^2/3)"),
@@ -148,6 +148,15 @@ OPTIONS = (
        "largest RK4 step inside one control period", live=False),
 )
 
+NOISE = (
+    _p("noise_pos", "SIM_NOISE_POS", 0.1, "m", 0.0, 10.0, "Sec. 4.1",
+       "sitl-quad: uniform measurement noise amplitude on positions"),
+    _p("noise_ang", "SIM_NOISE_ANG", 0.01, "rad", 0.0, 1.0, "Sec. 4.1",
+       "sitl-quad: uniform measurement noise amplitude on Euler angles"),
+    _p("noise_acc", "SIM_NOISE_ACC", 0.0, "m/s^2 | rad/s^2", 0.0, 10.0, "Sec. 4.2",
+       "sitl-quad: uniform process noise amplitude on the six accelerations"),
+)
+
 VEHICLE = (
     _p("takeoff_alt", "MIS_TAKEOFF_ALT", 2.5, "m", 0.1, 100.0, "PX4", "default takeoff altitude"),
     _p("of_loss_t", "COM_OF_LOSS_T", 1.0, "s", 0.0, 60.0, "PX4", "offboard setpoint loss timeout"),
@@ -159,7 +168,7 @@ VEHICLE = (
     _p("rtl_alt", "RTL_RETURN_ALT", 2.5, "m", 0.5, 100.0, "PX4", "altitude of the return leg"),
 )
 
-PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + OPTIONS + VEHICLE
+PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + OPTIONS + NOISE + VEHICLE
 BY_SYMBOL: dict[str, Param] = {p.symbol: p for p in PARAMS}
 BY_MAV_NAME: dict[str, Param] = {p.mav_name: p for p in PARAMS}
 

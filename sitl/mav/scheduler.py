@@ -1,0 +1,56 @@
+"""Stream rates in simulated time: which messages are due this period.
+
+Rates start at protocol.DEFAULT_STREAM_RATES_HZ and change with SET_MESSAGE_INTERVAL (one
+message) or REQUEST_DATA_STREAM (ArduPilot's groups). A message is due when its next due time
+has come; after a long gap it resynchronises instead of sending a burst.
+"""
+
+from __future__ import annotations
+
+from sitl.mav import protocol
+
+DATA_STREAM_GROUPS = {
+    1: (),  # RAW_SENSORS: no raw sensor messages are sent
+    2: ("SYS_STATUS", "GPS_RAW_INT", "EXTENDED_SYS_STATE", "BATTERY_STATUS", "ESTIMATOR_STATUS"),
+    3: (),  # RC_CHANNELS: no RC
+    4: ("POSITION_TARGET_LOCAL_NED",),
+    6: ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY", "LOCAL_POSITION_NED_COV"),
+    10: ("ATTITUDE", "ATTITUDE_QUATERNION", "SIM_STATE", "HIL_STATE_QUATERNION"),
+    11: ("VFR_HUD",),
+    12: ("HOME_POSITION",),
+}
+"""MAV_DATA_STREAM id -> the messages it rates (0, MAV_DATA_STREAM_ALL, is all of them but
+HEARTBEAT, whose rate a data-stream request never changes)."""
+
+
+class StreamScheduler:
+    """Per message: a rate in Hz (0 = off) and the next simulated time it is due."""
+
+    def __init__(self, rates_hz: dict[str, float] | None = None):
+        self.defaults = dict(protocol.DEFAULT_STREAM_RATES_HZ if rates_hz is None else rates_hz)
+        self.rates_hz = dict(self.defaults)
+        self.next_due = {name: 0.0 for name in self.rates_hz}
+
+    def due(self, t: float) -> list[str]:
+        """The messages to send at simulated time t (s), advancing their due times."""
+        out = []
+        for name, rate in self.rates_hz.items():
+            if rate <= 0.0 or t + 1e-9 < self.next_due[name]:
+                continue
+            out.append(name)
+            interval = 1.0 / rate
+            nxt = self.next_due[name] + interval
+            self.next_due[name] = nxt if nxt > t - interval else t + interval
+        return out
+
+    def set_rate(self, name: str, rate_hz: float) -> None:
+        self.rates_hz[name] = max(0.0, rate_hz)
+
+    def reset(self, name: str) -> None:
+        self.rates_hz[name] = self.defaults[name]
+
+    def request_data_stream(self, stream_id: int, rate_hz: int, start: bool) -> None:
+        names = ([n for n in self.rates_hz if n != "HEARTBEAT"] if stream_id == 0
+                 else DATA_STREAM_GROUPS.get(stream_id, ()))
+        for name in names:
+            self.set_rate(name, float(rate_hz) if start and rate_hz > 0 else 0.0)

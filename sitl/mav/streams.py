@@ -1,0 +1,221 @@
+"""One small function per outgoing MAVLink message: copies fields of a Snapshot, no maths
+beyond unit scaling (m -> mm, rad -> cdeg, ...). Frames were converted in snapshot.py.
+
+Each function takes (snapshot, status, mav) and returns a message; `mav` is a pymavlink MAVLink
+object used only for its *_encode methods. Units are those of the MAVLink spec (common.xml).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from sitl.mav.mavlink import mavlink
+from sitl.mav.snapshot import Snapshot
+
+SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+           | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+           | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+           | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+           | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_AHRS
+           | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+"""SYS_STATUS sensor bits: present, enabled and healthy (QGC ready-to-fly, MAVSDK health)."""
+
+BATTERY_MV = 16200
+"""The simulated battery: a constant 4S pack at 16.2 V, 100 % (there is no battery model)."""
+
+
+class Status(NamedTuple):
+    """Vehicle status the streams need besides the snapshot."""
+
+    base_mode: int
+    custom_mode: int
+    system_status: int
+    mav_type: int
+    autopilot: int
+    landed_state: int
+    time_boot_ms: int
+
+
+def _mm(m: float) -> int:
+    return int(round(m * 1000.0))
+
+
+def _cm(m: float) -> int:
+    return int(round(m * 100.0))
+
+
+def _e7(deg: float) -> int:
+    return int(round(deg * 1e7))
+
+
+def _hdg_cdeg(yaw_rad: float) -> int:
+    return int(round(math.degrees(yaw_rad) * 100.0)) % 36000
+
+
+def heartbeat(s: Snapshot, st: Status, mav) -> object:
+    return mav.heartbeat_encode(st.mav_type, st.autopilot, st.base_mode, st.custom_mode, st.system_status)
+
+
+def sys_status(s: Snapshot, st: Status, mav) -> object:
+    load = 100
+    return mav.sys_status_encode(SENSORS, SENSORS, SENSORS, load, BATTERY_MV, -1, 100, 0, 0, 0, 0, 0, 0)
+
+
+def attitude(s: Snapshot, st: Status, mav) -> object:
+    e = s.estimate
+    return mav.attitude_encode(st.time_boot_ms, *map(float, e.euler_rad), *map(float, e.rates_frd_rad_s))
+
+
+def attitude_quaternion(s: Snapshot, st: Status, mav) -> object:
+    e = s.estimate
+    return mav.attitude_quaternion_encode(st.time_boot_ms, *map(float, e.quat), *map(float, e.rates_frd_rad_s))
+
+
+def local_position_ned(s: Snapshot, st: Status, mav) -> object:
+    e = s.estimate
+    return mav.local_position_ned_encode(st.time_boot_ms, *map(float, e.pos_ned_m), *map(float, e.vel_ned_m_s))
+
+
+def global_position_int(s: Snapshot, st: Status, mav) -> object:
+    e = s.estimate
+    rel_alt_m = -float(e.pos_ned_m[2])
+    return mav.global_position_int_encode(
+        st.time_boot_ms, _e7(e.lat_deg), _e7(e.lon_deg), _mm(e.alt_m), _mm(rel_alt_m),
+        *(_cm(float(c)) for c in e.vel_ned_m_s), _hdg_cdeg(float(e.euler_rad[2])))
+
+
+def odometry(s: Snapshot, st: Status, mav) -> object:
+    e = s.estimate
+    pose_cov = _upper_triangle(s.pose_var_ned)
+    vel_cov = _upper_triangle(s.vel_var_ned)
+    return mav.odometry_encode(
+        s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
+        *map(float, e.pos_ned_m), [float(q) for q in e.quat], *map(float, e.vel_ned_m_s),
+        *map(float, e.rates_frd_rad_s), pose_cov, vel_cov, 0, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+
+
+def _upper_triangle(diag6: np.ndarray) -> list[float]:
+    """The 21-element row-major upper triangle of diag(diag6)."""
+    out = [0.0] * 21
+    idx = 0
+    for i in range(6):
+        out[idx] = float(diag6[i])
+        idx += 6 - i
+    return out
+
+
+def local_position_ned_cov(s: Snapshot, st: Status, mav) -> object:
+    """Per axis the filter's [position, velocity] covariance; axes are filtered independently
+    (off-axis terms 0); the acceleration rows are not estimated (NaN)."""
+    e = s.estimate
+    cov = [0.0 if j < 6 else float("nan") for i in range(9) for j in range(i, 9)]
+    for axis in range(3):
+        cov[_tri9(axis, axis)] = float(s.pose_var_ned[axis])
+        cov[_tri9(axis + 3, axis + 3)] = float(s.vel_var_ned[axis])
+        cov[_tri9(axis, axis + 3)] = float(s.pos_vel_cov_ned[axis])
+    return mav.local_position_ned_cov_encode(
+        s.time_usec, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, *map(float, e.pos_ned_m), *map(float, e.vel_ned_m_s),
+        *map(float, e.acc_ned_m_s2), cov)
+
+
+def _tri9(i: int, j: int) -> int:
+    """Index of (i, j), i <= j, in the row-major upper triangle of a 9 x 9 matrix."""
+    return i * 9 - i * (i - 1) // 2 + (j - i)
+
+
+def estimator_status(s: Snapshot, st: Status, mav) -> object:
+    flags = (mavlink.ESTIMATOR_ATTITUDE | mavlink.ESTIMATOR_VELOCITY_HORIZ | mavlink.ESTIMATOR_VELOCITY_VERT
+             | mavlink.ESTIMATOR_POS_HORIZ_REL | mavlink.ESTIMATOR_POS_HORIZ_ABS | mavlink.ESTIMATOR_POS_VERT_ABS
+             | mavlink.ESTIMATOR_PRED_POS_HORIZ_REL | mavlink.ESTIMATOR_PRED_POS_HORIZ_ABS)
+    gate_sq = 9.0  # PX4-style test ratio: NIS over a 3-sigma gate
+    horiz_acc = math.sqrt(max(float(s.pose_var_ned[0]), float(s.pose_var_ned[1])))
+    return mav.estimator_status_encode(
+        s.time_usec, flags, float(max(s.nis[0], s.nis[1]) / gate_sq), float(max(s.nis[0], s.nis[1]) / gate_sq),
+        float(s.nis[2] / gate_sq), 0.0, 0.0, 0.0, horiz_acc, math.sqrt(float(s.pose_var_ned[2])))
+
+
+def gps_raw_int(s: Snapshot, st: Status, mav) -> object:
+    m = s.measured
+    speed_m_s = math.hypot(float(s.estimate.vel_ned_m_s[0]), float(s.estimate.vel_ned_m_s[1]))
+    return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, _e7(m.lat_deg), _e7(m.lon_deg),
+                                  _mm(m.alt_m), 80, 120, _cm(speed_m_s), 65535, 12)
+
+
+def vfr_hud(s: Snapshot, st: Status, mav) -> object:
+    e = s.estimate
+    speed = math.hypot(float(e.vel_ned_m_s[0]), float(e.vel_ned_m_s[1]))
+    heading = _hdg_cdeg(float(e.euler_rad[2])) // 100
+    throttle = int(round(max(0.0, min(100.0, s.throttle_pct))))
+    return mav.vfr_hud_encode(speed, speed, heading, throttle, e.alt_m, -float(e.vel_ned_m_s[2]))
+
+
+def extended_sys_state(s: Snapshot, st: Status, mav) -> object:
+    return mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, st.landed_state)
+
+
+def home_position(s: Snapshot, st: Status, mav) -> object:
+    h = s.home
+    return mav.home_position_encode(_e7(h.lat0_deg), _e7(h.lon0_deg), _mm(h.alt0_m), 0.0, 0.0, 0.0,
+                                    [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, s.time_usec)
+
+
+def battery_status(s: Snapshot, st: Status, mav) -> object:
+    cells = [BATTERY_MV] + [65535] * 9
+    return mav.battery_status_encode(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO,
+                                     32767, cells, -1, -1, -1, 100)
+
+
+def position_target_local_ned(s: Snapshot, st: Status, mav) -> object:
+    ignore = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+              | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+    return mav.position_target_local_ned_encode(
+        st.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED, ignore, *map(float, s.target_pos_ned_m),
+        *map(float, s.target_vel_ned_m_s), 0.0, 0.0, 0.0, s.target_yaw_rad, 0.0)
+
+
+def sim_state(s: Snapshot, st: Status, mav) -> object:
+    """The truth. Spec units: attitude rad, accelerations m/s^2 (here local NED, kinematic),
+    rates rad/s (FRD body), lat/lon deg (float) and degE7 (lat_int/lon_int), alt m AMSL."""
+    t = s.truth
+    std_h = 0.0
+    return mav.sim_state_encode(
+        *map(float, t.quat), *map(float, t.euler_rad), *map(float, t.acc_ned_m_s2), *map(float, t.rates_frd_rad_s),
+        t.lat_deg, t.lon_deg, t.alt_m, std_h, std_h, *map(float, t.vel_ned_m_s), _e7(t.lat_deg), _e7(t.lon_deg))
+
+
+def hil_state_quaternion(s: Snapshot, st: Status, mav) -> object:
+    """The truth, as MAVSDK's Telemetry.ground_truth() reads it (accelerations in mG, NED)."""
+    t = s.truth
+    speed_cm_s = _cm(math.hypot(float(t.vel_ned_m_s[0]), float(t.vel_ned_m_s[1])))
+    mg = [int(round(float(a) / 9.80665 * 1000.0)) for a in t.acc_ned_m_s2]
+    return mav.hil_state_quaternion_encode(
+        s.time_usec, [float(q) for q in t.quat], *map(float, t.rates_frd_rad_s), _e7(t.lat_deg), _e7(t.lon_deg),
+        _mm(t.alt_m), *(_cm(float(c)) for c in t.vel_ned_m_s), speed_cm_s, speed_cm_s, *mg)
+
+
+StreamFn = Callable[[Snapshot, Status, object], object]
+
+STREAMS: dict[str, StreamFn] = {
+    "HEARTBEAT": heartbeat,
+    "SYS_STATUS": sys_status,
+    "ATTITUDE": attitude,
+    "ATTITUDE_QUATERNION": attitude_quaternion,
+    "LOCAL_POSITION_NED": local_position_ned,
+    "GLOBAL_POSITION_INT": global_position_int,
+    "ODOMETRY": odometry,
+    "LOCAL_POSITION_NED_COV": local_position_ned_cov,
+    "ESTIMATOR_STATUS": estimator_status,
+    "GPS_RAW_INT": gps_raw_int,
+    "VFR_HUD": vfr_hud,
+    "EXTENDED_SYS_STATE": extended_sys_state,
+    "HOME_POSITION": home_position,
+    "BATTERY_STATUS": battery_status,
+    "POSITION_TARGET_LOCAL_NED": position_target_local_ned,
+    "SIM_STATE": sim_state,
+    "HIL_STATE_QUATERNION": hil_state_quaternion,
+}
+"""Every stream by message name (the keys of protocol.DEFAULT_STREAM_RATES_HZ)."""

@@ -1,0 +1,103 @@
+"""Pacing around the server's control period: real time by absolute deadlines on a monotonic
+clock (never a relative sleep, which drifts), faster than real time with a speed factor, or
+lock-step, where the simulation advances only when told.
+
+The clock is injected: `WallClock` in production, any object with now() and wait_until(t) in
+tests (a fake clock gives a run that is bit-identical to the batch run with the same seed).
+"""
+
+from __future__ import annotations
+
+import logging
+import select
+import time
+from typing import Callable, Protocol, TextIO
+
+log = logging.getLogger(__name__)
+
+BEHIND_RESYNC_S = 0.5
+"""A loop this far behind its deadlines (wall s) stops catching up and starts afresh."""
+
+
+class Clock(Protocol):
+    def now(self) -> float: ...
+
+    def wait_until(self, deadline: float, sockets: list) -> bool:
+        """Wait until `deadline` (s on this clock) or until a socket is readable: True if one is."""
+        ...
+
+
+class WallClock:
+    """time.monotonic(), waiting in select() so that a command is answered at once."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def wait_until(self, deadline: float, sockets: list) -> bool:
+        timeout = deadline - time.monotonic()
+        if timeout <= 0.0:
+            return False
+        readable, _, _ = select.select(sockets, [], [], timeout)
+        return bool(readable)
+
+
+class Periodic(Protocol):
+    """What the pacing drives (sitl.mav.server.Server)."""
+
+    def period(self) -> None: ...
+
+    def handle_incoming(self) -> int: ...
+
+
+def run_paced(server: Periodic, clock: Clock, period_s: float, speed: float, sockets: Callable[[], list],
+              periods: int | None = None) -> int:
+    """Run `periods` control periods (None: until interrupted), the k-th due at t0 + k T / speed.
+
+    Between deadlines, messages are handled as they arrive. Returns the number of periods run.
+    """
+    wall_period = period_s / speed
+    start = clock.now()
+    k = 0
+    warned_behind = False
+    while periods is None or k < periods:
+        server.period()
+        k += 1
+        deadline = start + k * wall_period
+        late = clock.now() - deadline
+        if late > BEHIND_RESYNC_S:
+            start += late
+            deadline += late
+            if not warned_behind:
+                log.warning("running %.2f s behind real time x%g: the machine is too slow or stalled; "
+                            "resynchronising", late, speed)
+                warned_behind = True
+        while clock.wait_until(deadline, sockets()):
+            server.handle_incoming()
+    return k
+
+
+def run_lockstep(server: Periodic, commands: TextIO, out: TextIO, period_s: float) -> int:
+    """Advance only when told: `step N` runs N periods and answers `stepped K t=SECONDS`;
+    `quit` (or end of input) stops. Returns the number of periods run."""
+    k = 0
+    for line in commands:
+        words = line.split()
+        if not words:
+            continue
+        if words[0] == "quit":
+            break
+        if words[0] == "step" and len(words) <= 2:
+            try:
+                n = int(words[1]) if len(words) == 2 else 1
+            except ValueError:
+                n = -1
+            if n >= 0:
+                for _ in range(n):
+                    server.period()
+                k += n
+                out.write(f"stepped {k} t={k * period_s:.6f}\n")
+                out.flush()
+                continue
+        out.write(f"error: expected 'step N' (N >= 0) or 'quit', got {line.strip()!r}\n")
+        out.flush()
+    return k
