@@ -53,10 +53,31 @@ def _series_figure(plt, t, values: np.ndarray, labels, title: str):
     return fig
 
 
+def diverged_at(tr: Trace, run: int) -> int | None:
+    """The first sample index at which run `run` left the bounded region (None if it never did)."""
+    with np.errstate(invalid="ignore"):
+        err = np.abs(tr.truth[run, :, 0:3] - tr.ref[run, 0:3]).max(axis=-1)
+        tilt = np.abs(tr.truth[run, :, 3:5]).max(axis=-1)
+        bad = ~(np.isfinite(err) & (err < 10.0) & (tilt < np.pi / 2))
+    return int(np.argmax(bad)) if bad.any() else None
+
+
+def _until(tr: Trace, k: int) -> Trace:
+    """The first k samples of the trace (the reference and fault flags kept whole)."""
+    return tr._replace(**{f: getattr(tr, f)[:, :k] for f in ("truth", "y", "est", "P", "nu", "S", "u", "s")},
+                       t=tr.t[:k])
+
+
 def write_run_figures(tr: Trace, out: Path, title: str, run: int = 0) -> list[Path]:
-    """positions.png, angles.png, sliding.png, controls.png for run `run` of the trace."""
+    """positions.png, angles.png, sliding.png, controls.png for run `run` of the trace.
+
+    A run that diverged is drawn up to the moment it left the bounded region, and says so."""
     plt = _pyplot()
     out.mkdir(parents=True, exist_ok=True)
+    k_end = diverged_at(tr, run)
+    if k_end is not None:
+        title += f"; diverged at t = {tr.t[k_end]:.1f} s"
+        tr = _until(tr, max(k_end, 2))
     figures = {
         "positions.png": _dof_figure(plt, tr, run, slice(0, 3), POS_LABELS, f"Positions, {title}"),
         "angles.png": _dof_figure(plt, tr, run, slice(3, 6), ANG_LABELS, f"Euler angles, {title}"),
