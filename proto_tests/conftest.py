@@ -1,0 +1,45 @@
+"""Fixtures of the end-to-end tests: every sitl-quad started here is stopped (by PID) and its
+sockets closed, whatever the test did."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+os.environ["MAVLINK20"] = "1"
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import pytest  # noqa: E402
+
+import vehicle_client  # noqa: E402
+
+
+@pytest.fixture
+def start_vehicle(request):
+    """Factory: start_vehicle(*args, lockstep=True, ...) -> a started vehicle_client.Vehicle."""
+    started: list[vehicle_client.Vehicle] = []
+
+    def start(*args, **kw) -> vehicle_client.Vehicle:
+        v = None
+        try:
+            v = vehicle_client.Vehicle(list(args), **kw)
+        finally:
+            if v is not None:
+                started.append(v)
+        return v
+
+    yield start
+    for v in started:
+        if v.proc is not None and v.proc.poll() is not None and v.proc.returncode not in (0, None):
+            # keep the vehicle's own explanation next to the test's failure
+            sys.stderr.write(f"\n[sitl-quad pid {v.pid} exited {v.proc.returncode}]\n{v.stderr_tail(20)}\n")
+        v.close()
+
+
+@pytest.fixture
+def vehicle(start_vehicle):
+    """A lock-step vehicle with default options."""
+    return start_vehicle()
