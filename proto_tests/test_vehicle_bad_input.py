@@ -216,3 +216,56 @@ def test_non_local_ned_frame_is_rejected(vehicle):
     _said_something(v, k0, "MAV_FRAME_BODY_OFFSET_NED setpoint")
     v.advance(1.0)
     _still_fine(v, "a MAV_FRAME_BODY_OFFSET_NED setpoint")
+
+
+def test_command_for_another_component_is_not_executed(vehicle):
+    """MAVLink routing: a command for (system 1, component 5) is not for the autopilot (component 1)."""
+    v = vehicle
+    _flying_offboard(v)
+    k0 = v.k
+    v.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196, target_component=5)
+    v.command_long(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, math.nan, target_component=5)
+    v.step(10)
+    acks = [r.msg for r in v.log if r.k > k0 and r.type == "COMMAND_ACK"]
+    assert all(a.result != mavlink.MAV_RESULT_ACCEPTED for a in acks), \
+        f"the autopilot accepted commands addressed to component 5: {[(a.command, a.result) for a in acks]}"
+    _still_fine(v, "commands for component 5")
+
+
+def test_broadcast_command_is_executed(vehicle):
+    """target_system 0 / target_component 0 is a broadcast: the autopilot answers it."""
+    v = vehicle
+    v.step(3)
+    r = v.ack(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+              target_system=0, target_component=0)
+    assert r == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_tcp_clients_that_misbehave_do_not_hurt(start_vehicle):
+    """Two TCP clients; one sends garbage and resets the connection, the other stops reading."""
+    import socket
+    import struct
+
+    from vehicle_client import free_port
+
+    tcp = free_port(socket.SOCK_STREAM)
+    v = start_vehicle("--tcp", str(tcp))
+    v.step(3)
+    s1 = socket.create_connection(("127.0.0.1", tcp), timeout=5)
+    s2 = socket.create_connection(("127.0.0.1", tcp), timeout=5)
+    try:
+        v.step(50)
+        s1.sendall(b"\xfd\x09garbage" * 200)
+        s1.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+        s1.close()  # connection reset
+        for _ in range(150):  # 30 s of sim time while s2 reads nothing
+            v.step(10)
+        assert v.alive(), v.stderr_tail()
+        s2.settimeout(2.0)
+        assert s2.recv(4096), "the quiet TCP client got nothing"
+    finally:
+        s1.close()
+        s2.close()
+    k0 = v.k
+    v.step(60)
+    assert len([r for r in v.log if r.k > k0 and r.type == "HEARTBEAT"]) >= 1, "UDP streams stopped"
