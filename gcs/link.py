@@ -1,0 +1,128 @@
+"""The ground station's only sockets: the vehicle link and the forwarded links (MAVProxy's --out).
+
+Any pymavlink URL works (udpin:, udpout:, tcp:, tcpin:, serial devices). The monitor talks as system
+GCS_SYSID, component GCS_COMPID, MAVLink 2. Every valid frame from the vehicle is passed on, byte for
+byte, to each forward link, and every valid frame from a forward link is passed to the vehicle, so a
+second ground station (QGroundControl, MAVSDK) can watch and command through this one. Every frame
+received or sent on the vehicle link is handed to an optional recorder (the tlog).
+"""
+
+import logging
+import math
+from typing import Callable
+
+from gcs.mav import mavlink, mavutil
+
+from gcs import outgoing
+from gcs.model import is_bad
+from sitl.mav.protocol import GCS_COMPID, GCS_PORT, GCS_SYSID
+
+log = logging.getLogger(__name__)
+
+DEFAULT_CONNECT = f"udpin:0.0.0.0:{GCS_PORT}"
+"""Where sitl-quad --udp 14550 (and PX4 SITL) sends: listen on the ground-station port."""
+MAX_MESSAGES_PER_POLL = 1000
+"""Messages taken from one link in one poll, so the screen and the setpoint stream keep their rate."""
+
+
+def open_connection(url: str):
+    """A pymavlink connection for url, speaking as this ground station."""
+    return mavutil.mavlink_connection(url, source_system=GCS_SYSID, source_component=GCS_COMPID,
+                                      robust_parsing=True, autoreconnect=True)
+
+
+def _drain(connection, name: str) -> list:
+    """Every message the connection has ready (decoded or BAD_DATA); socket errors are logged."""
+    messages = []
+    while len(messages) < MAX_MESSAGES_PER_POLL:
+        try:
+            msg = connection.recv_msg()
+        except (OSError, mavlink.MAVError) as error:
+            log.warning("%s: receive failed: %s", name, error)
+            break
+        if msg is None:
+            break
+        messages.append(msg)
+    return messages
+
+
+class Link:
+    """The vehicle connection plus forward connections. Not thread-safe; poll from one loop."""
+
+    def __init__(self, url: str, forward_urls: list[str] = (),
+                 record: Callable[[bytes], None] | None = None):
+        self.url = url
+        self.connection = open_connection(url)
+        self.forwards = [(forward_url, open_connection(forward_url)) for forward_url in forward_urls]
+        self.record = record or (lambda frame: None)
+        self.forwarded_out = 0
+        self.forwarded_in = 0
+
+    def fds(self) -> list[int]:
+        """File descriptors to wait on with select (connections without one are polled)."""
+        return [c.fd for c in self._connections() if isinstance(getattr(c, "fd", None), int) and c.fd >= 0]
+
+    def _connections(self):
+        return [self.connection] + [connection for _, connection in self.forwards]
+
+    def receive(self) -> list:
+        """Messages from the vehicle link, after forwarding them; frames from forward links go on to the vehicle."""
+        messages = _drain(self.connection, self.url)
+        for msg in messages:
+            if is_bad(msg):
+                continue
+            frame = msg.get_msgbuf()
+            self.record(frame)
+            for _, forward in self.forwards:
+                self._write(forward, frame)
+                self.forwarded_out += 1
+        for forward_url, forward in self.forwards:
+            for msg in _drain(forward, forward_url):
+                if not is_bad(msg):
+                    frame = msg.get_msgbuf()
+                    self._write(self.connection, frame)
+                    self.record(frame)
+                    self.forwarded_in += 1
+        return messages
+
+    @staticmethod
+    def _write(connection, frame: bytes) -> None:
+        try:
+            connection.write(frame)
+        except OSError as error:
+            log.debug("write failed: %s", error)
+
+    def send(self, message: outgoing.Outgoing, target_system: int, target_component: int) -> None:
+        """Encode and send one outgoing message to the vehicle, and record it."""
+        msg = encode(self.connection.mav, message, target_system, target_component)
+        try:
+            self.connection.mav.send(msg)
+        except OSError as error:
+            log.debug("send failed: %s", error)
+            return
+        self.record(msg.get_msgbuf())
+
+    def close(self) -> None:
+        for connection in self._connections():
+            connection.close()
+
+
+def encode(mav, message: outgoing.Outgoing, target_system: int, target_component: int):
+    """The pymavlink message for an outgoing description."""
+    if isinstance(message, outgoing.GcsHeartbeat):
+        return mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                    mavlink.MAV_STATE_ACTIVE)
+    if isinstance(message, outgoing.CommandLong):
+        return mav.command_long_encode(target_system, target_component, message.command, message.confirmation,
+                                       *message.params)
+    if isinstance(message, outgoing.PositionTarget):
+        return mav.set_position_target_local_ned_encode(
+            message.time_boot_ms, target_system, target_component, mavlink.MAV_FRAME_LOCAL_NED,
+            message.type_mask, message.north_m, message.east_m, message.down_m, 0, 0, 0, 0, 0, 0,
+            0.0 if math.isnan(message.yaw_rad) else message.yaw_rad, 0)
+    if isinstance(message, outgoing.ParamSet):
+        return mav.param_set_encode(target_system, target_component, message.name.encode(), message.wire_value,
+                                    message.param_type)
+    if isinstance(message, outgoing.ParamRequestList):
+        return mav.param_request_list_encode(target_system, target_component)
+    raise TypeError(f"cannot encode {message!r}")

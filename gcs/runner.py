@@ -1,0 +1,204 @@
+"""The monitor's loop: source -> model -> pilot -> link, and the screen or the headless log.
+
+One thread. Each turn: take the messages that arrived, apply them, advance time, let the pilot send,
+read keys, redraw when due, then wait on the sockets and stdin for at most WAIT_S.
+"""
+
+from dataclasses import dataclass, field, replace
+import json
+import logging
+import math
+import select
+import sys
+
+from gcs import actions, commandlog, keys, model
+from gcs.events import events
+from gcs.keys import UiState
+from gcs.pilot import Pilot
+from gcs.summary import build_summary
+
+log = logging.getLogger(__name__)
+
+WAIT_S = 0.01
+"""Longest wait between turns (s): well under the setpoint period."""
+
+
+@dataclass
+class RunOptions:
+    """What cli.py decided. actions: done at start (params, goto); schedule: timed gotos."""
+
+    title: str
+    connect: str
+    headless: bool = False
+    duration_s: float | None = None
+    summary_path: str | None = None
+    refresh_hz: float = 5.0
+    target_system: int = 0
+    actions: list = field(default_factory=list)
+    schedule: list = field(default_factory=list)
+    replay: bool = False
+
+
+def _stream_for_ui(stream) -> tuple | None:
+    """(north m, east m, down m, yaw deg or None) of the setpoint being streamed, or None."""
+    if stream is None:
+        return None
+    yaw_deg = None if math.isnan(stream.yaw_rad) else round(math.degrees(stream.yaw_rad), 3)
+    return (stream.north_m, stream.east_m, stream.down_m, yaw_deg)
+
+
+class Monitor:
+    """Holds the state of one run; step() is one turn of the loop."""
+
+    def __init__(self, source, options: RunOptions, on_turn=None):
+        self.source = source
+        self.options = options
+        started_s = source.clock()
+        self.state = model.GcsState(started_s=started_s, target_system=options.target_system)
+        self.pilot = Pilot(started_s) if source.can_send else None
+        self.ui = UiState()
+        self.quit = False
+        self.on_turn = on_turn or (lambda monitor: None)
+        if self.pilot:
+            self.pilot.load_schedule(options.schedule)
+            for action in options.actions:
+                self.submit(action)
+
+    def submit(self, action: actions.Action) -> None:
+        if isinstance(action, actions.Quit):
+            self.quit = True
+            return
+        if self.pilot is None:
+            self.ui = replace(self.ui, notice="replay: commands are not sent")
+            return
+        try:
+            self.state = self.pilot.submit(self.state, action, self.source.clock())
+        except actions.InputError as error:
+            self.ui = replace(self.ui, notice=f"not sent: {error}")
+            log.warning("not sent: %s", error)
+
+    def on_key(self, key: str) -> None:
+        self.ui, action = keys.on_key(self.ui, key)
+        if action is not None:
+            self.submit(action)
+
+    def step(self) -> None:
+        before = self.state
+        for time_s, msg in self.source.receive():
+            self.state = model.apply(self.state, msg, time_s)
+        now_s = self.source.clock()
+        self.state = model.tick(self.state, now_s)
+        if self.pilot:
+            self._fly(now_s)
+        if self.state is not before:
+            for line in events(before, self.state):
+                log.info("%s", line)
+        self.on_turn(self)
+
+    def _fly(self, now_s: float) -> None:
+        self.state, out = self.pilot.step(self.state, now_s)
+        vehicle = self.state.vehicle
+        for message in out:
+            target = (vehicle.system_id, vehicle.component_id) if vehicle else (0, 0)
+            self.source.send(message, *target)
+        if self.pilot.notices:
+            self.ui = replace(self.ui, notice=self.pilot.notices[-1])
+            self.pilot.notices.clear()
+        streaming = _stream_for_ui(self.pilot.stream)
+        if streaming != self.ui.streaming:
+            self.ui = replace(self.ui, streaming=streaming)
+
+    def elapsed_s(self) -> float:
+        return self.source.clock() - self.state.started_s
+
+    def done(self) -> bool:
+        if self.quit:
+            return True
+        if self.options.duration_s is not None and self.elapsed_s() >= self.options.duration_s:
+            return True
+        return self.options.replay and self.source.finished and self.options.headless
+
+    def wait(self, extra_fds: list[int]) -> None:
+        fds = self.source.fds() + extra_fds
+        if self.options.replay and self.options.headless:
+            return
+        if fds:
+            select.select(fds, [], [], WAIT_S)
+        else:
+            select.select([], [], [], WAIT_S)
+
+    def summary(self) -> dict:
+        setpoints = self.pilot.setpoints_sent if self.pilot else 0
+        return build_summary(self.state, self.source.clock(), setpoints, self.options.connect)
+
+    def exit_code(self) -> int:
+        """0: a vehicle was seen and every command was accepted; 1 otherwise."""
+        if self.state.vehicle is None:
+            return 1
+        failed = [r for r in self.state.commands if r.result not in (commandlog.ACCEPTED, None)]
+        return 1 if failed else 0
+
+
+def write_summary(monitor: Monitor, path: str) -> None:
+    with open(path, "w", encoding="utf-8") as out:
+        json.dump(monitor.summary(), out, indent=2, allow_nan=False)
+        out.write("\n")
+    log.info("summary written to %s", path)
+
+
+def run_headless(monitor: Monitor) -> int:
+    """Run without a screen until the duration is over (or the replay ends, or a signal)."""
+    try:
+        while not monitor.done():
+            monitor.step()
+            monitor.wait([])
+    except KeyboardInterrupt:
+        log.info("interrupted")
+    if monitor.options.summary_path:
+        write_summary(monitor, monitor.options.summary_path)
+    if monitor.state.vehicle is None:
+        log.warning("no vehicle heartbeat in %.1f s on %s", monitor.elapsed_s(), monitor.options.connect)
+    return monitor.exit_code()
+
+
+def run_screen(monitor: Monitor) -> int:
+    """The full-screen view, with keys from stdin, until q or Ctrl-C."""
+    from rich.console import Console
+    from rich.live import Live
+
+    from gcs.terminal import cbreak, read_keys
+    from gcs.view import render
+
+    console = Console()
+    period_s = 1.0 / monitor.options.refresh_hz
+    next_draw_s = 0.0
+
+    def draw():
+        width, height = console.size
+        return render(monitor.state, monitor.ui, monitor.source.clock(), width, height,
+                      monitor.options.title, replay=monitor.options.replay)
+
+    with cbreak() as interactive, Live(draw(), console=console, screen=True, auto_refresh=False,
+                                       redirect_stderr=False, redirect_stdout=False) as live:
+        stdin_fds = [sys.stdin.fileno()] if interactive else []
+        try:
+            while not monitor.done():
+                monitor.step()
+                for fd in list(stdin_fds):
+                    pressed = read_keys(fd)
+                    if pressed is None:
+                        stdin_fds.remove(fd)
+                        continue
+                    for key in pressed:
+                        monitor.on_key(key)
+                        next_draw_s = 0.0
+                now_s = monitor.source.clock()
+                if now_s >= next_draw_s:
+                    live.update(draw(), refresh=True)
+                    next_draw_s = now_s + period_s
+                monitor.wait(stdin_fds)
+        except KeyboardInterrupt:
+            pass
+    if monitor.options.summary_path:
+        write_summary(monitor, monitor.options.summary_path)
+    return 0

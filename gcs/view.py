@@ -1,0 +1,159 @@
+"""render(state, ui, now_s, ...) -> a rich renderable of the whole screen. Pure: no terminal, no clock.
+
+Sections, most important first: status line, estimate-against-truth table, input/footer line,
+setpoint and link panels, commands, vehicle messages, help. A small terminal gets the sections that
+fit, in that order of importance, and narrower tables; it never fails. Angles are shown in degrees,
+positions in metres (the model keeps radians).
+"""
+
+import math
+
+from rich import box
+from rich.console import Group, RenderableType
+from rich.panel import Panel
+from rich.table import Table
+from rich.text import Text
+
+from gcs.estimation import ATTITUDE_AXES, AXES, TREND_WINDOW_S
+from gcs.keys import KEY_HELP, UiState
+from gcs.model import GcsState
+from gcs.names import enum_name
+from gcs.viewparts import commands_lines, fmt, link_lines, setpoint_lines, sparkline, status_lines
+
+WIDE_COLUMNS = 100
+"""At least this many columns show the trend and the in-2-sigma share."""
+SIDE_BY_SIDE_COLUMNS = 90
+TREND_CELLS = 16
+
+
+def _axis_value(axis: int, value: float) -> float:
+    return math.degrees(value) if axis in ATTITUDE_AXES else value
+
+
+COLUMNS = ("axis", "estimate", "truth", "error", "±2σ", "in 2σ", "RMS", "in 2σ %", "|error| trend")
+"""All columns of the axis table, in order."""
+NARROW_COLUMNS = ("axis", "estimate", "truth", "error", "in 2σ")
+MEDIUM_COLUMNS = COLUMNS[:7]
+MEDIUM_WIDTH = 70
+
+
+def _columns_for(width: int) -> tuple[str, ...]:
+    if width >= WIDE_COLUMNS:
+        return COLUMNS
+    return MEDIUM_COLUMNS if width >= MEDIUM_WIDTH else NARROW_COLUMNS
+
+
+def _axis_cells(state: GcsState, axis: int) -> dict:
+    """Every column's cell for one axis."""
+    angle = axis in ATTITUDE_AXES
+    digits = 2 if angle else 3
+    errors = state.errors
+    error, two_sigma, stats = errors.last_error[axis], errors.last_two_sigma[axis], errors.stats[axis]
+    if math.isfinite(error) and math.isfinite(two_sigma):
+        verdict = Text("yes", style="green") if abs(error) <= two_sigma else Text("NO", style="bold red")
+    else:
+        verdict = Text("-", style="dim")
+    share = stats.inside_fraction
+    return {
+        "axis": f"{AXES[axis]} {'°' if angle else 'm'}",
+        "estimate": fmt(_axis_value(axis, state.estimate[axis]), digits),
+        "truth": fmt(_axis_value(axis, state.truth[axis]), digits),
+        "error": fmt(_axis_value(axis, error), digits, signed=True),
+        "±2σ": fmt(_axis_value(axis, two_sigma), digits),
+        "in 2σ": verdict,
+        "RMS": fmt(_axis_value(axis, stats.rms), digits),
+        "in 2σ %": "-" if not math.isfinite(share) else f"{100 * share:.0f}%",
+        "|error| trend": sparkline([_axis_value(axis, e) for _, e in errors.trend[axis]], TREND_CELLS),
+    }
+
+
+def axis_table(state: GcsState, width: int) -> Table:
+    """Per axis: estimate, truth, error, filter 2-sigma, inside?, running RMS, share inside, trend.
+
+    Narrower terminals get fewer columns (see _columns_for).
+    """
+    columns = _columns_for(width)
+    table = Table(box=box.SIMPLE_HEAD, expand=True, pad_edge=False, padding=(0, 1))
+    for title in columns:
+        table.add_column(title, justify="left" if title in ("axis", "|error| trend") else "right", no_wrap=True)
+    for axis in range(len(AXES)):
+        cells = _axis_cells(state, axis)
+        table.add_row(*(cells[title] for title in columns))
+    return table
+
+
+def _estimate_caption(state: GcsState) -> str:
+    pairs = state.errors.stats[0].samples
+    estimate = state.estimate_source or "none yet"
+    truth = state.truth_source or "none yet"
+    home = "" if state.home else " · no HOME_POSITION yet (truth position unknown)"
+    return f"estimate: {estimate} · truth: {truth} · {pairs} position pairs · trend over {TREND_WINDOW_S:g} s{home}"
+
+
+def _line(text: str, style: str = "") -> Text:
+    """One screen line: never wraps, ends in an ellipsis when too long."""
+    return Text(text, style=style, no_wrap=True, overflow="ellipsis")
+
+
+def _panel(lines: list, title: str) -> Panel:
+    return Panel(Group(*lines), title=title, title_align="left", box=box.ROUNDED, padding=(0, 1))
+
+
+def _footer(ui: UiState, replay: bool) -> list[Text]:
+    """The command line while typing, else the last notice (if any) and the keys."""
+    if ui.editing:
+        line = Text.assemble((": ", "bold cyan"), ui.text, ("█", "blink"), ("   Enter run · Esc cancel", "dim"))
+        line.no_wrap, line.overflow = True, "ellipsis"
+        return [line]
+    keys = "replay: commands are not sent · q quit" if replay else \
+        "  ".join(f"{key} {what.split()[0]}" for key, what in KEY_HELP)
+    lines = [_line(ui.notice, "yellow")] if ui.notice else []
+    return lines + [_line(keys, "dim")]
+
+
+def _help_panel() -> Panel:
+    lines = [Text.assemble((f"{key:>3}  ", "bold"), what) for key, what in KEY_HELP]
+    lines.append(_line("  :  then arm | disarm | takeoff [ALT_M] | land | hold | return | goto N E D [YAW_DEG]"
+              " | param NAME VALUE | quit", "dim"))
+    return _panel(lines, "keys")
+
+
+def render(state: GcsState, ui: UiState, now_s: float, width: int = 120, height: int = 40,
+           title: str = "gcs-monitor", replay: bool = False) -> RenderableType:
+    """The whole screen for a terminal of width x height characters."""
+    status = status_lines(state, now_s, title)
+    footer = _footer(ui, replay)
+    if len(status) + len(footer) > height:
+        status, footer = status[1:], footer[-1:]
+        return Group(*(status + footer)[:max(1, height)])
+    budget = height - len(status) - len(footer)
+    sections: list[tuple[int, RenderableType]] = []
+
+    def offer(order: int, renderable: RenderableType, lines: int) -> None:
+        nonlocal budget
+        if lines <= budget:
+            sections.append((order, renderable))
+            budget -= lines
+
+    if ui.help:
+        offer(1, _help_panel(), len(KEY_HELP) + 3)
+    offer(2, Group(axis_table(state, width), _line(_estimate_caption(state), "dim")), len(AXES) + 5)
+    setpoint, link = setpoint_lines(state, ui), link_lines(state, now_s, width)
+    if width >= SIDE_BY_SIDE_COLUMNS:
+        grid = Table.grid(expand=True, padding=(0, 1))
+        grid.add_column(ratio=1)
+        grid.add_column(ratio=1)
+        grid.add_row(_panel(setpoint, "setpoint"), _panel(link, "link"))
+        offer(3, grid, max(len(setpoint), len(link)) + 2)
+    else:
+        offer(3, _panel(setpoint, "setpoint"), len(setpoint) + 2)
+        offer(4, _panel(link, "link"), len(link) + 2)
+    commands = commands_lines(state, now_s, limit=max(1, min(6, budget - 2)))
+    offer(5, _panel(commands, "commands"), len(commands) + 2)
+    messages = [_line(f"{enum_name('MAV_SEVERITY', m.severity):<9} {m.text}") for m in state.statustext]
+    room = min(len(messages), max(0, budget - 2), 8)
+    if room:
+        offer(6, _panel(messages[-room:], "vehicle messages"), room + 2)
+    body = [renderable for _, renderable in sorted(sections, key=lambda s: s[0])]
+    return Group(*status, *body, *footer)
+
