@@ -145,3 +145,32 @@ def test_stream_contents_are_sane(vehicle):
     bs = v.last["BATTERY_STATUS"]
     assert bs.battery_remaining > 0
     assert v.last["EXTENDED_SYS_STATE"].landed_state == mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+def test_estimate_channels_carry_the_estimate_and_truth_channels_the_truth(vehicle):
+    """With the default measurement noise, GLOBAL_POSITION_INT agrees with LOCAL_POSITION_NED (both
+    the estimate), and both differ from HIL_STATE_QUATERNION (the truth) by the estimation error."""
+    from vehicle_client import ned_from_geodetic
+
+    v = vehicle
+    v.takeoff_to(1.0)
+    home = v.home()
+    k0 = v.k
+    v.advance(4.0, chunk=1)
+    lp_by_ms = {r.msg.time_boot_ms: r.msg for r in v.log if r.k > k0 and r.type == "LOCAL_POSITION_NED"}
+    gp_by_ms = {r.msg.time_boot_ms: r.msg for r in v.log if r.k > k0 and r.type == "GLOBAL_POSITION_INT"}
+    hs_by_ms = {r.msg.time_usec // 1000: r.msg for r in v.log if r.k > k0 and r.type == "HIL_STATE_QUATERNION"}
+    common = sorted(set(lp_by_ms) & set(gp_by_ms))
+    assert len(common) >= 20, "GLOBAL_POSITION_INT and LOCAL_POSITION_NED never carry the same time_boot_ms"
+    gp_vs_lp, lp_vs_truth = [], []
+    for ms in common:
+        lp, gp = lp_by_ms[ms], gp_by_ms[ms]
+        n, e, d = ned_from_geodetic(gp.lat / 1e7, gp.lon / 1e7, gp.alt / 1e3, home)
+        gp_vs_lp.append(max(abs(n - lp.x), abs(e - lp.y), abs(d - lp.z), abs(-gp.relative_alt / 1e3 - lp.z)))
+    for ms in sorted(set(lp_by_ms) & set(hs_by_ms)):
+        lp, hs = lp_by_ms[ms], hs_by_ms[ms]
+        lp_vs_truth.append(abs(lp.z - ned_from_geodetic(hs.lat / 1e7, hs.lon / 1e7, hs.alt / 1e3, home)[2]))
+    assert max(gp_vs_lp) < 0.02, f"GLOBAL_POSITION_INT is {max(gp_vs_lp):.3f} m off LOCAL_POSITION_NED"
+    assert lp_vs_truth, "no HIL_STATE_QUATERNION with the same timestamp as a LOCAL_POSITION_NED"
+    assert max(lp_vs_truth) > 0.005, "LOCAL_POSITION_NED equals the truth: is the estimate published?"
+    assert max(lp_vs_truth) < 0.1
