@@ -143,17 +143,12 @@ def _configure_logging(args) -> None:
         root.addHandler(logging.NullHandler())
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if not args.headless and not sys.stdout.isatty():
         print("gcs-monitor: stdout is not a terminal; running headless", file=sys.stderr)
         args.headless = True
     _configure_logging(args)
-    signal.signal(signal.SIGTERM, _interrupt)
     from gcs.startup import open_session
     try:
         with open_session(args) as (source, title, on_turn):
@@ -163,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
                                  actions=args.start_actions, schedule=args.schedule_entries,
                                  replay=bool(args.replay))
             monitor = Monitor(source, options, on_turn=on_turn)
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(signum, monitor.stop)
             return run_headless(monitor) if args.headless else run_screen(monitor)
     except KeyboardInterrupt:
         return 130

@@ -21,6 +21,8 @@ log = logging.getLogger(__name__)
 
 WAIT_S = 0.01
 """Longest wait between turns (s): well under the setpoint period."""
+WAITING_REPORT_PERIOD_S = 5.0
+"""How often the headless monitor repeats what it is waiting for while no vehicle has appeared."""
 
 
 @dataclass
@@ -48,7 +50,11 @@ def _stream_for_ui(stream) -> tuple | None:
 
 
 class Monitor:
-    """Holds the state of one run; step() is one turn of the loop."""
+    """Holds the state of one run; step() is one turn of the loop.
+
+    stop() (from a signal handler, say) ends the run after the current turn, so every message that
+    was received has been applied before the summary is written.
+    """
 
     def __init__(self, source, options: RunOptions, on_turn=None):
         self.source = source
@@ -58,6 +64,7 @@ class Monitor:
         self.pilot = Pilot(started_s) if source.can_send else None
         self.ui = UiState()
         self.quit = False
+        self.stop_requested = False
         self.on_turn = on_turn or (lambda monitor: None)
         if self.pilot:
             self.pilot.load_schedule(options.schedule)
@@ -111,8 +118,11 @@ class Monitor:
     def elapsed_s(self) -> float:
         return self.source.clock() - self.state.started_s
 
+    def stop(self, *_signal_args) -> None:
+        self.stop_requested = True
+
     def done(self) -> bool:
-        if self.quit:
+        if self.quit or self.stop_requested:
             return True
         if self.options.duration_s is not None and self.elapsed_s() >= self.options.duration_s:
             return True
@@ -148,12 +158,18 @@ def write_summary(monitor: Monitor, path: str) -> None:
 
 def run_headless(monitor: Monitor) -> int:
     """Run without a screen until the duration is over (or the replay ends, or a signal)."""
-    try:
-        while not monitor.done():
-            monitor.step()
-            monitor.wait([])
-    except KeyboardInterrupt:
-        log.info("interrupted")
+    next_report_s = monitor.source.clock()
+    while not monitor.done():
+        monitor.step()
+        now_s = monitor.source.clock()
+        if monitor.state.vehicle is None and now_s >= next_report_s and not monitor.options.replay:
+            link = monitor.state.link
+            log.info("waiting for a vehicle HEARTBEAT on %s (%d bad frames, %d messages from non-vehicles so far)",
+                     monitor.options.connect, link.bad_frames, link.other_messages)
+            next_report_s = now_s + WAITING_REPORT_PERIOD_S
+        monitor.wait([])
+    if monitor.stop_requested:
+        log.info("stopped by a signal")
     if monitor.options.summary_path:
         write_summary(monitor, monitor.options.summary_path)
     if monitor.state.vehicle is None:
@@ -181,24 +197,21 @@ def run_screen(monitor: Monitor) -> int:
     with cbreak() as interactive, Live(draw(), console=console, screen=True, auto_refresh=False,
                                        redirect_stderr=False, redirect_stdout=False) as live:
         stdin_fds = [sys.stdin.fileno()] if interactive else []
-        try:
-            while not monitor.done():
-                monitor.step()
-                for fd in list(stdin_fds):
-                    pressed = read_keys(fd)
-                    if pressed is None:
-                        stdin_fds.remove(fd)
-                        continue
-                    for key in pressed:
-                        monitor.on_key(key)
-                        next_draw_s = 0.0
-                now_s = monitor.source.clock()
-                if now_s >= next_draw_s:
-                    live.update(draw(), refresh=True)
-                    next_draw_s = now_s + period_s
-                monitor.wait(stdin_fds)
-        except KeyboardInterrupt:
-            pass
+        while not monitor.done():
+            monitor.step()
+            for fd in list(stdin_fds):
+                pressed = read_keys(fd)
+                if pressed is None:
+                    stdin_fds.remove(fd)
+                    continue
+                for key in pressed:
+                    monitor.on_key(key)
+                    next_draw_s = 0.0
+            now_s = monitor.source.clock()
+            if now_s >= next_draw_s:
+                live.update(draw(), refresh=True)
+                next_draw_s = now_s + period_s
+            monitor.wait(stdin_fds)
     if monitor.options.summary_path:
         write_summary(monitor, monitor.options.summary_path)
     return 0
