@@ -84,7 +84,7 @@ def status_lines(state: GcsState, now_s: float, title: str) -> list[Text]:
 
 
 def _ned(values: tuple[float, ...], yaw_rad: float | None = None) -> str:
-    text = f"N {fmt(values[0], 3)}  E {fmt(values[1], 3)}  D {fmt(values[2], 3)}"
+    text = f"N {fmt(values[0], 3)} E {fmt(values[1], 3)} D {fmt(values[2], 3)}"
     if yaw_rad is not None:
         text += "  yaw " + ("free" if not math.isfinite(yaw_rad) else f"{math.degrees(yaw_rad):.1f}°")
     return text
@@ -120,7 +120,7 @@ def link_lines(state: GcsState, now_s: float, width: int) -> list[Text]:
     age_s = linkstats.heartbeat_age_s(link, now_s)
     age = "never" if age_s is None else f"{age_s:.1f} s ago"
     lines = [
-        _line(f"heartbeat {age} (lost after {HEARTBEAT_TIMEOUT_S} s), {link.heartbeats} received"),
+        _line(f"heartbeat {age}, {link.heartbeats} received (lost after {HEARTBEAT_TIMEOUT_S} s)"),
         _line(f"rate      {linkstats.total_rate_hz(link):.0f} msg/s, {link.bytes_per_s / 1000:.1f} kB/s, "
              f"{link.messages} messages"),
         _line(f"seq loss  {link.seq_lost} ({linkstats.loss_percent(link):.2f}%) · bad frames {link.bad_frames}"

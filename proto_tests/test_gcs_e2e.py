@@ -240,3 +240,20 @@ def test_parameter_writes_typo_accepted_and_out_of_range(processes):
     assert "did you mean" in typo["detail"]
     assert accepted["result"] == "ACCEPTED" and accepted["detail"] == "SMC_ETA1 = 3"
     assert refused["result"] == "REJECTED" and refused["detail"] == "vehicle kept SMC_ETA2 = 2"
+
+
+def test_schedule_flies_timed_setpoints(processes):
+    port = free_port()
+    processes.sitl(port)
+    plan = processes.directory / "plan.txt"
+    plan.write_text("# t  north east down yaw\n0  0 0 -0.6\n5  0.5 0 -0.6 30\n")
+    summary_path, tlog_path = processes.directory / "s.json", processes.directory / "s.tlog"
+    monitor = processes.monitor("--connect", f"udpin:127.0.0.1:{port}", "--schedule", str(plan), "--duration", "14",
+                                "--summary-json", str(summary_path), "--tlog", str(tlog_path))
+    assert monitor.wait_exit(40) == 0, monitor.output()
+    summary = read_summary(summary_path)
+    assert summary["final"]["vehicle_setpoint_ned_m"] == pytest.approx([0.5, 0.0, -0.6], abs=1e-6)
+    assert summary["final"]["truth_distance_to_setpoint_m"] < 0.15
+    sent = [m for m in read_tlog_messages(tlog_path) if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert {(round(m.x, 3), round(m.z, 3), m.type_mask) for m in sent} == {(0.0, -0.6, 3576), (0.5, -0.6, 2552)}
+    assert math.degrees(sent[-1].yaw) == pytest.approx(30.0)

@@ -46,7 +46,7 @@ def test_flying_vehicle_shows_identity_axes_and_setpoint():
     text = screen(state, 2.0)
     for words in ("OFFBOARD", "ARMED", "IN_AIR", "system 1 component 1", "QUADROTOR", "PX4",
                   "north m", "yaw °", "±2σ", "RMS", "ODOMETRY", "HIL_STATE_QUATERNION",
-                  "target    N 0.800  E 0.800  D -0.800", "Offboard"):
+                  "target    N 0.800 E 0.800 D -0.800", "Offboard"):
         assert words in text, words
     north_row = next(line for line in text.splitlines() if line.strip().startswith("north m"))
     # estimate 0.790, truth 0.790 (71e-7 deg = 0.790 m), error ~0, 2 sigma 0.020, inside
