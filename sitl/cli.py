@@ -98,16 +98,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _parameters(args) -> dict[str, float]:
+    """The parameters at start; ValueError names the flag (and the parameter and its range)."""
     p = params.with_overrides(params.defaults(), {"dt": args.dt, "ground": 1})
     if args.config:
-        p = params.with_overrides(p, params.load_overrides(args.config))
+        try:
+            p = params.with_overrides(p, params.load_overrides(args.config))
+        except (ValueError, OSError) as exc:
+            raise ValueError(f"--config {args.config}: {exc}") from None
     if args.param:
-        p = params.with_overrides(p, dict(args.param))
+        try:
+            p = params.with_overrides(p, dict(args.param))
+        except ValueError as exc:
+            raise ValueError(f"--param: {exc}") from None
     if args.paper:
         from sitl import batch
 
         p = batch.scenario_params(p, scenarios.SCENARIOS[args.paper])
     return p
+
+
+def _resolve(host: str) -> None:
+    """ValueError naming --target-host when the host has no IPv4 address."""
+    import socket
+
+    try:
+        socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)
+    except OSError as exc:
+        raise ValueError(f"--target-host: cannot resolve {host!r}: {exc.strerror or exc}") from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         home = home_from_text(args.home)
         p = _parameters(args)
-    except (ValueError, OSError) as exc:
+        _resolve(args.target_host)
+    except ValueError as exc:
         print(f"sitl-quad: error: {exc}", file=sys.stderr)
         return 2
     return _serve(args, p, home)
@@ -149,8 +167,8 @@ def _serve(args, p: dict[str, float], home) -> int:
     autopilot = mavlink.MAV_AUTOPILOT_PX4 if args.autopilot == "px4" else mavlink.MAV_AUTOPILOT_GENERIC
     vehicle = Vehicle(p, np.random.default_rng(args.seed), paper=args.paper)
     server = Server(vehicle, link, Identity(sysid, protocol.VEHICLE_COMPID, autopilot, home))
-    print(f"sitl-quad: system {sysid}, component {protocol.VEHICLE_COMPID}, {args.autopilot}, "
-          f"T = {p['dt']:g} s, home {home.lat0_deg:.7f},{home.lon0_deg:.7f},{home.alt0_m:g}")
+    log.info("system %d, component %d, %s, T = %g s, home %.7f,%.7f,%g", sysid, protocol.VEHICLE_COMPID,
+             args.autopilot, p["dt"], home.lat0_deg, home.lon0_deg, home.alt0_m)
     for line in server.describe():
         print(line)
     print("ready", flush=True)

@@ -71,7 +71,10 @@ class Vehicle:
         self.target = np.zeros(4)
         """Where the current mode wants to be: paper [x, y, z, psi] (m, rad)."""
         self.target_vel: np.ndarray | None = None
-        """Offboard velocity setpoint, paper [x', y', z'] (m/s), or None."""
+        """Offboard velocity setpoint (feed-forward with a position, or alone), paper [x', y', z']
+        (m/s), or None."""
+        self.velocity_only = False
+        """True when the offboard setpoint gives a velocity and no position: the target moves."""
         self.ref = smc.hold(np.zeros(6))
         self.return_leg = 0
         self.touchdown_s = 0.0
@@ -182,9 +185,10 @@ class Vehicle:
             return
         if pos is not None:
             self.target[0:3] = pos
-        elif vel is not None and self.target_vel is None:
+        elif not self.velocity_only:
             self.target[0:3] = self.ref.pos[0:3]
         self.target_vel = vel
+        self.velocity_only = pos is None
         if psi is not None:
             self.target[3] = psi
 
@@ -266,9 +270,10 @@ class Vehicle:
         goal = np.array([self.target[0], self.target[1], self.target[2], 0.0, 0.0, self.target[3]])
         vel = np.zeros(6)
         if self.mode == Mode.OFFBOARD and self.target_vel is not None:
-            goal[0:3] = prev[0:3] + self.target_vel * T
             vel[0:3] = self.target_vel
-            self.target[0:3] = goal[0:3]
+            if self.velocity_only:
+                goal[0:3] = prev[0:3] + self.target_vel * T
+                self.target[0:3] = goal[0:3]
         elif self.mode != Mode.OFFBOARD:
             step = goal[0:3] - prev[0:3]
             horiz = np.hypot(step[0], step[1])
@@ -286,6 +291,7 @@ class Vehicle:
         est = self.estimate
         self.target = np.array([est[0], est[1], max(est[2], 0.0), est[5]])
         self.target_vel = None
+        self.velocity_only = False
 
     def _need_armed(self, what: str) -> None:
         if not self.armed:

@@ -79,8 +79,9 @@ class Handlers:
                 self.v.say(4, f"Ignoring unknown message id {kind[8:]}")
             return
         target = getattr(msg, "target_system", None)
-        if target not in (None, 0, self.ident.sysid):
-            return  # addressed to another system: not ours to act on or to acknowledge
+        component = getattr(msg, "target_component", None)
+        if target not in (None, 0, self.ident.sysid) or component not in (None, 0, self.ident.compid):
+            return  # addressed to another system or component: not ours to act on or to acknowledge
         method = getattr(self, "on_" + kind.lower(), None)
         if method is not None:
             method(endpoint, msg)
@@ -328,8 +329,9 @@ class Handlers:
     def on_timesync(self, endpoint, msg) -> None:
         if msg.tc1 == 0:
             now_ns = int(round(self.v.t * 1e9))
-            self.reply(endpoint, self.mav.timesync_encode(now_ns, msg.ts1, msg.get_srcSystem(),
-                                                          msg.get_srcComponent()))
+            routed = "target_system" in M.MAVLink_timesync_message.fieldnames  # newer common.xml
+            extra = (msg.get_srcSystem(), msg.get_srcComponent()) if routed else ()
+            self.reply(endpoint, self.mav.timesync_encode(now_ns, msg.ts1, *extra))
 
     def on_request_data_stream(self, endpoint, msg) -> None:
         self.schedule.request_data_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
