@@ -11,9 +11,8 @@ import logging
 import math
 from typing import Callable
 
-from gcs.mav import mavlink, mavutil
-
 from gcs import outgoing
+from gcs.mav import mavlink, mavutil
 from gcs.model import is_bad
 from sitl.mav.protocol import GCS_COMPID, GCS_PORT, GCS_SYSID
 
@@ -116,10 +115,11 @@ def encode(mav, message: outgoing.Outgoing, target_system: int, target_component
         return mav.command_long_encode(target_system, target_component, message.command, message.confirmation,
                                        *message.params)
     if isinstance(message, outgoing.PositionTarget):
+        target = message.target
         return mav.set_position_target_local_ned_encode(
             message.time_boot_ms, target_system, target_component, mavlink.MAV_FRAME_LOCAL_NED,
-            message.type_mask, message.north_m, message.east_m, message.down_m, 0, 0, 0, 0, 0, 0,
-            0.0 if math.isnan(message.yaw_rad) else message.yaw_rad, 0)
+            target.type_mask, target.north_m, target.east_m, target.down_m, 0, 0, 0, 0, 0, 0,
+            0.0 if math.isnan(target.yaw_rad) else target.yaw_rad, 0)
     if isinstance(message, outgoing.ParamSet):
         return mav.param_set_encode(target_system, target_component, message.name.encode(), message.wire_value,
                                     message.param_type)

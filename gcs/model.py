@@ -14,11 +14,10 @@ import math
 from types import MappingProxyType
 from typing import Mapping
 
-from gcs.mav import mavlink
-
 from gcs import commandlog, estimation, linkstats, paramcodec
 from gcs.estimation import ErrorTrack, Sample
 from gcs.geo import Home, quaternion_to_euler_rad
+from gcs.mav import mavlink
 from gcs.names import enum_name, mode_name
 from gcs.truth import truth_samples
 from sitl.mav.protocol import GCS_SYSID
@@ -55,7 +54,10 @@ class Vehicle:
 
 @dataclass(frozen=True, slots=True)
 class Setpoint:
-    """The setpoint the vehicle says it tracks (POSITION_TARGET_LOCAL_NED), local NED m and rad."""
+    """A position target in local NED (m) with yaw (rad, NaN: free) and its MAVLink type_mask.
+
+    What the vehicle says it tracks (POSITION_TARGET_LOCAL_NED), and what the pilot streams.
+    """
 
     north_m: float
     east_m: float
@@ -95,7 +97,6 @@ class GcsState:
     truth_source: str = ""
     errors: ErrorTrack = field(default_factory=ErrorTrack)
     setpoint: Setpoint | None = None
-    estimator_flags: int | None = None
     statustext: tuple[StatusText, ...] = ()
     commands: tuple[commandlog.CommandRecord, ...] = ()
     next_command_key: int = 1
@@ -153,13 +154,24 @@ def _two_sigma(covariance, indices) -> tuple[float, ...]:
     return tuple(2.0 * math.sqrt(covariance[i]) if covariance[i] >= 0.0 else math.nan for i in indices)
 
 
+def _merge(current: tuple[float, ...], axes: tuple[int, ...], new: tuple[float, ...],
+           keep_when_nan: bool = False) -> tuple[float, ...]:
+    """The six values current with those at axes replaced by new (NaN keeps the old one if keep_when_nan)."""
+    merged = list(current)
+    for axis, value in zip(axes, new):
+        if not (keep_when_nan and math.isnan(value)):
+            merged[axis] = value
+    return tuple(merged)
+
+
 def _estimate(state: GcsState, group: int, sample: Sample, source: str, now_s: float) -> GcsState:
-    """Show an estimate sample of group 0 (position) or 1 (attitude) and offer it for pairing."""
+    """Show an estimate sample of group 0 (position) or 1 (attitude) and offer it for pairing.
+
+    A sample without a covariance is judged against the last 2-sigma known for its axes.
+    """
     axes = estimation.GROUPS[group]
-    estimate = tuple(sample.values[axes.index(i)] if i in axes else v for i, v in enumerate(state.estimate))
-    sigma = tuple(sample.two_sigma[axes.index(i)] if i in axes and math.isfinite(sample.two_sigma[axes.index(i)])
-                  else v for i, v in enumerate(state.estimate_two_sigma))
-    state = replace(state, estimate=estimate, estimate_two_sigma=sigma)
+    sigma = _merge(state.estimate_two_sigma, axes, sample.two_sigma, keep_when_nan=True)
+    state = replace(state, estimate=_merge(state.estimate, axes, sample.values), estimate_two_sigma=sigma)
     if state.estimate_source == "ODOMETRY" and source != "ODOMETRY":
         return state
     sample = replace(sample, two_sigma=tuple(sigma[i] for i in axes))
@@ -197,15 +209,11 @@ def _truth(state, msg, now_s):
     source = msg.get_type()
     if state.truth_source == "HIL_STATE_QUATERNION" and source != "HIL_STATE_QUATERNION":
         return state
-    samples = truth_samples(msg, state.home)
-    truth = state.truth
-    errors = state.errors
-    for group, sample in enumerate(samples):
-        if sample is None:
-            continue
-        axes = estimation.GROUPS[group]
-        truth = tuple(sample.values[axes.index(i)] if i in axes else v for i, v in enumerate(truth))
-        errors = estimation.add_sample(errors, group, sample, is_truth=True, now_s=now_s)
+    truth, errors = state.truth, state.errors
+    for group, sample in enumerate(truth_samples(msg, state.home)):
+        if sample is not None:
+            truth = _merge(truth, estimation.GROUPS[group], sample.values)
+            errors = estimation.add_sample(errors, group, sample, is_truth=True, now_s=now_s)
     return replace(state, truth=truth, errors=errors, truth_source=source)
 
 
@@ -221,10 +229,6 @@ def _position_target(state, msg, now_s):
 
 def _extended_sys_state(state, msg, now_s):
     return replace(state, vehicle=replace(state.vehicle, landed_state=msg.landed_state))
-
-
-def _estimator_status(state, msg, now_s):
-    return replace(state, estimator_flags=msg.flags)
 
 
 def _statustext(state, msg, now_s):
@@ -261,7 +265,6 @@ HANDLERS = {
     "HOME_POSITION": _home_position,
     "POSITION_TARGET_LOCAL_NED": _position_target,
     "EXTENDED_SYS_STATE": _extended_sys_state,
-    "ESTIMATOR_STATUS": _estimator_status,
     "STATUSTEXT": _statustext,
     "COMMAND_ACK": _command_ack,
     "PARAM_VALUE": _param_value,

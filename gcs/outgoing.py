@@ -7,6 +7,7 @@ Keeping them as data lets the tests check what would be sent without a socket.
 from dataclasses import dataclass
 
 from gcs.mav import mavlink
+from gcs.model import Setpoint
 
 
 POSITION_MASK_WITH_YAW = (
@@ -33,14 +34,10 @@ class CommandLong:
 
 @dataclass(frozen=True, slots=True)
 class PositionTarget:
-    """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED: position (m), yaw (rad, NaN: ignored)."""
+    """SET_POSITION_TARGET_LOCAL_NED in MAV_FRAME_LOCAL_NED carrying target (yaw NaN: ignored)."""
 
     time_boot_ms: int
-    north_m: float
-    east_m: float
-    down_m: float
-    yaw_rad: float
-    type_mask: int
+    target: Setpoint
 
 
 @dataclass(frozen=True, slots=True)

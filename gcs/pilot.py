@@ -13,10 +13,9 @@ import logging
 import math
 from typing import Callable
 
-from gcs.mav import mavlink
-
 from gcs import actions, commandlog, paramcodec
-from gcs.model import GcsState, add_command
+from gcs.mav import mavlink
+from gcs.model import GcsState, Setpoint, add_command
 from gcs.outgoing import (CommandLong, GcsHeartbeat, Outgoing, ParamRequestList, ParamSet, PositionTarget,
                           POSITION_MASK_NO_YAW, POSITION_MASK_WITH_YAW)
 from sitl.mav.protocol import (OFFBOARD_SETPOINT_MIN_RATE_HZ, PX4_AUTO_SUB_LOITER, PX4_MAIN_MODE_AUTO,
@@ -82,7 +81,7 @@ class Pilot:
 
     def __init__(self, started_s: float):
         self.started_s = started_s
-        self.stream: PositionTarget | None = None
+        self.stream: Setpoint | None = None
         self.setpoints_sent = 0
         self.plan: list[PlanStep] = []
         self.params_waiting: list[tuple[actions.SetParam, float]] = []
@@ -104,30 +103,32 @@ class Pilot:
         """Timed gotos: (seconds after the vehicle is first seen, goto), in time order."""
         self.schedule = sorted(entries, key=lambda entry: entry[0])
 
-    def submit(self, state: GcsState, action: actions.Action, now_s: float) -> GcsState:
-        """Start doing what action asks. Returns the state (parameter checks may log a NOT_SENT)."""
+    def submit(self, state: GcsState, action: actions.Action, now_s: float) -> None:
+        """Start doing what action asks, replacing the running plan (InputError: nothing changes)."""
         if isinstance(action, actions.SetParam):
             self.params_waiting.append((action, now_s))
-            return state
-        if isinstance(action, actions.Goto):
+        elif isinstance(action, actions.Goto):
             self._start_goto(state, action, now_s)
-            return state
-        if isinstance(action, actions.Arm):
+        elif isinstance(action, actions.Arm):
             self.plan = [_arm_step(True)]
-            return state
-        self.stream = None
-        self._streaming_since_s = None
+        else:
+            self.plan = self._stopping_plan(state, action)
+            self.stream = None
+            self._streaming_since_s = None
+
+    def _stopping_plan(self, state: GcsState, action: actions.Action) -> list[PlanStep]:
+        """The plan of an action that ends the offboard stream."""
         if isinstance(action, actions.Disarm):
-            self.plan = [_arm_step(False)]
-        elif isinstance(action, actions.Takeoff):
-            self.plan = [_arm_step(True), self._takeoff_step(state, action)]
-        elif isinstance(action, actions.Land):
-            self.plan = [PlanStep("LAND", mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, NAN, NAN, NAN, NAN))]
-        elif isinstance(action, actions.Hold):
-            self.plan = [PlanStep("SET_MODE HOLD", mavlink.MAV_CMD_DO_SET_MODE, _mode_params(state, "HOLD"))]
-        elif isinstance(action, actions.Return):
-            self.plan = [PlanStep("RETURN", mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, (0,) * 7)]
-        return state
+            return [_arm_step(False)]
+        if isinstance(action, actions.Takeoff):
+            return [_arm_step(True), self._takeoff_step(state, action)]
+        if isinstance(action, actions.Land):
+            return [PlanStep("LAND", mavlink.MAV_CMD_NAV_LAND, (0, 0, 0, NAN, NAN, NAN, NAN))]
+        if isinstance(action, actions.Hold):
+            return [PlanStep("SET_MODE HOLD", mavlink.MAV_CMD_DO_SET_MODE, _mode_params(state, "HOLD"))]
+        if isinstance(action, actions.Return):
+            return [PlanStep("RETURN", mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, (0,) * 7)]
+        raise TypeError(f"not a pilot action: {action!r}")
 
     @staticmethod
     def _takeoff_step(state: GcsState, action: actions.Takeoff) -> PlanStep:
@@ -144,7 +145,7 @@ class Pilot:
         mask = POSITION_MASK_NO_YAW if goto.yaw_deg is None else POSITION_MASK_WITH_YAW
         if self.stream is None:
             self._streaming_since_s = None
-        self.stream = PositionTarget(0, goto.north_m, goto.east_m, goto.down_m, yaw_rad, mask)
+        self.stream = Setpoint(goto.north_m, goto.east_m, goto.down_m, yaw_rad, mask)
         self._next_setpoint_s = now_s
         self.plan = [PlanStep("SET_MODE OFFBOARD", mavlink.MAV_CMD_DO_SET_MODE, _mode_params(state, "OFFBOARD"),
                               after_stream_lead=True, skip_if=_in_offboard),
@@ -193,7 +194,7 @@ class Pilot:
         if self._streaming_since_s is None:
             self._streaming_since_s = now_s
         self.setpoints_sent += 1
-        return [replace(self.stream, time_boot_ms=int((now_s - self.started_s) * 1000))]
+        return [PositionTarget(int((now_s - self.started_s) * 1000), self.stream)]
 
     def _resend(self, state: GcsState, now_s: float, out: list[Outgoing]) -> GcsState:
         commands = state.commands

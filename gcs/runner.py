@@ -79,7 +79,7 @@ class Monitor:
             self.ui = replace(self.ui, notice="replay: commands are not sent")
             return
         try:
-            self.state = self.pilot.submit(self.state, action, self.source.clock())
+            self.pilot.submit(self.state, action, self.source.clock())
         except actions.InputError as error:
             self.ui = replace(self.ui, notice=f"not sent: {error}")
             log.warning("not sent: %s", error)

@@ -6,7 +6,6 @@ import random
 import pytest
 
 from gcs import model
-from gcs.commandlog import CommandRecord
 from gcs.mav import mavlink
 from gcs.model import GcsState, apply, tick
 from sitl.mav import protocol
@@ -211,4 +210,4 @@ def test_px4_integer_parameters_are_bytewise(vehicle):
 def test_statustext_is_kept(vehicle):
     state = apply(_flying(vehicle), vehicle("statustext", 4, b"Setpoint rejected: below ground", 0, 0), 1.1)
     assert state.statustext[-1].text == "Setpoint rejected: below ground"
-    assert isinstance(state.commands, tuple) and not isinstance(state.commands, CommandRecord)
+    assert state.statustext[-1].severity == 4 and state.statustext[-1].received_s == 1.1

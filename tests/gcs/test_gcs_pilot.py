@@ -37,7 +37,7 @@ class Flight:
         self.state = apply(self.state, msg, self.now_s)
 
     def submit(self, action):
-        self.state = self.pilot.submit(self.state, action, self.now_s)
+        self.pilot.submit(self.state, action, self.now_s)
 
     def run(self, seconds, answer=None):
         """Advance; answer(message) may return a reply message for each CommandLong sent."""
@@ -94,7 +94,7 @@ def test_goto_streams_first_then_offboard_then_arm():
     first_setpoint_s = setpoints[0][0]
     rate_hz = (len(setpoints) - 1) / (setpoints[-1][0] - first_setpoint_s)
     assert rate_hz == pytest.approx(pilot.SETPOINT_RATE_HZ, rel=0.05) and rate_hz >= 10
-    target = setpoints[-1][1]
+    target = setpoints[-1][1].target
     assert (target.north_m, target.east_m, target.down_m) == (0.8, 0.8, -0.8)
     assert target.type_mask == POSITION_MASK_NO_YAW == 3576
     (mode_s, mode), (arm_s, arm) = flight.commands()
@@ -108,7 +108,7 @@ def test_goto_with_yaw_uses_the_yaw_mask():
     flight = Flight()
     flight.submit(actions.Goto(1, 0, -1, 90.0))
     flight.run(0.2)
-    target = flight.of_type(PositionTarget)[-1][1]
+    target = flight.of_type(PositionTarget)[-1][1].target
     assert target.type_mask == POSITION_MASK_WITH_YAW == 2552 and target.yaw_rad == pytest.approx(math.pi / 2)
 
 
@@ -168,10 +168,12 @@ def test_takeoff_arms_first_and_sends_amsl_altitude():
     assert takeoff.command == mavlink.MAV_CMD_NAV_TAKEOFF and takeoff.params[6] == pytest.approx(488.0 + 2.0)
 
 
-def test_takeoff_to_an_altitude_without_home_is_refused():
+def test_takeoff_to_an_altitude_without_home_is_refused_and_changes_nothing():
     p = Pilot(0.0)
+    p.submit(GcsState(started_s=0.0), actions.Goto(1, 1, -1), 0.0)
     with pytest.raises(actions.InputError, match="home"):
         p.submit(GcsState(started_s=0.0), actions.Takeoff(2.0), 0.0)
+    assert p.stream is not None and p.plan[0].label == "SET_MODE OFFBOARD"
 
 
 def test_param_write_waits_for_the_list_and_catches_a_typo():
@@ -215,9 +217,9 @@ def test_schedule_starts_when_the_vehicle_appears():
     flight = Flight(armed=True, custom_mode=OFFBOARD)
     flight.pilot.load_schedule([(0.0, actions.Goto(0, 0, -1)), (1.0, actions.Goto(1, 0, -1))])
     flight.run(0.5)
-    assert flight.of_type(PositionTarget)[-1][1].north_m == 0
+    assert flight.of_type(PositionTarget)[-1][1].target.north_m == 0
     flight.run(1.0)
-    assert flight.of_type(PositionTarget)[-1][1].north_m == 1
+    assert flight.of_type(PositionTarget)[-1][1].target.north_m == 1
 
 
 def test_nothing_but_heartbeats_while_the_link_is_lost():
