@@ -14,6 +14,7 @@ from gcs import actions
 from gcs.link import DEFAULT_CONNECT
 from gcs.runner import Monitor, RunOptions, run_headless, run_screen
 from gcs.schedule import parse_schedule
+from gcs.startup import open_session
 
 log = logging.getLogger("gcs")
 
@@ -145,19 +146,19 @@ def _configure_logging(args) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    if not args.headless and not sys.stdout.isatty():
-        print("gcs-monitor: stdout is not a terminal; running headless", file=sys.stderr)
-        args.headless = True
+    no_terminal = not args.headless and not sys.stdout.isatty()
+    args.headless = args.headless or no_terminal
     _configure_logging(args)
-    from gcs.startup import open_session
+    if no_terminal:
+        log.warning("stdout is not a terminal: running headless")
     try:
-        with open_session(args) as (source, title, on_turn):
-            options = RunOptions(title=title, connect=args.replay or args.connect, headless=args.headless,
+        with open_session(args) as session:
+            options = RunOptions(title=session.title, connect=session.connect, headless=args.headless,
                                  duration_s=args.duration, summary_path=args.summary_json,
                                  refresh_hz=args.refresh_hz, target_system=args.target_system,
                                  actions=args.start_actions, schedule=args.schedule_entries,
                                  replay=bool(args.replay))
-            monitor = Monitor(source, options, on_turn=on_turn)
+            monitor = Monitor(session.source, options, on_turn=session.on_turn)
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, monitor.stop)
             return run_headless(monitor) if args.headless else run_screen(monitor)

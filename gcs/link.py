@@ -58,8 +58,8 @@ class Link:
         self.forwarded_in = 0
 
     def fds(self) -> list[int]:
-        """File descriptors to wait on with select (connections without one are polled)."""
-        return [c.fd for c in self._connections() if isinstance(getattr(c, "fd", None), int) and c.fd >= 0]
+        """File descriptors to wait on with select (serial links without one are polled each turn)."""
+        return [c.fd for c in self._connections() if isinstance(c.fd, int) and c.fd >= 0]
 
     def _connections(self):
         return [self.connection] + [connection for _, connection in self.forwards]

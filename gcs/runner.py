@@ -129,13 +129,9 @@ class Monitor:
         return self.options.replay and self.source.finished and self.options.headless
 
     def wait(self, extra_fds: list[int]) -> None:
-        fds = self.source.fds() + extra_fds
-        if self.options.replay and self.options.headless:
-            return
-        if fds:
-            select.select(fds, [], [], WAIT_S)
-        else:
-            select.select([], [], [], WAIT_S)
+        """Until a socket or stdin is readable, at most WAIT_S (not at all for a headless replay)."""
+        if not (self.options.replay and self.options.headless):
+            select.select(self.source.fds() + extra_fds, [], [], WAIT_S)
 
     def summary(self) -> dict:
         setpoints = self.pilot.setpoints_sent if self.pilot else 0

@@ -1,13 +1,14 @@
 """Opening and closing what a run uses: the tlog, the link (or the replayed log), the --sitl child.
 
-open_session(args) is a context manager yielding (source, title, on_turn); whatever it opened is
-closed, and a started simulator is stopped, when the block ends however it ends.
+open_session(args) is a context manager yielding a Session; whatever it opened is closed, and a
+started simulator is stopped, when the block ends however it ends.
 """
 
 from contextlib import ExitStack, contextmanager
 from dataclasses import replace
 import logging
 import sys
+from typing import Callable
 
 from gcs.link import DEFAULT_CONNECT, Link
 from gcs.sitl_child import SitlChild, free_udp_port, sitl_command, udp_port_in
@@ -15,6 +16,14 @@ from gcs.sources import LiveSource, ReplaySource
 from gcs.tlog import TlogWriter
 
 log = logging.getLogger(__name__)
+
+
+class Session:
+    """What a run needs: where messages come from, the screen title, the link's description (URL or
+    replayed file) and a hook called every turn (tlog flushing, watching the simulator)."""
+
+    def __init__(self, source, title: str, connect: str, on_turn: Callable):
+        self.source, self.title, self.connect, self.on_turn = source, title, connect, on_turn
 
 
 def _fail(message: str) -> None:
@@ -49,18 +58,17 @@ def _child_watch(child: SitlChild):
 
 @contextmanager
 def open_session(args):
-    """Yield (source, title, on_turn) for the parsed arguments of gcs.cli."""
+    """Yield the Session for the parsed arguments of gcs.cli."""
     with ExitStack() as stack:
         if args.replay:
             source = ReplaySource(args.replay, speed=None if args.headless else args.replay_speed)
             stack.callback(source.close)
-            yield source, f"gcs-monitor · replay {args.replay}", lambda monitor: None
+            yield Session(source, f"gcs-monitor · replay {args.replay}", args.replay, lambda monitor: None)
             return
         sitl_args = None
         connect = args.connect or DEFAULT_CONNECT
         if args.sitl is not None:
             connect, sitl_args = _sitl_connection(args)
-        args.connect = connect
         tlog = None
         if args.tlog:
             try:
@@ -89,4 +97,4 @@ def open_session(args):
         def on_turn(monitor) -> None:
             for watch in watchers:
                 watch(monitor)
-        yield source, title, on_turn
+        yield Session(source, title, connect, on_turn)

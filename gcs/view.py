@@ -1,8 +1,9 @@
 """render(state, ui, now_s, ...) -> a rich renderable of the whole screen. Pure: no terminal, no clock.
 
-Sections, most important first: status line, estimate-against-truth table, input/footer line,
-setpoint and link panels, commands, vehicle messages, help. A small terminal gets the sections that
-fit, in that order of importance, and narrower tables; it never fails. Angles are shown in degrees,
+Top to bottom: status lines, the help panel (when asked for), the estimate-against-truth table,
+setpoint and link panels, commands, vehicle messages, the footer (notice, command line, keys). The
+status lines and the footer always show; a small terminal gets the sections that fit, in that order,
+and narrower tables; it never fails. Angles are shown in degrees,
 positions in metres (the model keeps radians).
 """
 
@@ -127,33 +128,33 @@ def render(state: GcsState, ui: UiState, now_s: float, width: int = 120, height:
         status, footer = status[1:], footer[-1:]
         return Group(*(status + footer)[:max(1, height)])
     budget = height - len(status) - len(footer)
-    sections: list[tuple[int, RenderableType]] = []
+    body: list[RenderableType] = []
 
-    def offer(order: int, renderable: RenderableType, lines: int) -> None:
+    def offer(renderable: RenderableType, lines: int) -> None:
+        """Show renderable (lines high) if it still fits."""
         nonlocal budget
         if lines <= budget:
-            sections.append((order, renderable))
+            body.append(renderable)
             budget -= lines
 
     if ui.help:
-        offer(1, _help_panel(), len(KEY_HELP) + 3)
-    offer(2, Group(axis_table(state, width), _line(_estimate_caption(state), "dim")), len(AXES) + 5)
-    setpoint, link = setpoint_lines(state, ui), link_lines(state, now_s, width)
+        offer(_help_panel(), len(KEY_HELP) + 3)
+    offer(Group(axis_table(state, width), _line(_estimate_caption(state), "dim")), len(AXES) + 5)
+    setpoint, link = setpoint_lines(state, ui), link_lines(state, now_s)
     if width >= SIDE_BY_SIDE_COLUMNS:
         grid = Table.grid(expand=True, padding=(0, 1))
         grid.add_column(ratio=1)
         grid.add_column(ratio=1)
         grid.add_row(_panel(setpoint, "setpoint"), _panel(link, "link"))
-        offer(3, grid, max(len(setpoint), len(link)) + 2)
+        offer(grid, max(len(setpoint), len(link)) + 2)
     else:
-        offer(3, _panel(setpoint, "setpoint"), len(setpoint) + 2)
-        offer(4, _panel(link, "link"), len(link) + 2)
+        offer(_panel(setpoint, "setpoint"), len(setpoint) + 2)
+        offer(_panel(link, "link"), len(link) + 2)
     commands = commands_lines(state, now_s, limit=max(1, min(6, budget - 2)))
-    offer(5, _panel(commands, "commands"), len(commands) + 2)
+    offer(_panel(commands, "commands"), len(commands) + 2)
     messages = [_line(f"{enum_name('MAV_SEVERITY', m.severity):<9} {m.text}") for m in state.statustext]
     room = min(len(messages), max(0, budget - 2), 8)
     if room:
-        offer(6, _panel(messages[-room:], "vehicle messages"), room + 2)
-    body = [renderable for _, renderable in sorted(sections, key=lambda s: s[0])]
+        offer(_panel(messages[-room:], "vehicle messages"), room + 2)
     return Group(*status, *body, *footer)
 

@@ -114,7 +114,7 @@ def setpoint_lines(state: GcsState, ui) -> list[Text]:
     return lines
 
 
-def link_lines(state: GcsState, now_s: float, width: int) -> list[Text]:
+def link_lines(state: GcsState, now_s: float) -> list[Text]:
     """Heartbeat age, rates, loss, bad frames, lost/recovered counts, busiest messages."""
     link = state.link
     age_s = linkstats.heartbeat_age_s(link, now_s)
