@@ -25,6 +25,8 @@ SETPOINT_LIMIT_M = 1000.0
 """|north|, |east|, |down| of a position setpoint (m)."""
 VELOCITY_LIMIT_M_S = 20.0
 FORCE_DISARM_MAGIC = 21196
+MIN_TAKEOFF_M = 0.1
+"""A takeoff altitude below home + this (m) is raised to MIS_TAKEOFF_ALT."""
 FTP_NAK = 129
 FTP_ERR_UNKNOWN_COMMAND = 9
 
@@ -170,11 +172,16 @@ class Handlers:
         return M.MAV_RESULT_ACCEPTED
 
     def cmd_takeoff(self, endpoint, cmd: Command) -> int:
+        """p7 is AMSL (PX4). A value below home + 0.1 m (MAVProxy's `takeoff 5` sends metres
+        above home) is raised to home + MIS_TAKEOFF_ALT, as PX4 raises a too-low request."""
         alt_amsl = cmd.params[6]
         if math.isnan(alt_amsl):
             self.v.takeoff(None)
         elif not math.isfinite(alt_amsl):
             raise BadValue("TAKEOFF: altitude is infinite")
+        elif alt_amsl - self.ident.home.alt0_m < MIN_TAKEOFF_M:
+            self.v.say(4, f"Using minimum takeoff altitude: {self.v.p['takeoff_alt']:.2f} m")
+            self.v.takeoff(None)
         else:
             self.v.takeoff(alt_amsl - self.ident.home.alt0_m)
         return M.MAV_RESULT_ACCEPTED

@@ -20,7 +20,7 @@ log = logging.getLogger(__name__)
 M = mavlink
 
 PX4_MODES = {
-    Mode.READY: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_AUTO, protocol.PX4_AUTO_SUB_READY),
+    Mode.READY: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_AUTO, protocol.PX4_AUTO_SUB_LOITER),
     Mode.TAKEOFF: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_AUTO, protocol.PX4_AUTO_SUB_TAKEOFF),
     Mode.HOLD: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_AUTO, protocol.PX4_AUTO_SUB_LOITER),
     Mode.OFFBOARD: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_OFFBOARD),
@@ -28,7 +28,8 @@ PX4_MODES = {
     Mode.RETURN: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_AUTO, protocol.PX4_AUTO_SUB_RTL),
     Mode.PAPER: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_OFFBOARD),
 }
-"""HEARTBEAT.custom_mode of each mode, in PX4's encoding (the paper's run shows as OFFBOARD)."""
+"""HEARTBEAT.custom_mode of each mode, in PX4's encoding. READY (disarmed on the ground) shows
+as HOLD, as a disarmed PX4 does (PX4 never reports AUTO/READY); the paper's run as OFFBOARD."""
 
 GENERIC_MODES = {mode: i for i, mode in enumerate(Mode)}
 """With --autopilot generic: custom_mode is just the mode's number (documented in protocol.md)."""
