@@ -61,10 +61,12 @@ def _ranged(flag: str, low: float, high: float, kind=float):
     return parse
 
 
-def _param(text: str) -> tuple[str, float]:
+def _param(text: str) -> tuple[str, float | str]:
     name, sep, value = text.partition("=")
+    if not sep or not name or not value:
+        raise argparse.ArgumentTypeError(f"--param takes NAME=VALUE, got {text!r}")
     try:
-        return name, float(value) if sep else float("nan")
+        return name, float(value)
     except ValueError:
         return name, value  # a choice name ("fixed"); checked with the other overrides
 

@@ -142,3 +142,14 @@ def test_message_for_another_system_is_not_acknowledged():
     w = Wire()
     w.deliver(w.gcs.command_long_encode(7, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
     assert not w.sent("COMMAND_ACK") and not w.v.armed
+
+
+def test_long_statustext_goes_out_in_chunks_that_reassemble():
+    w = Wire()
+    text = "Setpoint rejected: position not finite; keeping the last valid setpoint of 1.0 m"
+    w.v.say(4, text)
+    w.server.flush_statustext()
+    chunks = w.sent("STATUSTEXT")
+    assert len(chunks) == 2 and len({c.id for c in chunks}) == 1 and chunks[0].id != 0
+    assert [c.chunk_seq for c in chunks] == [0, 1]
+    assert "".join(c.text for c in chunks) == text

@@ -97,7 +97,7 @@ class Handlers:
         try:
             self._set_px4_mode(main, sub)
         except Refused as why:
-            self.v.say(4, str(why)[:50])
+            self.v.say(4, str(why))
 
     def on_heartbeat(self, endpoint, msg) -> None:
         if msg.type == M.MAV_TYPE_GCS:
@@ -127,10 +127,10 @@ class Handlers:
         try:
             return handler(self, endpoint, cmd)
         except Refused as why:
-            self.v.say(4, str(why)[:50])
+            self.v.say(4, str(why))
             return M.MAV_RESULT_DENIED
         except BadValue as why:
-            self.v.say(4, str(why)[:50])
+            self.v.say(4, str(why))
             return M.MAV_RESULT_DENIED
 
     def cmd_arm_disarm(self, endpoint, cmd: Command) -> int:
@@ -279,7 +279,7 @@ class Handlers:
                     raise BadValue("Setpoint rejected: yaw not finite")
                 psi = self._psi_from_yaw(msg.yaw)
         except BadValue as why:
-            self.v.say(4, str(why)[:50])
+            self.v.say(4, str(why))
             return
         if pos is None and vel is None:
             self.v.say(4, "Setpoint rejected: neither position nor velocity")

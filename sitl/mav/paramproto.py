@@ -58,12 +58,12 @@ class ParamServer:
         if name in INDEX:
             self.send(self.value_msg(INDEX[name]))
         else:
-            self.say(4, f"Unknown parameter {name!r}"[:50])
+            self.say(4, f"Unknown parameter {name!r}")
 
     def set(self, name_raw, value: float) -> None:
         name = param_id(name_raw)
         if name not in INDEX:
-            self.say(4, f"Unknown parameter {name!r}"[:50])
+            self.say(4, f"Unknown parameter {name!r}")
             return
         index = INDEX[name]
         decl = params.PARAMS[index]
@@ -72,7 +72,7 @@ class ParamServer:
             if not decl.live and checked != self.p[decl.symbol]:
                 raise ValueError(f"{decl.mav_name} is set at start only")
         except ValueError as exc:
-            self.say(4, f"Param rejected: {exc}"[:50])
+            self.say(4, f"Param rejected: {exc}")
         else:
             self.p[decl.symbol] = checked
         self.send(self.value_msg(index))

@@ -31,6 +31,8 @@ PX4_MODES = {
 """HEARTBEAT.custom_mode of each mode, in PX4's encoding. READY (disarmed on the ground) shows
 as HOLD, as a disarmed PX4 does (PX4 never reports AUTO/READY); the paper's run as OFFBOARD."""
 
+STATUSTEXT_BYTES = 50
+
 GENERIC_MODES = {mode: i for i, mode in enumerate(Mode)}
 """With --autopilot generic: custom_mode is just the mode's number (documented in protocol.md)."""
 
@@ -46,6 +48,7 @@ class Server:
         self.mav = M.MAVLink(None, srcSystem=ident.sysid, srcComponent=ident.compid)
         self.handlers = Handlers(vehicle, ident, self.reply, self.schedule, self.send_stream, self.mav)
         self._snap: snapshot.Snapshot | None = None
+        self._text_id = 0
 
     # ----- sending ---------------------------------------------------------------------------------
     def reply(self, endpoint, msg) -> None:
@@ -86,9 +89,20 @@ class Server:
         self.reply(endpoint, streams.STREAMS[name](self.snapshot(), self.status(), self.mav))
 
     def flush_statustext(self) -> None:
+        """Send the queued texts; a text longer than 50 bytes goes out in MAVLink 2 chunks
+        (the same `id`, `chunk_seq` 0, 1, ...; a chunk shorter than 50 bytes ends it)."""
         while self.v.messages:
             severity, text = self.v.messages.popleft()
-            self.link.send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+            raw = text.encode("ascii", "replace")
+            if len(raw) <= STATUSTEXT_BYTES:
+                self.link.send(self.mav.statustext_encode(severity, raw, 0, 0))
+                continue
+            self._text_id = self._text_id % 65535 + 1
+            chunks = [raw[i:i + STATUSTEXT_BYTES] for i in range(0, len(raw), STATUSTEXT_BYTES)]
+            for seq, chunk in enumerate(chunks):
+                self.link.send(self.mav.statustext_encode(severity, chunk, self._text_id, seq))
+            if len(chunks[-1]) == STATUSTEXT_BYTES:
+                self.link.send(self.mav.statustext_encode(severity, b"", self._text_id, len(chunks)))
 
     # ----- one control period ----------------------------------------------------------------------
     def handle_incoming(self) -> int:
