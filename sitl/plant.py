@@ -69,32 +69,43 @@ def accelerations(x: np.ndarray, u: np.ndarray, omega: np.ndarray, p: Mapping[st
 
     `u` is the input the rotors deliver, `omega` (..., 4) the rotor speeds in rad/s.
     """
-    phi, theta, psi = x[..., 3], x[..., 4], x[..., 5]
-    xd, yd, zd = x[..., 6], x[..., 7], x[..., 8]
-    phid, thetad, psid = x[..., 9], x[..., 10], x[..., 11]
-    u1, u2, u3, u4 = u[..., 0], u[..., 1], u[..., 2], u[..., 3]
-    m, g, Ix, Iy, Iz, Jr = p["m"], p["g"], p["Ix"], p["Iy"], p["Iz"], p["Jr"]
+    return _accelerations(x, _input_terms(u, omega, p), p)
+
+
+def _input_terms(u: np.ndarray, omega: np.ndarray, p: Mapping[str, float]) -> tuple:
+    """The parts of Eqs. 1-2 that depend only on the input: constant over a control period."""
     omega_r = omega[..., 0] - omega[..., 1] + omega[..., 2] - omega[..., 3]  # Omega_r, Sec. 2
-    cphi, sphi, cth, sth, cpsi, spsi = (np.cos(phi), np.sin(phi), np.cos(theta), np.sin(theta),
-                                         np.cos(psi), np.sin(psi))
-    xdd = (cphi * sth * cpsi + sphi * spsi) * u1 / m - p["K1"] * xd / m  # Eq. 1
-    ydd = (cphi * sth * spsi - sphi * cpsi) * u1 / m - p["K2"] * yd / m  # Eq. 1
-    zdd = cphi * cth * u1 / m - g - p["K3"] * zd / m  # Eq. 1
-    phidd = thetad * psid * (Iy - Iz) / Ix + Jr / Ix * thetad * omega_r + u2 / Ix - p["K4"] * phid / Ix  # Eq. 2
-    thetadd = phid * psid * (Iz - Ix) / Iy - Jr / Iy * phid * omega_r + u3 / Iy - p["K5"] * thetad / Iy  # Eq. 2
-    psidd = phid * thetad * (Ix - Iy) / Iz + u4 / Iz - p["K6"] * psid / Iz  # Eq. 2
-    return np.stack([xdd, ydd, zdd, phidd, thetadd, psidd], axis=-1)
+    return (u[..., 0] / p["m"], u[..., 1] / p["Ix"], u[..., 2] / p["Iy"], u[..., 3] / p["Iz"],
+            p["Jr"] / p["Ix"] * omega_r, p["Jr"] / p["Iy"] * omega_r)
+
+
+def _accelerations(x: np.ndarray, terms: tuple, p: Mapping[str, float]) -> np.ndarray:
+    thrust_m, roll_in, pitch_in, yaw_in, gyro_x, gyro_y = terms
+    m, Ix, Iy, Iz = p["m"], p["Ix"], p["Iy"], p["Iz"]
+    c = np.cos(x[..., 3:6])
+    s = np.sin(x[..., 3:6])
+    cphi, cth, cpsi = c[..., 0], c[..., 1], c[..., 2]
+    sphi, sth, spsi = s[..., 0], s[..., 1], s[..., 2]
+    phid, thetad, psid = x[..., 9], x[..., 10], x[..., 11]
+    out = np.empty(x.shape[:-1] + (6,))
+    out[..., 0] = (cphi * sth * cpsi + sphi * spsi) * thrust_m - p["K1"] / m * x[..., 6]  # Eq. 1
+    out[..., 1] = (cphi * sth * spsi - sphi * cpsi) * thrust_m - p["K2"] / m * x[..., 7]  # Eq. 1
+    out[..., 2] = cphi * cth * thrust_m - p["g"] - p["K3"] / m * x[..., 8]  # Eq. 1
+    out[..., 3] = thetad * psid * ((Iy - Iz) / Ix) + gyro_x * thetad + roll_in - p["K4"] / Ix * phid  # Eq. 2
+    out[..., 4] = phid * psid * ((Iz - Ix) / Iy) - gyro_y * phid + pitch_in - p["K5"] / Iy * thetad  # Eq. 2
+    out[..., 5] = phid * thetad * ((Ix - Iy) / Iz) + yaw_in - p["K6"] / Iz * psid  # Eq. 2
+    return out
 
 
 def derivative(x: np.ndarray, u: np.ndarray, p: Mapping[str, float],
                w: np.ndarray | float = 0.0) -> np.ndarray:
     """x' for the commanded input u, plus an additive acceleration disturbance w (..., 6)."""
     delivered, omega = applied_input(u, p)
-    return _derivative(x, delivered, omega, p, w)
+    return _derivative(x, _input_terms(delivered, omega, p), p, w)
 
 
-def _derivative(x, delivered, omega, p, w):
-    return np.concatenate([x[..., DOF_VEL], accelerations(x, delivered, omega, p) + w], axis=-1)
+def _derivative(x, terms, p, w):
+    return np.concatenate([x[..., DOF_VEL], _accelerations(x, terms, p) + w], axis=-1)
 
 
 def rk4(x: np.ndarray, u: np.ndarray, p: Mapping[str, float], period: float, h_max: float,
@@ -106,13 +117,14 @@ def rk4(x: np.ndarray, u: np.ndarray, p: Mapping[str, float], period: float, h_m
     `ground_contact`) after every step.
     """
     delivered, omega = applied_input(u, p)
+    terms = _input_terms(delivered, omega, p)
     n = max(1, int(np.ceil(period / h_max - 1e-9)))
     h = period / n
     for _ in range(n):
-        k1 = _derivative(x, delivered, omega, p, w)
-        k2 = _derivative(x + 0.5 * h * k1, delivered, omega, p, w)
-        k3 = _derivative(x + 0.5 * h * k2, delivered, omega, p, w)
-        k4 = _derivative(x + h * k3, delivered, omega, p, w)
+        k1 = _derivative(x, terms, p, w)
+        k2 = _derivative(x + 0.5 * h * k1, terms, p, w)
+        k3 = _derivative(x + 0.5 * h * k2, terms, p, w)
+        k4 = _derivative(x + h * k3, terms, p, w)
         x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         if ground:
             x = ground_contact(x)
