@@ -185,6 +185,16 @@ def test_mavproxy_takeoff_command_like_px4(session):
     assert int(m.group(1)) == pytest.approx(2500, abs=300)
 
 
+def test_mavproxy_shows_a_long_statustext_whole(session):
+    """A reason longer than STATUSTEXT's 50 bytes goes out in MAVLink 2 chunks (id, chunk_seq);
+    MAVProxy reassembles them into one line."""
+    sitl, mp = session
+    wait_connected(mp)
+    mark = mp.send("long NAV_TAKEOFF 0 0 0 0 0 0 638")  # 150 m above the 488 m home: refused
+    mp.wait_for(r"COMMAND_ACK: NAV_TAKEOFF: DENIED", STEP_TIMEOUT_S, since=mark)
+    mp.wait_for(r"AP: Takeoff denied: altitude 150\.00 m outside \[0\.1, 100\] m$", STEP_TIMEOUT_S, since=mark)
+
+
 def test_mavproxy_over_tcp(tmp_path):
     """ArduPilot-SITL style: `sitl-quad --tcp PORT`, `mavproxy.py --master tcp:127.0.0.1:PORT`."""
     port = ih.free_port(socket.SOCK_STREAM)
