@@ -62,7 +62,8 @@ def heartbeat(s: Snapshot, st: Status, mav) -> object:
 
 def sys_status(s: Snapshot, st: Status, mav) -> object:
     load = 100
-    return mav.sys_status_encode(SENSORS, SENSORS, SENSORS, load, BATTERY_MV, -1, 100, 0, 0, 0, 0, 0, 0)
+    health = SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE  # no fence, healthy: as ArduPilot, so MAVProxy sees no breach
+    return mav.sys_status_encode(SENSORS, SENSORS, health, load, BATTERY_MV, -1, 100, 0, 0, 0, 0, 0, 0)
 
 
 def attitude(s: Snapshot, st: Status, mav) -> object:
