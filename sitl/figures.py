@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from sitl.batch import Trace
+from sitl.metrics import DIVERGED_POS_M
 
 POS_LABELS = ("x (m)", "y (m)", "z (m)")
 ANG_LABELS = ("phi (rad)", "theta (rad)", "psi (rad)")
@@ -58,7 +59,7 @@ def diverged_at(tr: Trace, run: int) -> int | None:
     with np.errstate(invalid="ignore"):
         err = np.abs(tr.truth[run, :, 0:3] - tr.ref[run, 0:3]).max(axis=-1)
         tilt = np.abs(tr.truth[run, :, 3:5]).max(axis=-1)
-        bad = ~(np.isfinite(err) & (err < 10.0) & (tilt < np.pi / 2))
+        bad = ~(np.isfinite(err) & (err < DIVERGED_POS_M) & (tilt < np.pi / 2))
     return int(np.argmax(bad)) if bad.any() else None
 
 

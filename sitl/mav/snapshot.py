@@ -40,6 +40,9 @@ class Snapshot(NamedTuple):
     """(6,) variances of north, east, down (m^2), roll, pitch, yaw (rad^2)."""
     vel_var_ned: np.ndarray
     """(6,) variances of vn, ve, vd (m^2/s^2) and of the Euler-angle rates (rad^2/s^2)."""
+    pose_cov_21: np.ndarray
+    """diag(pose_var_ned) as MAVLink's 21-element row-major upper triangle (ODOMETRY)."""
+    vel_cov_21: np.ndarray
     pos_vel_cov_ned: np.ndarray
     """(3,) covariance of each NED position with its own velocity (m^2/s)."""
     nis: np.ndarray
@@ -85,6 +88,8 @@ def take(v: Vehicle, home: frames.Home) -> Snapshot:
         truth=_kinematics(truth_x, v.truth_accelerations(), home),
         pose_var_ned=pose_var,
         vel_var_ned=vel_var,
+        pose_cov_21=frames.upper_triangle_21(pose_var),
+        vel_cov_21=frames.upper_triangle_21(vel_var),
         pos_vel_cov_ned=P[0:3, 0, 1].copy(),
         nis=nis,
         measured=_kinematics(y, np.zeros(6), home),

@@ -91,22 +91,12 @@ def global_position_int(s: Snapshot, st: Status, mav) -> object:
 
 def odometry(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    pose_cov = _upper_triangle(s.pose_var_ned)
-    vel_cov = _upper_triangle(s.vel_var_ned)
+    pose_cov = [float(c) for c in s.pose_cov_21]
+    vel_cov = [float(c) for c in s.vel_cov_21]
     return mav.odometry_encode(
         s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
         *map(float, e.pos_ned_m), [float(q) for q in e.quat], *map(float, e.vel_ned_m_s),
         *map(float, e.rates_frd_rad_s), pose_cov, vel_cov, 0, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
-
-
-def _upper_triangle(diag6: np.ndarray) -> list[float]:
-    """The 21-element row-major upper triangle of diag(diag6)."""
-    out = [0.0] * 21
-    idx = 0
-    for i in range(6):
-        out[idx] = float(diag6[i])
-        idx += 6 - i
-    return out
 
 
 def local_position_ned_cov(s: Snapshot, st: Status, mav) -> object:
