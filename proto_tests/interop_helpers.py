@@ -300,19 +300,7 @@ class RawGcs:
     def wait(self, pred: Callable[[object], bool], timeout: float, since: int = 0,
              what: str = "a message") -> tuple[float, object]:
         """The first message at log index >= since with pred(msg): (its receive time, msg)."""
-        deadline = time.monotonic() + timeout
-        i = since
-        while True:
-            while i < len(self.log):
-                t, msg = self.log[i]
-                i += 1
-                if pred(msg):
-                    return t, msg
-            left = deadline - time.monotonic()
-            if left <= 0:
-                seen = sorted({m.get_type() for _, m in self.log[since:]})
-                raise TimeoutError(f"no {what} within {timeout} s (received meanwhile: {seen})")
-            self._pump(min(left, 0.2))
+        return self.collect(pred, lambda got: True, timeout, since, what)[0]
 
     def collect(self, pred: Callable[[object], bool], until: Callable[[list], bool], timeout: float,
                 since: int = 0, what: str = "messages") -> list[tuple[float, object]]:
@@ -330,7 +318,8 @@ class RawGcs:
                         return got
             left = deadline - time.monotonic()
             if left <= 0:
-                raise TimeoutError(f"{what}: only {len(got)} within {timeout} s")
+                seen = sorted({m.get_type() for _, m in self.log[since:]})
+                raise TimeoutError(f"{what}: only {len(got)} within {timeout} s (received meanwhile: {seen})")
             self._pump(min(left, 0.2))
 
     def send(self, msg) -> float:
