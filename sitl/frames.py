@@ -201,3 +201,15 @@ def geodetic_from_ned(north_m, east_m, down_m, home) -> tuple[np.ndarray, np.nda
     lon_deg = lon0_deg + np.degrees(_as_float(east_m) / (EARTH_RADIUS_M * np.cos(np.radians(lat0_deg))))
     alt_m = alt0_m - _as_float(down_m)
     return lat_deg, lon_deg, alt_m
+
+
+def ned_from_heading_frame(forward, right, down, yaw_rad) -> tuple[float, float, float]:
+    """A vector given in the heading frame (forward, right, down: the body frame turned by yaw
+    only, as MAVLink's BODY_NED / BODY_OFFSET_NED frames use it) in local NED, for yaw (rad, NED)."""
+    c, s = float(np.cos(yaw_rad)), float(np.sin(yaw_rad))
+    return forward * c - right * s, forward * s + right * c, down
+
+
+def yaw_rate_paper_from_ned(yaw_rate_rad_s: float) -> float:
+    """psi' (rad/s, about z up) from a NED yaw rate (rad/s, about z down)."""
+    return -yaw_rate_rad_s

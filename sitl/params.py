@@ -46,9 +46,14 @@ class Param:
             raise ValueError(f"{self.mav_name}: {value} is not a finite number")
         if not self.low <= value <= self.high:
             raise ValueError(f"{self.mav_name}: {value:g} is outside [{self.low:g}, {self.high:g}]")
-        if (self.is_int or self.choices) and value != int(value):
+        if self.integer and value != int(value):
             raise ValueError(f"{self.mav_name}: {value:g} is not a whole number")
         return value
+
+    @property
+    def integer(self) -> bool:
+        """True for integer and option parameters: MAV_PARAM_TYPE_INT32 on the wire, as PX4 types them."""
+        return self.is_int or bool(self.choices)
 
     def choice_name(self, value: float) -> str:
         """The name of an option value (for docs and messages)."""
@@ -166,6 +171,14 @@ VEHICLE = (
     _p("rc_in_mode", "COM_RC_IN_MODE", 4, "", 0, 4, "PX4", "4: no RC required", is_int=True),
     _p("land_speed", "MPC_LAND_SPEED", 0.5, "m/s", 0.1, 5.0, "PX4", "descent speed when landing"),
     _p("rtl_alt", "RTL_RETURN_ALT", 2.5, "m", 0.5, 100.0, "PX4", "altitude of the return leg"),
+    _opt("dll_act", "NAV_DLL_ACT", 0, ("disabled", "hold", "return", "land"), "PX4",
+         "action when no ground-station HEARTBEAT arrived for COM_DL_LOSS_T (off by default, as PX4 SITL)"),
+    _p("dl_loss_t", "COM_DL_LOSS_T", 10.0, "s", 1.0, 300.0, "PX4", "ground-station link loss timeout",
+       is_int=True),
+    _p("xy_vel_max", "MPC_XY_VEL_MAX", 12.0, "m/s", 0.5, 20.0, "PX4",
+       "offboard: largest horizontal speed of the reference"),
+    _p("z_vel_max_up", "MPC_Z_VEL_MAX_UP", 3.0, "m/s", 0.5, 8.0, "PX4", "offboard: largest climb speed"),
+    _p("z_vel_max_dn", "MPC_Z_VEL_MAX_DN", 1.5, "m/s", 0.5, 4.0, "PX4", "offboard: largest descent speed"),
 )
 
 PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + OPTIONS + NOISE + VEHICLE
@@ -221,17 +234,19 @@ def markdown_table() -> str:
         "# Parameters",
         "",
         "Generated from `sitl/params.py` by `python -m sitl.params > docs/params.md`; do not edit.",
-        "Every row is a MAVLink parameter (PARAM_SET takes effect at once unless *restart*), a key of",
+        "Every row is a MAVLink parameter (PARAM_SET takes effect at once unless *restart*; INT32 values",
+        "travel bytewise in the float field, as PX4 sends them), a key of",
         "the `--config` TOML file (by symbol or MAVLink name) and a key the numerics read.",
         "",
-        "| MAVLink name | symbol | default | unit | range | source | meaning |",
-        "|---|---|---|---|---|---|---|",
+        "| MAVLink name | type | symbol | default | unit | range | source | meaning |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for p in PARAMS:
         default = p.choice_name(p.value) if p.choices else f"{p.value:g}"
         rng = " / ".join(f"{i} {c}" for i, c in enumerate(p.choices)) if p.choices else f"{p.low:g} .. {p.high:g}"
         doc = p.doc + ("" if p.live else " (*restart*)")
-        lines.append(f"| `{p.mav_name}` | `{p.symbol}` | {default} | {p.unit} | {rng} | {p.ref} | {doc} |")
+        kind = "INT32" if p.integer else "REAL32"
+        lines.append(f"| `{p.mav_name}` | {kind} | `{p.symbol}` | {default} | {p.unit} | {rng} | {p.ref} | {doc} |")
     return "\n".join(lines) + "\n"
 
 

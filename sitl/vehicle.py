@@ -9,13 +9,19 @@ READY (on the ground, disarmed or idle), TAKEOFF (climb to the takeoff altitude,
 HOLD (keep the position where the mode was entered), OFFBOARD (track streamed setpoints),
 LAND (descend at MPC_LAND_SPEED, disarm on touchdown), RETURN (climb to RTL_RETURN_ALT, fly
 home, land), PAPER (the paper's experiment: the fixed reference of Section 4, no failsafes).
+
+Commands raise `Refused` with the reason. Failsafe actions never raise: an action that makes
+no sense in the arming state (land while disarmed) is a no-op.
 """
 
 from __future__ import annotations
 
 import enum
 import logging
+import math
 from collections import deque
+from typing import NamedTuple
+
 import numpy as np
 
 from sitl import loop, plant, scenarios, sensors, smc
@@ -32,9 +38,21 @@ TOUCHDOWN_HOLD_S = 0.5
 """How long the estimate must rest on the ground before LAND disarms (s)."""
 LANDED_ALT_M = 0.05
 """Estimated height below which the vehicle may count as landed (m)."""
-SETPOINT_WINDOW_S = 1.0
-"""Offboard needs setpoints at >= OFFBOARD_MIN_RATE_HZ over this window (s)."""
-OFFBOARD_MIN_RATE_HZ = 2.0
+LANDED_SPEED_M_S = 0.2
+"""Estimated vertical speed below which the vehicle may count as landed (m/s)."""
+NOTICE_INTERVAL_S = 1.0
+"""A rate-limited STATUSTEXT (one cause) goes out at most once per this much simulated time."""
+MAX_QUEUED_TEXTS = 64
+"""STATUSTEXTs waiting for the wire beyond this are dropped (oldest first)."""
+
+ENVELOPE_POS_M = 10_000.0
+"""|x|, |y| or z beyond this (m) leaves the flight envelope (a crash)."""
+ENVELOPE_SPEED_M_S = 150.0
+"""Any velocity component beyond this (m/s) is a crash."""
+ENVELOPE_TILT_RAD = 0.5 * math.pi
+"""|phi| or |theta| at or beyond 90 deg (inverted; the Euler angles are singular there) is a crash."""
+ENVELOPE_RATE_RAD_S = 60.0
+"""Any Euler-angle rate beyond this (rad/s) is a crash."""
 
 
 class Mode(enum.Enum):
@@ -47,8 +65,69 @@ class Mode(enum.Enum):
     PAPER = "PAPER"
 
 
+class ReturnLeg(enum.Enum):
+    """Where RETURN is: climbing to RTL_RETURN_ALT, then flying home at that altitude (then LAND)."""
+
+    CLIMB = "climb"
+    HOME = "home"
+
+
+class FailsafeAction(enum.Enum):
+    """What a failsafe does (COM_OBL_RC_ACT, NAV_DLL_ACT are mapped onto these)."""
+
+    NONE = "none"
+    HOLD = "hold"
+    RETURN = "return"
+    LAND = "land"
+
+
+OFFBOARD_LOSS_ACTIONS = {0: FailsafeAction.HOLD, 1: FailsafeAction.HOLD, 2: FailsafeAction.HOLD,
+                         3: FailsafeAction.RETURN, 4: FailsafeAction.LAND, 5: FailsafeAction.HOLD}
+"""COM_OBL_RC_ACT (PX4: 0 position, 1 altitude, 2 manual, 3 return, 4 land, 5 hold): with no RC
+here, the RC-piloted modes hold."""
+LINK_LOSS_ACTIONS = {0: FailsafeAction.NONE, 1: FailsafeAction.HOLD, 2: FailsafeAction.RETURN,
+                     3: FailsafeAction.LAND}
+"""NAV_DLL_ACT (PX4: 0 disabled, 1 hold, 2 return, 3 land)."""
+
+
+class Target(NamedTuple):
+    """Where the current mode wants the vehicle: position (3,) paper frame (m) and heading (rad)."""
+
+    pos_m: np.ndarray
+    psi_rad: float
+
+
+class Setpoint(NamedTuple):
+    """One offboard setpoint in the paper frame, per axis: NaN where an axis is not given.
+
+    pos_m (3,) m, vel_m_s (3,) m/s; psi_rad (heading) or psi_rate_rad_s, None when not given.
+    An axis with a position tracks it (with the velocity as feed-forward where given); an axis with
+    only a velocity moves at that velocity; an axis with neither holds where it is.
+    """
+
+    pos_m: np.ndarray
+    vel_m_s: np.ndarray
+    psi_rad: float | None = None
+    psi_rate_rad_s: float | None = None
+
+
 class Refused(Exception):
     """A command the vehicle will not carry out now; the message says why."""
+
+
+def envelope_breach(x: np.ndarray) -> str | None:
+    """Why the plant state x (12,) (paper frame) is outside the flight envelope, or None."""
+    if not np.all(np.isfinite(x)):
+        return "state not finite"
+    if max(abs(x[0]), abs(x[1]), abs(x[2])) > ENVELOPE_POS_M:
+        return f"position beyond {ENVELOPE_POS_M:g} m"
+    if np.max(np.abs(x[plant.VEL])) > ENVELOPE_SPEED_M_S:
+        return f"speed beyond {ENVELOPE_SPEED_M_S:g} m/s"
+    if max(abs(x[3]), abs(x[4])) >= ENVELOPE_TILT_RAD:
+        return "attitude beyond 90 deg (inverted)"
+    if np.max(np.abs(x[plant.RATE])) > ENVELOPE_RATE_RAD_S:
+        return f"angular rate beyond {ENVELOPE_RATE_RAD_S:g} rad/s"
+    return None
 
 
 class Vehicle:
@@ -61,26 +140,33 @@ class Vehicle:
     def __init__(self, p: dict[str, float], rng: np.random.Generator, paper: str | None = None):
         self.p = p
         self.rng = rng
-        self.state = loop.initial_state(p)
-        self.armed = False
-        self.mode = Mode.READY
-        self.messages: deque[tuple[int, str]] = deque()
+        self.messages: deque[tuple[int, str]] = deque(maxlen=MAX_QUEUED_TEXTS)
         """(MAV_SEVERITY, text) waiting to go out as STATUSTEXT."""
-        self.last_sample: loop.Sample | None = None
-        self.setpoint_times: deque[float] = deque()
-        self.target = np.zeros(4)
-        """Where the current mode wants to be: paper [x, y, z, psi] (m, rad)."""
-        self.target_vel: np.ndarray | None = None
-        """Offboard velocity setpoint (feed-forward with a position, or alone), paper [x', y', z']
-        (m/s), or None."""
-        self.velocity_only = False
-        """True when the offboard setpoint gives a velocity and no position: the target moves."""
-        self.ref = smc.hold(np.zeros(6))
-        self.return_leg = 0
-        self.touchdown_s = 0.0
+        self._noticed_at: dict[str, float] = {}
         self.paper: scenarios.Scenario | None = None
+        self._reset(k=0)
         if paper is not None:
             self.start_paper(scenarios.SCENARIOS[paper])
+
+    def _reset(self, k: int) -> None:
+        """At rest at home, disarmed, filter restarted; simulated time continues from period k."""
+        self.state = loop.initial_state(self.p)._replace(k=k)
+        self.armed = False
+        self.mode = Mode.READY
+        self.last_sample: loop.Sample | None = None
+        self.target = Target(np.zeros(3), 0.0)
+        self.ref = smc.hold(np.zeros(6))
+        self.last_setpoint: Setpoint | None = None
+        self.last_setpoint_t: float | None = None
+        """Simulated time (s) of the last valid offboard setpoint, None before the first."""
+        self.offboard_lost = False
+        self.return_leg = ReturnLeg.CLIMB
+        self.touchdown_s = 0.0
+        self.crashed: str | None = None
+        """Why the vehicle crashed (left the envelope), None while it has not."""
+        self.gcs_heartbeat_t: float | None = None
+        """Simulated time (s) of the last ground-station HEARTBEAT, None before the first."""
+        self.gcs_lost = False
 
     # ----- what the wire reports ----------------------------------------------------------------
     @property
@@ -94,10 +180,24 @@ class Vehicle:
         return loop.estimate_vector(self.state.xh)
 
     @property
+    def controller_fault(self) -> bool:
+        """True once the controller produced a non-finite command (sticky until reboot)."""
+        return bool(np.any(self.state.fault))
+
+    @property
+    def on_ground(self) -> bool:
+        """The estimate rests on the ground: low and not moving vertically."""
+        est = self.estimate
+        return bool(est[2] < LANDED_ALT_M and abs(est[8]) < LANDED_SPEED_M_S)
+
+    @property
     def landed(self) -> bool:
-        """On the ground as far as the vehicle knows (its estimate), or disarmed."""
-        return (not self.armed) or (self.estimate[2] < LANDED_ALT_M and self.mode in (Mode.READY, Mode.LAND)
-                                    and abs(self.estimate[8]) < 0.2)
+        """On the ground as far as the vehicle knows (its estimate), or disarmed. Armed on the
+        ground before a takeoff counts as landed (PX4's land detector; MAVSDK's in_air())."""
+        if not self.armed:
+            return True
+        return self.on_ground and self.mode not in (Mode.TAKEOFF, Mode.RETURN) and \
+            self.ref.pos[2] < LANDED_ALT_M + ARRIVED_M
 
     def truth_accelerations(self) -> np.ndarray:
         """The true accelerations (6,) at the last sample: Eqs. 1-2 on the truth, with the
@@ -111,14 +211,26 @@ class Vehicle:
         self.messages.append((severity, text))
         log.info("%s", text)
 
+    def notice(self, cause: str, severity: int, text: str) -> None:
+        """say() at most once per NOTICE_INTERVAL_S of simulated time for one cause."""
+        last = self._noticed_at.get(cause)
+        if last is not None and self.t - last < NOTICE_INTERVAL_S:
+            return
+        self._noticed_at[cause] = self.t
+        self.say(severity, text)
+
     # ----- commands (each raises Refused with the reason) -----------------------------------------
     def arm(self) -> None:
         if self.armed:
             return
+        if self.crashed:
+            raise Refused(f"Arming denied: crashed ({self.crashed}), reboot required")
+        if self.controller_fault:
+            raise Refused("Arming denied: controller fault, reboot required")
         if self.mode not in (Mode.READY, Mode.TAKEOFF, Mode.OFFBOARD, Mode.HOLD):
             raise Refused(f"Arming denied: not in a mode that can arm ({self.mode.value})")
-        if self.mode == Mode.OFFBOARD and not self.setpoints_fresh():
-            raise Refused("Arming denied: offboard setpoints not streaming")
+        if self.mode == Mode.OFFBOARD and not self.setpoint_fresh():
+            raise Refused("Arming denied: no offboard setpoint within COM_OF_LOSS_T")
         self.armed = True
         if self.mode == Mode.READY:
             self._hold_here()
@@ -130,73 +242,83 @@ class Vehicle:
             return
         if not (force or self.landed or self.estimate[2] < LANDED_ALT_M):
             raise Refused("Disarming denied: not landed")
-        self.armed = False
-        self.mode = Mode.READY
-        self.say(6, "Disarmed")
+        self._disarm_now("Disarmed")
 
     def takeoff(self, altitude_m: float | None) -> None:
         """Climb to altitude_m above home (None: MIS_TAKEOFF_ALT). Accepted while disarmed."""
         alt = self.p["takeoff_alt"] if altitude_m is None else float(altitude_m)
         if not 0.1 <= alt <= 100.0:
             raise Refused(f"Takeoff denied: altitude {alt:.2f} m outside [0.1, 100] m")
-        if self.mode == Mode.PAPER:
-            raise Refused("Takeoff denied: paper experiment running")
+        self._need_not_paper("Takeoff")
         pos = self.estimate[0:3]
-        self.target = np.array([pos[0], pos[1], alt, self.estimate[5]])
+        self.target = Target(np.array([pos[0], pos[1], alt]), float(self.estimate[5]))
         self.mode = Mode.TAKEOFF
         self.say(6, f"Takeoff to {alt:.2f} m")
 
     def hold(self) -> None:
-        self._need_armed("Hold")
+        """HOLD; accepted on the ground while disarmed (the vehicle then stays READY, which
+        reports as HOLD, as a disarmed PX4 does)."""
+        self._need_not_paper("Hold")
+        if not self.armed:
+            self.mode = Mode.READY
+            return
         self._hold_here()
         self.mode = Mode.HOLD
 
     def land(self) -> None:
         self._need_armed("Land")
-        pos = self.estimate
-        self.target = np.array([pos[0], pos[1], -0.2, pos[5]])
-        self.mode = Mode.LAND
-        self.touchdown_s = 0.0
-        self.say(6, "Landing")
+        self._land()
 
     def return_home(self) -> None:
         self._need_armed("Return")
-        self.return_leg = 0
-        self.mode = Mode.RETURN
-        self.say(6, "Returning to launch")
+        self._return()
 
     def offboard(self) -> None:
-        if not self.setpoints_fresh():
-            raise Refused("Offboard denied: setpoints not streaming at >= 2 Hz")
+        """OFFBOARD, accepted when a setpoint arrived within COM_OF_LOSS_T (PX4); the last
+        setpoint takes effect at once."""
+        self._need_not_paper("Offboard")
+        if not self.setpoint_fresh():
+            raise Refused("Offboard denied: no setpoint within COM_OF_LOSS_T")
         self.mode = Mode.OFFBOARD
+        self.offboard_lost = False
         self.say(6, "Offboard")
 
     def reposition(self, pos: np.ndarray, psi: float | None) -> None:
         """DO_REPOSITION: fly to paper [x, y, z] and hold there."""
         self._need_armed("Reposition")
-        self.target = np.array([pos[0], pos[1], pos[2], self.target[3] if psi is None else psi])
+        self.target = Target(np.array(pos[0:3], dtype=float), self.target.psi_rad if psi is None else psi)
         self.mode = Mode.HOLD
 
-    def setpoint(self, pos: np.ndarray | None, vel: np.ndarray | None, psi: float | None) -> None:
-        """An offboard setpoint (paper frame, finite, checked by the caller); counts as proof of
-        life at any time but moves the target only in OFFBOARD."""
-        self.setpoint_times.append(self.t)
-        if self.mode != Mode.OFFBOARD:
-            return
-        if pos is not None:
-            self.target[0:3] = pos
-        elif not self.velocity_only:
-            self.target[0:3] = self.ref.pos[0:3]
-        self.target_vel = vel
-        self.velocity_only = pos is None
-        if psi is not None:
-            self.target[3] = psi
+    def reboot(self) -> None:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: back at home, disarmed, the filter and any crash or
+        controller fault cleared, as a restarted PX4 SITL (parameters are kept; simulated time
+        goes on, so that time stamps never run backwards)."""
+        if self.armed:
+            raise Refused("Reboot denied: armed")
+        self._reset(k=self.state.k)
+        self.paper = None
+        self.say(6, "Rebooted: at home, disarmed")
 
-    def setpoints_fresh(self) -> bool:
-        """Setpoints arrived at >= 2 Hz during the last second of simulated time."""
-        while self.setpoint_times and self.setpoint_times[0] < self.t - SETPOINT_WINDOW_S:
-            self.setpoint_times.popleft()
-        return len(self.setpoint_times) >= OFFBOARD_MIN_RATE_HZ * SETPOINT_WINDOW_S
+    def setpoint(self, sp: Setpoint) -> None:
+        """An offboard setpoint (paper frame, finite, checked by the caller). Every one is proof
+        of life; it moves the target only in OFFBOARD (the last one is kept for when OFFBOARD
+        starts)."""
+        self.last_setpoint = sp
+        self.last_setpoint_t = self.t
+        self.offboard_lost = False
+
+    def setpoint_fresh(self) -> bool:
+        """A valid setpoint arrived within COM_OF_LOSS_T of simulated time (at least one period)."""
+        if self.last_setpoint_t is None:
+            return False
+        return self.t - self.last_setpoint_t <= max(self.p["of_loss_t"], self.p["dt"]) + 1e-9
+
+    def gcs_heartbeat(self) -> None:
+        """A ground station's HEARTBEAT arrived now."""
+        if self.gcs_lost:
+            self.say(6, "Data link regained")
+        self.gcs_heartbeat_t = self.t
+        self.gcs_lost = False
 
     def start_paper(self, scenario: scenarios.Scenario) -> None:
         """Section 4 live: armed, the fixed reference, the scenario's noise (from t = 10 s)."""
@@ -212,89 +334,160 @@ class Vehicle:
         return sensors.NoiseModel(self.p["noise_pos"], self.p["noise_ang"], self.p["noise_acc"], 0.0)
 
     def advance(self) -> loop.Sample:
-        """Mode logic, then one period of the onboard loop."""
+        """Mode logic, then one period of the onboard loop, then the envelope check."""
         if self.mode != Mode.PAPER:
             self._failsafes()
             self._progress()
             self.ref = self._reference()
         self.state, sample = loop.step(self.state, self.ref, self.p, self.noise(), self.rng, self.armed)
         self.last_sample = sample
+        breach = envelope_breach(self.state.x)
+        if breach is not None:
+            self._crash(breach, sample.truth)
         return sample
 
+    def _crash(self, cause: str, last_x: np.ndarray) -> None:
+        """Motors off, disarmed, the wreck at rest on the ground below the last finite position
+        inside the envelope; the filter restarted there so that everything reported stays finite."""
+        where = np.where(np.isfinite(last_x[0:2]), last_x[0:2], 0.0)
+        where = np.clip(where, -ENVELOPE_POS_M, ENVELOPE_POS_M)
+        psi = float(last_x[5]) if math.isfinite(last_x[5]) else 0.0
+        wreck = np.zeros(12)
+        wreck[0:2], wreck[5] = where, math.remainder(psi, 2.0 * math.pi)
+        xh, P = loop.initial_state(self.p, x0=wreck)[2:4]
+        xh[:, 0] = wreck[plant.DOF_POS]
+        self.state = self.state._replace(x=wreck, xh=xh, P=P, acc_cmd=np.zeros(6), omega=np.zeros(4))
+        self.crashed = cause
+        self.armed = False
+        self.mode = Mode.READY
+        self.paper = None
+        self.ref = smc.hold(wreck[plant.DOF_POS])
+        self.say(2, f"Crash: {cause}; motors off. Reboot to restart")
+
     def _failsafes(self) -> None:
-        if self.mode == Mode.OFFBOARD and self.setpoint_times and \
-                self.t - self.setpoint_times[-1] > self.p["of_loss_t"]:
-            if int(self.p["obl_act"]) == 4:
-                self.land()
-                self.say(4, "Failsafe: offboard setpoints lost, landing")
-            else:
-                self._hold_here()
-                self.mode = Mode.HOLD
-                self.say(4, "Failsafe: offboard setpoints lost, holding")
+        if self.mode == Mode.OFFBOARD and not self.offboard_lost and not self.setpoint_fresh():
+            self.offboard_lost = True
+            action = OFFBOARD_LOSS_ACTIONS.get(int(self.p["obl_act"]), FailsafeAction.HOLD)
+            self.say(4, f"Failsafe: offboard setpoints lost, {self._act(action)}")
+        link_action = LINK_LOSS_ACTIONS.get(int(self.p["dll_act"]), FailsafeAction.NONE)
+        if link_action is not FailsafeAction.NONE and self.armed and not self.gcs_lost \
+                and self.gcs_heartbeat_t is not None and self.t - self.gcs_heartbeat_t > self.p["dl_loss_t"]:
+            self.gcs_lost = True
+            self.say(4, f"Failsafe: data link lost, {self._act(link_action)}")
+
+    def _act(self, action: FailsafeAction) -> str:
+        """Carry out a failsafe action whatever the arming state; returns what was done."""
+        if not self.armed:
+            if self.mode == Mode.OFFBOARD:
+                self.mode = Mode.READY
+            return "disarmed: nothing to do"
+        if action is FailsafeAction.LAND:
+            self._land()
+            return "landing"
+        if action is FailsafeAction.RETURN:
+            self._return()
+            return "returning"
+        if action is FailsafeAction.HOLD:
+            self._hold_here()
+            self.mode = Mode.HOLD
+            return "holding"
+        return "no action"
+
+    def _land(self) -> None:
+        est = self.estimate
+        self.target = Target(np.array([est[0], est[1], -0.2]), float(est[5]))
+        self.mode = Mode.LAND
+        self.touchdown_s = 0.0
+        self.say(6, "Landing")
+
+    def _return(self) -> None:
+        self.return_leg = ReturnLeg.CLIMB
+        est = self.estimate
+        alt = max(self.p["rtl_alt"], est[2])
+        self.target = Target(np.array([est[0], est[1], alt]), self.target.psi_rad)
+        self.mode = Mode.RETURN
+        self.say(6, "Returning to launch")
+
+    def _disarm_now(self, text: str) -> None:
+        self.armed = False
+        self.mode = Mode.READY
+        self.say(6, text)
 
     def _progress(self) -> None:
         est = self.estimate
-        if self.mode == Mode.TAKEOFF and self.armed and abs(est[2] - self.target[2]) < ARRIVED_M:
+        if self.mode == Mode.TAKEOFF and self.armed and abs(est[2] - self.target.pos_m[2]) < ARRIVED_M:
             self.mode = Mode.HOLD
             self.say(6, "Takeoff complete, holding")
         elif self.mode == Mode.LAND:
-            resting = est[2] < LANDED_ALT_M and abs(est[8]) < 0.2
+            resting = est[2] < LANDED_ALT_M and abs(est[8]) < LANDED_SPEED_M_S
             self.touchdown_s = self.touchdown_s + self.p["dt"] if resting else 0.0
             if self.touchdown_s >= TOUCHDOWN_HOLD_S:
-                self.armed = False
-                self.mode = Mode.READY
-                self.say(6, "Landed, disarmed")
+                self._disarm_now("Landed, disarmed")
         elif self.mode == Mode.RETURN:
-            self._return_leg(est)
-
-    def _return_leg(self, est: np.ndarray) -> None:
-        alt = max(self.p["rtl_alt"], est[2])
-        legs = (np.array([est[0], est[1], alt]), np.array([0.0, 0.0, alt]))
-        if self.return_leg == 0:
-            self.target = np.append(legs[0], self.target[3])
-            self.return_leg = 1
-        elif self.return_leg == 1 and abs(est[2] - self.target[2]) < ARRIVED_M:
-            self.target[0:2] = 0.0
-            self.return_leg = 2
-        elif self.return_leg == 2 and np.hypot(est[0], est[1]) < ARRIVED_M:
-            self.land()
+            if self.return_leg is ReturnLeg.CLIMB and abs(est[2] - self.target.pos_m[2]) < ARRIVED_M:
+                self.target = Target(np.array([0.0, 0.0, self.target.pos_m[2]]), self.target.psi_rad)
+                self.return_leg = ReturnLeg.HOME
+            elif self.return_leg is ReturnLeg.HOME and math.hypot(est[0], est[1]) < ARRIVED_M:
+                self._land()
 
     def _reference(self) -> smc.Reference:
         """The reference for this period: the previous one moved toward the target, at most at
-        the climb and cruise speeds (offboard position setpoints are tracked directly)."""
-        T = self.p["dt"]
+        the climb and cruise speeds; in OFFBOARD each axis follows the setpoint, at most at
+        MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / MPC_Z_VEL_MAX_DN (as PX4's position controller)."""
         if not self.armed:
             est = self.estimate
             return smc.hold(np.array([est[0], est[1], est[2], 0.0, 0.0, est[5]]))
+        if self.mode == Mode.OFFBOARD and self.last_setpoint is not None:
+            return self._offboard_reference(self.last_setpoint)
+        T = self.p["dt"]
         prev = self.ref.pos
-        goal = np.array([self.target[0], self.target[1], self.target[2], 0.0, 0.0, self.target[3]])
+        step = self.target.pos_m - prev[0:3]
+        horiz = math.hypot(step[0], step[1])
+        limit = CRUISE_SPEED_M_S * T
+        if horiz > limit:
+            step[0:2] *= limit / horiz
+        step[2] = np.clip(step[2], -max(CLIMB_SPEED_M_S, self.p["land_speed"]) * T, CLIMB_SPEED_M_S * T)
+        if self.mode == Mode.LAND:
+            step[2] = max(step[2], -self.p["land_speed"] * T)
+        goal = np.array([prev[0] + step[0], prev[1] + step[1], prev[2] + step[2], 0.0, 0.0, self.target.psi_rad])
         vel = np.zeros(6)
-        if self.mode == Mode.OFFBOARD and self.target_vel is not None:
-            vel[0:3] = self.target_vel
-            if self.velocity_only:
-                goal[0:3] = prev[0:3] + self.target_vel * T
-                self.target[0:3] = goal[0:3]
-        elif self.mode != Mode.OFFBOARD:
-            step = goal[0:3] - prev[0:3]
-            horiz = np.hypot(step[0], step[1])
-            limit = CRUISE_SPEED_M_S * T
-            if horiz > limit:
-                step[0:2] *= limit / horiz
-            step[2] = np.clip(step[2], -max(CLIMB_SPEED_M_S, self.p["land_speed"]) * T, CLIMB_SPEED_M_S * T)
-            if self.mode == Mode.LAND:
-                step[2] = max(step[2], -self.p["land_speed"] * T)
-            goal[0:3] = prev[0:3] + step
-            vel[0:3] = step / T
+        vel[0:3] = step / T
         return smc.Reference(goal, vel, np.zeros(6))
+
+    def _offboard_reference(self, sp: Setpoint) -> smc.Reference:
+        T = self.p["dt"]
+        prev = self.ref.pos
+        has_pos, has_vel = np.isfinite(sp.pos_m), np.isfinite(sp.vel_m_s)
+        vel = np.where(has_vel, sp.vel_m_s, 0.0)
+        wanted = np.where(has_pos, sp.pos_m, prev[0:3] + vel * T)
+        raw = wanted - prev[0:3]
+        step = raw.copy()
+        horiz = math.hypot(step[0], step[1])
+        limit = self.p["xy_vel_max"] * T
+        if horiz > limit:
+            step[0:2] *= limit / horiz
+        step[2] = np.clip(step[2], -self.p["z_vel_max_dn"] * T, self.p["z_vel_max_up"] * T)
+        pos = prev[0:3] + step
+        ff = np.where(step != raw, step / T, vel)  # feed-forward: the setpoint's, or the limit's
+        psi, psi_rate = prev[5], 0.0
+        if sp.psi_rad is not None:
+            psi = sp.psi_rad
+        elif sp.psi_rate_rad_s is not None:
+            psi, psi_rate = prev[5] + sp.psi_rate_rad_s * T, sp.psi_rate_rad_s
+        self.target = Target(pos, float(psi))
+        goal = np.array([pos[0], pos[1], pos[2], 0.0, 0.0, psi])
+        rates = np.array([ff[0], ff[1], ff[2], 0.0, 0.0, psi_rate])
+        return smc.Reference(goal, rates, np.zeros(6))
 
     def _hold_here(self) -> None:
         est = self.estimate
-        self.target = np.array([est[0], est[1], max(est[2], 0.0), est[5]])
-        self.target_vel = None
-        self.velocity_only = False
+        self.target = Target(np.array([est[0], est[1], max(est[2], 0.0)]), float(est[5]))
+
+    def _need_not_paper(self, what: str) -> None:
+        if self.mode == Mode.PAPER:
+            raise Refused(f"{what} denied: paper experiment running")
 
     def _need_armed(self, what: str) -> None:
         if not self.armed:
             raise Refused(f"{what} denied: disarmed")
-        if self.mode == Mode.PAPER:
-            raise Refused(f"{what} denied: paper experiment running")
+        self._need_not_paper(what)

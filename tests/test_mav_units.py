@@ -110,11 +110,12 @@ def test_non_finite_or_huge_setpoint_is_rejected_and_the_target_kept(bad):
     w.v.mode = Mode.OFFBOARD
     w.deliver(w.gcs.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0x0DF8,
                                                           1, 2, -3, 0, 0, 0, 0, 0, 0, 0, 0))
-    before = w.v.target.copy()
+    before = w.v.last_setpoint
+    np.testing.assert_array_equal(before.pos_m, [1, -2, 3])
     w.sent()
     w.deliver(w.gcs.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0x0DF8,
                                                           bad, 2, -3, 0, 0, 0, 0, 0, 0, 0, 0))
-    np.testing.assert_array_equal(w.v.target, before)
+    assert w.v.last_setpoint is before
     assert any("Setpoint rejected" in m.text for m in w.sent("STATUSTEXT"))
 
 

@@ -2,19 +2,33 @@
 
 A constant table (param_count never changes, index i is sitl.params.PARAMS[i]), reads by index
 and by name, and every PARAM_SET answered by a PARAM_VALUE with the value now in force (the old
-one when the write was refused, with a STATUSTEXT saying why). Values travel as float32
-(MAV_PARAM_TYPE_REAL32), options and integers included.
+one when the write was refused, with a STATUSTEXT saying why), sent to every link as PX4 does.
+
+Types as PX4 types them: integer and option parameters are MAV_PARAM_TYPE_INT32, encoded
+bytewise (the int32's four bytes in the float field, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE);
+the rest are MAV_PARAM_TYPE_REAL32. Every comparison is made at the float32 the wire carries, so
+writing back any value that was read is never refused.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+import struct
+from typing import TYPE_CHECKING, Callable
+
+import numpy as np
 
 from sitl import params
 from sitl.mav.mavlink import mavlink
 
+if TYPE_CHECKING:
+    from sitl.mav.handlers import Context
+
+M = mavlink
 COUNT = len(params.PARAMS)
 INDEX = {p.mav_name: i for i, p in enumerate(params.PARAMS)}
+INT_TYPES = {M.MAV_PARAM_TYPE_UINT8: "<B", M.MAV_PARAM_TYPE_INT8: "<b", M.MAV_PARAM_TYPE_UINT16: "<H",
+             M.MAV_PARAM_TYPE_INT16: "<h", M.MAV_PARAM_TYPE_UINT32: "<I", M.MAV_PARAM_TYPE_INT32: "<i"}
+"""Integer param_types that fit the float field, with the struct format of their bytes."""
 
 
 def param_id(raw) -> str:
@@ -25,42 +39,72 @@ def param_id(raw) -> str:
     return str(raw).split("\x00", 1)[0][:16]
 
 
+def wire_type(decl: params.Param) -> int:
+    return M.MAV_PARAM_TYPE_INT32 if decl.integer else M.MAV_PARAM_TYPE_REAL32
+
+
+def encode(decl: params.Param, value: float) -> float:
+    """The float field of a PARAM_VALUE carrying `value` (bytewise for integers)."""
+    if decl.integer:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0]
+    return as_float32(value)
+
+
+def decode(wire_value: float, param_type: int) -> float:
+    """The number a PARAM_SET's float field carries for its param_type: integer types bytewise,
+    REAL32 (and anything else) as the float itself (a client that casts integers to float)."""
+    fmt = INT_TYPES.get(param_type)
+    if fmt is None:
+        return float(wire_value)
+    raw = struct.pack("<f", wire_value)
+    return float(struct.unpack(fmt, raw[:struct.calcsize(fmt)])[0])
+
+
+def as_float32(value: float) -> float:
+    """value rounded to float32 as the wire carries it (beyond float32's range: +-inf)."""
+    with np.errstate(over="ignore"):
+        return float(np.float32(value))
+
+
 class ParamServer:
     """Answers PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET on the live mapping `p`.
 
-    send(msg) sends a message to the ground stations; say(severity, text) queues a STATUSTEXT.
+    reply(msg) answers the requester; broadcast(msg) goes to every link; say(severity, text)
+    queues a STATUSTEXT; changed() is called after a value changed (cached derived values).
     """
 
-    def __init__(self, p: dict[str, float], send: Callable[[object], None], say: Callable[[int, str], None],
-                 mav: mavlink.MAVLink):
+    def __init__(self, p: dict[str, float], reply: Callable[[object], None], broadcast: Callable[[object], None],
+                 say: Callable[[int, str], None], mav: mavlink.MAVLink, changed: Callable[[], None] = lambda: None):
         self.p = p
-        self.send = send
+        self.reply = reply
+        self.broadcast = broadcast
         self.say = say
         self.mav = mav
+        self.changed = changed
 
     def value_msg(self, index: int):
         decl = params.PARAMS[index]
-        return self.mav.param_value_encode(decl.mav_name.encode("ascii"), float(self.p[decl.symbol]),
-                                           mavlink.MAV_PARAM_TYPE_REAL32, COUNT, index)
+        return self.mav.param_value_encode(decl.mav_name.encode("ascii"), encode(decl, self.p[decl.symbol]),
+                                           wire_type(decl), COUNT, index)
 
     def request_list(self) -> None:
         for i in range(COUNT):
-            self.send(self.value_msg(i))
+            self.reply(self.value_msg(i))
 
     def request_read(self, name_raw, index: int) -> None:
         if index >= 0:
             if index < COUNT:
-                self.send(self.value_msg(index))
+                self.reply(self.value_msg(index))
             else:
                 self.say(4, f"PARAM_REQUEST_READ: index {index} outside 0..{COUNT - 1}")
             return
         name = param_id(name_raw)
         if name in INDEX:
-            self.send(self.value_msg(INDEX[name]))
+            self.reply(self.value_msg(INDEX[name]))
         else:
             self.say(4, f"Unknown parameter {name!r}")
 
-    def set(self, name_raw, value: float) -> None:
+    def set(self, name_raw, wire_value: float, param_type: int = M.MAV_PARAM_TYPE_REAL32) -> None:
         name = param_id(name_raw)
         if name not in INDEX:
             self.say(4, f"Unknown parameter {name!r}")
@@ -68,11 +112,42 @@ class ParamServer:
         index = INDEX[name]
         decl = params.PARAMS[index]
         try:
-            checked = decl.check(value)
-            if not decl.live and checked != self.p[decl.symbol]:
-                raise ValueError(f"{decl.mav_name} is set at start only")
+            self._store(decl, decode(wire_value, param_type))
         except ValueError as exc:
             self.say(4, f"Param rejected: {exc}")
-        else:
-            self.p[decl.symbol] = checked
-        self.send(self.value_msg(index))
+        self.broadcast(self.value_msg(index))
+
+    def _store(self, decl: params.Param, value: float) -> None:
+        """Check `value` at float32 against the declaration and store it (ValueError why not).
+        A value equal at float32 to the one in force changes nothing."""
+        current = self.p[decl.symbol]
+        if as_float32(value) == as_float32(current):
+            return
+        if not decl.live:
+            raise ValueError(f"{decl.mav_name} is set at start only")
+        low, high = as_float32(decl.low), as_float32(decl.high)
+        checked = value
+        if low <= as_float32(value) <= high:
+            checked = min(max(value, decl.low), decl.high)
+        self.p[decl.symbol] = decl.check(checked)
+        self.changed()
+
+
+def on_param_request_list(ctx: "Context", endpoint, msg) -> None:
+    ctx.params(endpoint).request_list()
+
+
+def on_param_request_read(ctx: "Context", endpoint, msg) -> None:
+    ctx.params(endpoint).request_read(msg.param_id, msg.param_index)
+
+
+def on_param_set(ctx: "Context", endpoint, msg) -> None:
+    ctx.params(endpoint).set(msg.param_id, msg.param_value, msg.param_type)
+
+
+HANDLERS = {
+    "PARAM_REQUEST_LIST": on_param_request_list,
+    "PARAM_REQUEST_READ": on_param_request_read,
+    "PARAM_SET": on_param_set,
+}
+"""Message type -> handler(ctx, endpoint, msg)."""

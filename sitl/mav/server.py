@@ -10,8 +10,8 @@ from __future__ import annotations
 import logging
 
 from sitl import frames
-from sitl.mav import protocol, snapshot, streams
-from sitl.mav.handlers import Handlers, Identity
+from sitl.mav import modes, snapshot, streams
+from sitl.mav.handlers import Context, Handlers, Identity
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
 from sitl.vehicle import Mode, Vehicle
@@ -19,22 +19,7 @@ from sitl.vehicle import Mode, Vehicle
 log = logging.getLogger(__name__)
 M = mavlink
 
-PX4_MODES = {
-    Mode.READY: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_AUTO, protocol.PX4_AUTO_SUB_LOITER),
-    Mode.TAKEOFF: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_AUTO, protocol.PX4_AUTO_SUB_TAKEOFF),
-    Mode.HOLD: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_AUTO, protocol.PX4_AUTO_SUB_LOITER),
-    Mode.OFFBOARD: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_OFFBOARD),
-    Mode.LAND: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_AUTO, protocol.PX4_AUTO_SUB_LAND),
-    Mode.RETURN: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_AUTO, protocol.PX4_AUTO_SUB_RTL),
-    Mode.PAPER: protocol.px4_custom_mode(protocol.PX4_MAIN_MODE_OFFBOARD),
-}
-"""HEARTBEAT.custom_mode of each mode, in PX4's encoding. READY (disarmed on the ground) shows
-as HOLD, as a disarmed PX4 does (PX4 never reports AUTO/READY); the paper's run as OFFBOARD."""
-
 STATUSTEXT_BYTES = 50
-
-GENERIC_MODES = {mode: i for i, mode in enumerate(Mode)}
-"""With --autopilot generic: custom_mode is just the mode's number (documented in protocol.md)."""
 
 
 class Server:
@@ -46,9 +31,15 @@ class Server:
         self.ident = ident
         self.schedule = StreamScheduler()
         self.mav = M.MAVLink(None, srcSystem=ident.sysid, srcComponent=ident.compid)
-        self.handlers = Handlers(vehicle, ident, self.reply, self.schedule, self.send_stream, self.mav)
+        self.handlers = Handlers(Context(vehicle, ident, self.reply, link.send, self.schedule, self.send_stream,
+                                         self.mav, self.params_changed))
         self._snap: snapshot.Snapshot | None = None
         self._text_id = 0
+        self._stream_errors: set[tuple[str, str]] = set()
+
+    def params_changed(self) -> None:
+        """A parameter changed (PARAM_SET) or the vehicle rebooted: what was derived from them is stale."""
+        self._snap = None
 
     # ----- sending ---------------------------------------------------------------------------------
     def reply(self, endpoint, msg) -> None:
@@ -62,12 +53,15 @@ class Server:
         v = self.v
         px4 = self.ident.autopilot == M.MAV_AUTOPILOT_PX4
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0)
-        custom = (PX4_MODES if px4 else GENERIC_MODES)[v.mode]
+        custom = (modes.PX4_MODES if px4 else modes.GENERIC_MODES)[v.mode]
         system_status = M.MAV_STATE_ACTIVE if v.armed else M.MAV_STATE_STANDBY
-        if v.state.fault.any():
+        if v.controller_fault:
             system_status = M.MAV_STATE_CRITICAL
+        if v.crashed:
+            system_status = M.MAV_STATE_EMERGENCY
         return streams.Status(base, custom, system_status, M.MAV_TYPE_QUADROTOR, self.ident.autopilot,
-                              self.landed_state(), self.snapshot().time_usec // 1000)
+                              self.landed_state(), self.snapshot().time_usec // 1000, bool(v.crashed),
+                              v.controller_fault)
 
     def landed_state(self) -> int:
         v = self.v
@@ -86,7 +80,21 @@ class Server:
 
     def send_stream(self, endpoint, name: str) -> None:
         """Send one stream message now (REQUEST_MESSAGE, GET_HOME_POSITION)."""
-        self.reply(endpoint, streams.STREAMS[name](self.snapshot(), self.status(), self.mav))
+        msg = self._encode(name, self.snapshot(), self.status())
+        if msg is not None:
+            self.reply(endpoint, msg)
+
+    def _encode(self, name: str, snap: snapshot.Snapshot, st: streams.Status):
+        """The stream message, or None when encoding it failed: logged once per stream and cause,
+        and the period goes on (one broken stream must not stop the vehicle)."""
+        try:
+            return streams.STREAMS[name](snap, st, self.mav)
+        except Exception as exc:  # noqa: BLE001 - any failure of one stream is contained here
+            key = (name, type(exc).__name__)
+            if key not in self._stream_errors:
+                self._stream_errors.add(key)
+                log.exception("stream %s failed (%s); it is skipped while the failure lasts", name, key[1])
+            return None
 
     def flush_statustext(self) -> None:
         """Send the queued texts; a text longer than 50 bytes goes out in MAVLink 2 chunks
@@ -122,7 +130,9 @@ class Server:
         if due:
             snap, st = self.snapshot(), self.status()
             for name in due:
-                self.link.send(streams.STREAMS[name](snap, st, self.mav))
+                msg = self._encode(name, snap, st)
+                if msg is not None:
+                    self.link.send(msg)
         self.flush_statustext()
 
     def describe(self) -> list[str]:

@@ -3,6 +3,11 @@ beyond unit scaling (m -> mm, rad -> cdeg, ...). Frames were converted in snapsh
 
 Each function takes (snapshot, status, mav) and returns a message; `mav` is a pymavlink MAVLink
 object used only for its *_encode methods. Units are those of the MAVLink spec (common.xml).
+
+Every field fits its MAVLink type whatever the vehicle does: integers are clamped to their type's
+range, and a value that is not finite goes out as the spec's "unknown": NaN in a float field, the
+type's maximum (INT16_MAX, INT32_MAX, UINT16_MAX: the sentinel common.xml documents for hdg, eph,
+vel, cog) in an integer field. Finite floats beyond float32's range are clamped to +-FLT_MAX.
 """
 
 from __future__ import annotations
@@ -28,6 +33,18 @@ BATTERY_MV = 16200
 """The simulated battery: a constant 4S pack at 16.2 V, 100 % (there is no battery model)."""
 
 
+CONTROL_HEALTH = (mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+                  | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+                  | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                  | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+"""Health bits a controller fault or a crash clears (and with them the pre-arm check)."""
+
+INT16 = (-(2 ** 15), 2 ** 15 - 1)
+INT32 = (-(2 ** 31), 2 ** 31 - 1)
+UINT16 = (0, 2 ** 16 - 1)
+FLT_MAX = 3.4028234663852886e38
+
+
 class Status(NamedTuple):
     """Vehicle status the streams need besides the snapshot."""
 
@@ -38,21 +55,47 @@ class Status(NamedTuple):
     autopilot: int
     landed_state: int
     time_boot_ms: int
+    crashed: bool = False
+    controller_fault: bool = False
+
+
+def _f(x) -> float:
+    """A float32 field: NaN when not finite, clamped to +-FLT_MAX."""
+    x = float(x)
+    if not math.isfinite(x):
+        return math.nan
+    return min(max(x, -FLT_MAX), FLT_MAX)
+
+
+def _fs(values) -> list[float]:
+    return [_f(v) for v in values]
+
+
+def _int(value: float, kind: tuple[int, int]) -> int:
+    """An integer field of range kind = (low, high): rounded and clamped; high when not finite."""
+    value = float(value)
+    if not math.isfinite(value):
+        return kind[1]
+    return int(min(max(round(value), kind[0]), kind[1]))
 
 
 def _mm(m: float) -> int:
-    return int(round(m * 1000.0))
+    return _int(m * 1000.0, INT32)
 
 
 def _cm(m: float) -> int:
-    return int(round(m * 100.0))
+    """cm/s in an int16 field."""
+    return _int(m * 100.0, INT16)
 
 
 def _e7(deg: float) -> int:
-    return int(round(deg * 1e7))
+    return _int(deg * 1e7, INT32)
 
 
 def _hdg_cdeg(yaw_rad: float) -> int:
+    """Heading 0..35999 cdeg; UINT16_MAX (unknown) when not finite."""
+    if not math.isfinite(yaw_rad):
+        return UINT16[1]
     return int(round(math.degrees(yaw_rad) * 100.0)) % 36000
 
 
@@ -63,22 +106,26 @@ def heartbeat(s: Snapshot, st: Status, mav) -> object:
 def sys_status(s: Snapshot, st: Status, mav) -> object:
     load = 100
     health = SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE  # no fence, healthy: as ArduPilot, so MAVProxy sees no breach
+    if st.controller_fault or st.crashed:
+        health &= ~CONTROL_HEALTH
+    if st.crashed:
+        health &= ~mavlink.MAV_SYS_STATUS_AHRS
     return mav.sys_status_encode(SENSORS, SENSORS, health, load, BATTERY_MV, -1, 100, 0, 0, 0, 0, 0, 0)
 
 
 def attitude(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    return mav.attitude_encode(st.time_boot_ms, *map(float, e.euler_rad), *map(float, e.rates_frd_rad_s))
+    return mav.attitude_encode(st.time_boot_ms, *_fs(e.euler_rad), *_fs(e.rates_frd_rad_s))
 
 
 def attitude_quaternion(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    return mav.attitude_quaternion_encode(st.time_boot_ms, *map(float, e.quat), *map(float, e.rates_frd_rad_s))
+    return mav.attitude_quaternion_encode(st.time_boot_ms, *_fs(e.quat), *_fs(e.rates_frd_rad_s))
 
 
 def local_position_ned(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    return mav.local_position_ned_encode(st.time_boot_ms, *map(float, e.pos_ned_m), *map(float, e.vel_ned_m_s))
+    return mav.local_position_ned_encode(st.time_boot_ms, *_fs(e.pos_ned_m), *_fs(e.vel_ned_m_s))
 
 
 def global_position_int(s: Snapshot, st: Status, mav) -> object:
@@ -91,12 +138,12 @@ def global_position_int(s: Snapshot, st: Status, mav) -> object:
 
 def odometry(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    pose_cov = [float(c) for c in s.pose_cov_21]
-    vel_cov = [float(c) for c in s.vel_cov_21]
+    pose_cov = _fs(s.pose_cov_21)
+    vel_cov = _fs(s.vel_cov_21)
     return mav.odometry_encode(
         s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
-        *map(float, e.pos_ned_m), [float(q) for q in e.quat], *map(float, e.vel_ned_m_s),
-        *map(float, e.rates_frd_rad_s), pose_cov, vel_cov, 0, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+        *_fs(e.pos_ned_m), _fs(e.quat), *_fs(e.vel_ned_m_s),
+        *_fs(e.rates_frd_rad_s), pose_cov, vel_cov, 0, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
 
 
 def local_position_ned_cov(s: Snapshot, st: Status, mav) -> object:
@@ -105,12 +152,12 @@ def local_position_ned_cov(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
     cov = [0.0 if j < 6 else float("nan") for i in range(9) for j in range(i, 9)]
     for axis in range(3):
-        cov[_tri9(axis, axis)] = float(s.pose_var_ned[axis])
-        cov[_tri9(axis + 3, axis + 3)] = float(s.vel_var_ned[axis])
-        cov[_tri9(axis, axis + 3)] = float(s.pos_vel_cov_ned[axis])
+        cov[_tri9(axis, axis)] = _f(s.pose_var_ned[axis])
+        cov[_tri9(axis + 3, axis + 3)] = _f(s.vel_var_ned[axis])
+        cov[_tri9(axis, axis + 3)] = _f(s.pos_vel_cov_ned[axis])
     return mav.local_position_ned_cov_encode(
-        s.time_usec, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, *map(float, e.pos_ned_m), *map(float, e.vel_ned_m_s),
-        *map(float, e.acc_ned_m_s2), cov)
+        s.time_usec, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, *_fs(e.pos_ned_m), *_fs(e.vel_ned_m_s),
+        *_fs(e.acc_ned_m_s2), cov)
 
 
 def _tri9(i: int, j: int) -> int:
@@ -122,26 +169,28 @@ def estimator_status(s: Snapshot, st: Status, mav) -> object:
     flags = (mavlink.ESTIMATOR_ATTITUDE | mavlink.ESTIMATOR_VELOCITY_HORIZ | mavlink.ESTIMATOR_VELOCITY_VERT
              | mavlink.ESTIMATOR_POS_HORIZ_REL | mavlink.ESTIMATOR_POS_HORIZ_ABS | mavlink.ESTIMATOR_POS_VERT_ABS
              | mavlink.ESTIMATOR_PRED_POS_HORIZ_REL | mavlink.ESTIMATOR_PRED_POS_HORIZ_ABS)
+    if st.crashed:
+        flags = mavlink.ESTIMATOR_ACCEL_ERROR  # no valid solution until a reboot
     gate_sq = 9.0  # PX4-style test ratio: NIS over a 3-sigma gate
-    horiz_acc = math.sqrt(max(float(s.pose_var_ned[0]), float(s.pose_var_ned[1])))
+    horiz_ratio = _f(max(s.nis[0], s.nis[1]) / gate_sq)
     return mav.estimator_status_encode(
-        s.time_usec, flags, float(max(s.nis[0], s.nis[1]) / gate_sq), float(max(s.nis[0], s.nis[1]) / gate_sq),
-        float(s.nis[2] / gate_sq), 0.0, 0.0, 0.0, horiz_acc, math.sqrt(float(s.pose_var_ned[2])))
+        s.time_usec, flags, horiz_ratio, horiz_ratio, _f(s.nis[2] / gate_sq), 0.0, 0.0, 0.0,
+        _f(np.sqrt(max(s.pose_var_ned[0], s.pose_var_ned[1]))), _f(np.sqrt(s.pose_var_ned[2])))
 
 
 def gps_raw_int(s: Snapshot, st: Status, mav) -> object:
     m = s.measured
     speed_m_s = math.hypot(float(s.estimate.vel_ned_m_s[0]), float(s.estimate.vel_ned_m_s[1]))
     return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, _e7(m.lat_deg), _e7(m.lon_deg),
-                                  _mm(m.alt_m), 80, 120, _cm(speed_m_s), 65535, 12)
+                                  _mm(m.alt_m), 80, 120, _int(speed_m_s * 100.0, UINT16), 65535, 12)
 
 
 def vfr_hud(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
     speed = math.hypot(float(e.vel_ned_m_s[0]), float(e.vel_ned_m_s[1]))
     heading = _hdg_cdeg(float(e.euler_rad[2])) // 100
-    throttle = int(round(max(0.0, min(100.0, s.throttle_pct))))
-    return mav.vfr_hud_encode(speed, speed, heading, throttle, e.alt_m, -float(e.vel_ned_m_s[2]))
+    throttle = _int(min(max(s.throttle_pct, 0.0), 100.0), UINT16) if math.isfinite(s.throttle_pct) else 0
+    return mav.vfr_hud_encode(_f(speed), _f(speed), heading, throttle, _f(e.alt_m), _f(-e.vel_ned_m_s[2]))
 
 
 def extended_sys_state(s: Snapshot, st: Status, mav) -> object:
@@ -164,8 +213,8 @@ def position_target_local_ned(s: Snapshot, st: Status, mav) -> object:
     ignore = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
               | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
     return mav.position_target_local_ned_encode(
-        st.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED, ignore, *map(float, s.target_pos_ned_m),
-        *map(float, s.target_vel_ned_m_s), 0.0, 0.0, 0.0, s.target_yaw_rad, 0.0)
+        st.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED, ignore, *_fs(s.target_pos_ned_m),
+        *_fs(s.target_vel_ned_m_s), 0.0, 0.0, 0.0, _f(s.target_yaw_rad), 0.0)
 
 
 def sim_state(s: Snapshot, st: Status, mav) -> object:
@@ -174,17 +223,17 @@ def sim_state(s: Snapshot, st: Status, mav) -> object:
     t = s.truth
     std_h = 0.0
     return mav.sim_state_encode(
-        *map(float, t.quat), *map(float, t.euler_rad), *map(float, t.acc_ned_m_s2), *map(float, t.rates_frd_rad_s),
-        t.lat_deg, t.lon_deg, t.alt_m, std_h, std_h, *map(float, t.vel_ned_m_s), _e7(t.lat_deg), _e7(t.lon_deg))
+        *_fs(t.quat), *_fs(t.euler_rad), *_fs(t.acc_ned_m_s2), *_fs(t.rates_frd_rad_s),
+        _f(t.lat_deg), _f(t.lon_deg), _f(t.alt_m), std_h, std_h, *_fs(t.vel_ned_m_s), _e7(t.lat_deg), _e7(t.lon_deg))
 
 
 def hil_state_quaternion(s: Snapshot, st: Status, mav) -> object:
     """The truth, as MAVSDK's Telemetry.ground_truth() reads it (accelerations in mG, NED)."""
     t = s.truth
-    speed_cm_s = _cm(math.hypot(float(t.vel_ned_m_s[0]), float(t.vel_ned_m_s[1])))
-    mg = [int(round(float(a) / 9.80665 * 1000.0)) for a in t.acc_ned_m_s2]
+    speed_cm_s = _int(100.0 * math.hypot(float(t.vel_ned_m_s[0]), float(t.vel_ned_m_s[1])), UINT16)
+    mg = [_int(float(a) / 9.80665 * 1000.0, INT16) for a in t.acc_ned_m_s2]
     return mav.hil_state_quaternion_encode(
-        s.time_usec, [float(q) for q in t.quat], *map(float, t.rates_frd_rad_s), _e7(t.lat_deg), _e7(t.lon_deg),
+        s.time_usec, _fs(t.quat), *_fs(t.rates_frd_rad_s), _e7(t.lat_deg), _e7(t.lon_deg),
         _mm(t.alt_m), *(_cm(float(c)) for c in t.vel_ned_m_s), speed_cm_s, speed_cm_s, *mg)
 
 

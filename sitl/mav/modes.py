@@ -1,0 +1,47 @@
+"""The vehicle's modes in PX4's custom_mode encoding, both ways, from pymavlink's PX4 tables.
+
+custom_mode = (sub_mode << 24) | (main_mode << 16), the constants of PX4's px4_custom_mode.h as
+pymavlink's mavutil carries them (PX4_CUSTOM_MAIN_MODE_*, PX4_CUSTOM_SUB_MODE_AUTO_*).
+"""
+
+from __future__ import annotations
+
+from pymavlink import mavutil
+
+from sitl.vehicle import Mode
+
+AUTO = mavutil.PX4_CUSTOM_MAIN_MODE_AUTO
+OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
+POSCTL = mavutil.PX4_CUSTOM_MAIN_MODE_POSCTL
+ALTCTL = mavutil.PX4_CUSTOM_MAIN_MODE_ALTCTL
+LOITER = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LOITER
+TAKEOFF = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_TAKEOFF
+LAND = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND
+RTL = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_RTL
+MISSION = mavutil.PX4_CUSTOM_SUB_MODE_AUTO_MISSION
+
+
+def custom_mode(main_mode: int, sub_mode: int = 0) -> int:
+    """HEARTBEAT.custom_mode of a PX4 (main_mode, sub_mode) pair."""
+    return (sub_mode << 24) | (main_mode << 16)
+
+
+def parts(custom: int) -> tuple[int, int]:
+    """(main_mode, sub_mode) of a PX4 custom_mode."""
+    return (custom >> 16) & 0xFF, (custom >> 24) & 0xFF
+
+
+PX4_MODES = {
+    Mode.READY: custom_mode(AUTO, LOITER),
+    Mode.TAKEOFF: custom_mode(AUTO, TAKEOFF),
+    Mode.HOLD: custom_mode(AUTO, LOITER),
+    Mode.OFFBOARD: custom_mode(OFFBOARD),
+    Mode.LAND: custom_mode(AUTO, LAND),
+    Mode.RETURN: custom_mode(AUTO, RTL),
+    Mode.PAPER: custom_mode(OFFBOARD),
+}
+"""HEARTBEAT.custom_mode of each mode. READY (disarmed on the ground) shows as HOLD, as a
+disarmed PX4 does (PX4 never reports AUTO/READY); the paper's run as OFFBOARD."""
+
+GENERIC_MODES = {mode: i for i, mode in enumerate(Mode)}
+"""With --autopilot generic: custom_mode is just the mode's number (documented in protocol.md)."""

@@ -1,0 +1,85 @@
+"""The small services: ground-station heartbeats, the (empty) mission, FTP, PING, TIMESYNC and
+ArduPilot's REQUEST_DATA_STREAM."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from sitl.mav.mavlink import mavlink
+
+if TYPE_CHECKING:
+    from sitl.mav.handlers import Context
+
+M = mavlink
+FTP_NAK = 129
+FTP_ERR_UNKNOWN_COMMAND = 7
+
+
+def on_heartbeat(ctx: "Context", endpoint, msg) -> None:
+    """A ground station's heartbeat keeps the data link alive (NAV_DLL_ACT, COM_DL_LOSS_T)."""
+    if msg.type == M.MAV_TYPE_GCS:
+        ctx.v.gcs_heartbeat()
+
+
+def on_mission_request_list(ctx: "Context", endpoint, msg) -> None:
+    ctx.reply(endpoint, ctx.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                     getattr(msg, "mission_type", 0)))
+
+
+def on_mission_count(ctx: "Context", endpoint, msg) -> None:
+    result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
+    if msg.count:
+        ctx.v.notice("mission", 4, "Missions are not supported")
+    ctx.reply(endpoint, ctx.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
+                                                   getattr(msg, "mission_type", 0)))
+
+
+def on_mission_clear_all(ctx: "Context", endpoint, msg) -> None:
+    ctx.reply(endpoint, ctx.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                   M.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0)))
+
+
+def on_file_transfer_protocol(ctx: "Context", endpoint, msg) -> None:
+    """NAK every request (UnknownCommand), so that clients fall back to the parameter protocol."""
+    payload = bytearray(msg.payload)
+    seq = payload[0] | (payload[1] << 8)
+    opcode = payload[3]
+    nak = bytearray(251)
+    nak[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
+    nak[2] = payload[2]
+    nak[3] = FTP_NAK
+    nak[4] = 1
+    nak[5] = opcode
+    nak[12] = FTP_ERR_UNKNOWN_COMMAND
+    ctx.reply(endpoint, ctx.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                              list(nak)))
+
+
+def on_ping(ctx: "Context", endpoint, msg) -> None:
+    if msg.target_system == 0:
+        ctx.reply(endpoint, ctx.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+
+
+def on_timesync(ctx: "Context", endpoint, msg) -> None:
+    if msg.tc1 == 0:
+        now_ns = int(round(ctx.v.t * 1e9))
+        routed = "target_system" in M.MAVLink_timesync_message.fieldnames  # newer common.xml
+        extra = (msg.get_srcSystem(), msg.get_srcComponent()) if routed else ()
+        ctx.reply(endpoint, ctx.mav.timesync_encode(now_ns, msg.ts1, *extra))
+
+
+def on_request_data_stream(ctx: "Context", endpoint, msg) -> None:
+    ctx.schedule.request_data_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
+
+
+HANDLERS = {
+    "HEARTBEAT": on_heartbeat,
+    "MISSION_REQUEST_LIST": on_mission_request_list,
+    "MISSION_COUNT": on_mission_count,
+    "MISSION_CLEAR_ALL": on_mission_clear_all,
+    "FILE_TRANSFER_PROTOCOL": on_file_transfer_protocol,
+    "PING": on_ping,
+    "TIMESYNC": on_timesync,
+    "REQUEST_DATA_STREAM": on_request_data_stream,
+}
+"""Message type -> handler(ctx, endpoint, msg)."""
