@@ -9,6 +9,7 @@ frame is MAV_RESULT_UNSUPPORTED. COMMAND_LONG positions are global with AMSL alt
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import TYPE_CHECKING, Callable, NamedTuple
 
@@ -20,6 +21,7 @@ from sitl.vehicle import Refused
 if TYPE_CHECKING:
     from sitl.mav.handlers import Context
 
+log = logging.getLogger(__name__)
 M = mavlink
 FORCE_DISARM_MAGIC = 21196
 MIN_TAKEOFF_M = 0.1
@@ -118,6 +120,10 @@ def execute(ctx: "Context", endpoint, cmd: Command) -> int:
     except (Refused, BadValue) as why:
         ctx.v.say(4, str(why))
         return M.MAV_RESULT_DENIED
+    except Exception:  # noqa: BLE001 - a failing command is FAILED, acknowledged, and the vehicle flies on
+        log.exception("command %d failed", cmd.command)
+        ctx.v.notice(f"command {cmd.command} failed", 3, f"Command {cmd.command} failed: internal error")
+        return M.MAV_RESULT_FAILED
 
 
 # ----- frames --------------------------------------------------------------------------------------
@@ -275,9 +281,6 @@ def cmd_request_message(ctx: "Context", endpoint, cmd: Command) -> int:
     if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         ctx.reply(endpoint, autopilot_version(ctx))
         return M.MAV_RESULT_ACCEPTED
-    if msg_id == M.MAVLINK_MSG_ID_PROTOCOL_VERSION:
-        ctx.reply(endpoint, protocol_version(ctx))
-        return M.MAV_RESULT_ACCEPTED
     name = _message_name(msg_id)
     if name in ctx.schedule.rates_hz:
         ctx.send_now(endpoint, name)
@@ -290,11 +293,6 @@ def cmd_autopilot_capabilities(ctx: "Context", endpoint, cmd: Command) -> int:
     return M.MAV_RESULT_ACCEPTED
 
 
-def cmd_protocol_version(ctx: "Context", endpoint, cmd: Command) -> int:
-    ctx.reply(endpoint, protocol_version(ctx))
-    return M.MAV_RESULT_ACCEPTED
-
-
 def cmd_get_home(ctx: "Context", endpoint, cmd: Command) -> int:
     ctx.send_now(endpoint, "HOME_POSITION")
     return M.MAV_RESULT_ACCEPTED
@@ -304,11 +302,6 @@ def autopilot_version(ctx: "Context"):
     uid = 0x5155414400000000 + ctx.ident.sysid
     return ctx.mav.autopilot_version_encode(CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8,
                                             [0] * 8, 0, 0, uid, [0] * 18)
-
-
-def protocol_version(ctx: "Context"):
-    """PROTOCOL_VERSION: MAVLink 2 (200), minimum 1 (100); hashes unknown (zeros)."""
-    return ctx.mav.protocol_version_encode(200, 100, 200, [0] * 8, [0] * 8)
 
 
 def _message_name(msg_id: int) -> str | None:
@@ -327,7 +320,6 @@ COMMANDS: dict[int, Callable[["Context", object, Command], int]] = {
     M.MAV_CMD_SET_MESSAGE_INTERVAL: cmd_message_interval,
     M.MAV_CMD_REQUEST_MESSAGE: cmd_request_message,
     M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: cmd_autopilot_capabilities,
-    M.MAV_CMD_REQUEST_PROTOCOL_VERSION: cmd_protocol_version,
     M.MAV_CMD_GET_HOME_POSITION: cmd_get_home,
 }
 """Supported commands; any other gets MAV_RESULT_UNSUPPORTED."""
