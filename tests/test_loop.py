@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sitl import batch, loop, metrics, params, scenarios, smc
+from sitl import batch, loop, metrics, params, plant, scenarios, smc
 
 GOLDEN = Path(__file__).parent / "golden" / "trace_4.2_seed7.json"
 
@@ -32,15 +32,71 @@ def test_same_seed_same_run_bit_for_bit_and_another_seed_differs():
     assert not np.array_equal(a.truth[0], a.truth[1])
 
 
-def test_step_never_hands_the_plant_a_non_finite_command():
+def _raw_command(sample, ref, omega_prev, p):
+    """What Eq. 4 asks for at the period's estimate, before the loop checks it."""
+    with np.errstate(all="ignore"):
+        return smc.control(sample.est, ref, omega_prev, p, p["dt"])[0]
+
+
+def _nan_reference(s, ref):
+    return s, ref._replace(pos=np.array([np.nan, 0.0, 1.0, 0.0, 0.0, 0.0]))
+
+
+def _infinite_reference_acceleration(s, ref):
+    return s, ref._replace(acc=np.array([0.0, 0.0, np.inf, 0.0, 0.0, 0.0]))
+
+
+def _nan_in_the_estimate(s, ref):
+    xh = s.xh.copy()
+    xh[4, 1] = np.nan  # theta' of the filter's x(k-1|k-1)
+    return s._replace(xh=xh), ref
+
+
+@pytest.mark.parametrize("form", ["paper", "fixed"])
+@pytest.mark.parametrize("corrupt", [_nan_reference, _infinite_reference_acceleration, _nan_in_the_estimate])
+def test_a_non_finite_command_is_replaced_by_zero_thrust_and_flagged_for_good(form, corrupt):
+    p = params.with_overrides(params.defaults(), {"controller": form, "dt": 0.02})
+    noise = scenarios.SCENARIOS["none"].noise
+    rng = np.random.default_rng(0)
+    hover = np.zeros(12)
+    hover[2] = 1.0
+    good = smc.hold(hover[0:6])
+    s = loop.initial_state(p, x0=hover)
+    for _ in range(5):
+        s, sample = loop.step(s, good, p, noise, rng)
+        assert sample.u[0] > 0.5 * p["m"] * p["g"] and not s.fault
+    bad_s, bad_ref = corrupt(s, good)
+    nxt, sample = loop.step(bad_s, bad_ref, p, noise, rng)
+    assert not np.all(np.isfinite(_raw_command(sample, bad_ref, bad_s.omega, p)))  # the intermediate
+    np.testing.assert_array_equal(sample.u, 0.0)  # what was applied
+    np.testing.assert_array_equal(nxt.omega, 0.0)
+    assert nxt.fault
+    assert np.all(np.isfinite(nxt.x))
+    falling = plant.rk4(bad_s.x, np.zeros(4), p, p["dt"], p["h_max"])  # the plant under zero thrust
+    np.testing.assert_allclose(nxt.x, falling, rtol=1e-12, atol=1e-12)
+    assert nxt.x[8] < s.x[8] - 0.9 * p["g"] * p["dt"]
+    # the flag is sticky: a finite command again, still flagged
+    nxt = nxt._replace(xh=s.xh, P=s.P)
+    later, sample = loop.step(nxt, good, p, noise, rng)
+    assert np.all(np.isfinite(_raw_command(sample, good, nxt.omega, p))) and sample.u[0] > 0
+    assert later.fault
+
+
+def test_the_printed_controller_diverging_at_the_paper_period_trips_the_fault():
+    """The fault trips in the period whose raw command is non-finite, and not before."""
     p = params.with_overrides(params.defaults(), {"controller": "paper", "dt": 0.2})
     s = loop.initial_state(p)
     ref = smc.hold(np.array(scenarios.PAPER_REF))
     rng = np.random.default_rng(0)
     for _ in range(200):
+        before = s
         s, sample = loop.step(s, ref, p, scenarios.SCENARIOS["none"].noise, rng)
-        assert np.all(np.isfinite(sample.u))
-    assert s.fault  # the printed controller at T = 0.2 s diverges, and says so
+        if not before.fault:
+            finite = np.all(np.isfinite(_raw_command(sample, ref, before.omega, p)))
+            assert bool(s.fault) == (not finite)
+            if s.fault:
+                np.testing.assert_array_equal(sample.u, 0.0)
+    assert s.fault
 
 
 def test_none_fixed_at_paper_period_settles():
