@@ -7,11 +7,10 @@ import pytest
 
 from sitl import frames, params
 from sitl.mav import protocol
-from sitl.mav.handlers import Identity
 from sitl.mav.link import Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
-from sitl.mav.server import Server
+from sitl.mav.server import Identity, Server
 from sitl.vehicle import Mode, Vehicle
 from tests.test_realtime import RecordingEndpoint
 
@@ -144,12 +143,40 @@ def test_message_for_another_system_is_not_acknowledged():
     assert not w.sent("COMMAND_ACK") and not w.v.armed
 
 
-def test_long_statustext_goes_out_in_chunks_that_reassemble():
+def _text(n):
+    """n printable ASCII bytes, no two neighbouring 50-byte blocks alike."""
+    return "".join(chr(33 + (7 * i) % 90) for i in range(n))
+
+
+@pytest.mark.parametrize("n", [1, 49, 50, 51, 99, 100, 101, 150])
+def test_statustext_chunking_at_the_50_byte_boundaries(n):
+    """Up to 50 bytes: one message, id 0. Longer: chunks of 50 bytes with one nonzero id and
+    chunk_seq 0, 1, ...; a last chunk shorter than 50 bytes ends the text, else an empty one does."""
     w = Wire()
-    text = "Setpoint rejected: position not finite; keeping the last valid setpoint of 1.0 m"
+    text = _text(n)
     w.v.say(4, text)
     w.server.flush_statustext()
-    chunks = w.sent("STATUSTEXT")
-    assert len(chunks) == 2 and len({c.id for c in chunks}) == 1 and chunks[0].id != 0
-    assert [c.chunk_seq for c in chunks] == [0, 1]
-    assert "".join(c.text for c in chunks) == text
+    got = w.sent("STATUSTEXT")
+    assert {c.severity for c in got} == {4}
+    if n <= 50:
+        assert [(c.id, c.chunk_seq, c.text) for c in got] == [(0, 0, text)]
+        return
+    data = [text[i:i + 50] for i in range(0, n, 50)]
+    want = data + ([""] if n % 50 == 0 else [])
+    assert [c.text for c in got] == want
+    assert [c.chunk_seq for c in got] == list(range(len(want)))
+    assert len({c.id for c in got}) == 1 and got[0].id != 0
+    assert all(len(c.text) == 50 for c in got[:-1]) and len(got[-1].text) < 50
+    assert "".join(c.text for c in got) == text
+
+
+def test_each_chunked_statustext_gets_its_own_id():
+    w = Wire()
+    for _ in range(3):
+        w.v.say(6, _text(120))
+    w.server.flush_statustext()
+    got = w.sent("STATUSTEXT")
+    ids = [c.id for c in got]
+    assert len(got) == 9 and len(set(ids)) == 3 and 0 not in ids
+    assert ids == [ids[0]] * 3 + [ids[3]] * 3 + [ids[6]] * 3  # one text's chunks together
+    assert [c.chunk_seq for c in got] == [0, 1, 2] * 3
