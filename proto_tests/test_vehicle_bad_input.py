@@ -9,7 +9,7 @@ import random
 import pytest
 
 from sitl import params as sp
-from vehicle_client import (MASK_POSITION, MASK_VELOCITY, MODE_OFFBOARD, build_v2_frame, dist, f32,
+from vehicle_client import (MASK_POSITION, MASK_VELOCITY, MODE_OFFBOARD, build_v2_frame, dist, f32, param_number,
                             mavlink, protocol, rate_counts)
 
 HOLD_AT = (0.8, 0.8, -0.8)
@@ -159,7 +159,7 @@ def test_every_bad_input_is_survived(vehicle):
         k0 = v.k
         v.param_set(name, value)
         pv = v.wait_param(name)
-        assert pv.param_value == f32(sp.BY_MAV_NAME[name].value), f"{name}={value} echoed {pv.param_value}"
+        assert param_number(pv) == f32(sp.BY_MAV_NAME[name].value), f"{name}={value} echoed {param_number(pv)}"
         _said_something(v, k0, f"PARAM_SET {name}={value}")
         v.advance(1.1)
         _still_fine(v, f"PARAM_SET {name}={value}")
@@ -206,16 +206,18 @@ def test_unsupported_type_masks_are_rejected_and_do_not_move(vehicle, mask):
     _still_fine(v, f"type_mask {mask:#06x}")
 
 
-def test_non_local_ned_frame_is_rejected(vehicle):
+@pytest.mark.parametrize("frame", [mavlink.MAV_FRAME_LOCAL_ENU, mavlink.MAV_FRAME_BODY_FRD, mavlink.MAV_FRAME_GLOBAL])
+def test_unsupported_setpoint_frame_is_rejected(vehicle, frame):
     v = vehicle
     _flying_offboard(v)
     k0 = v.k
-    v.send(v.mav.set_position_target_local_ned_encode(0, 1, 1, mavlink.MAV_FRAME_BODY_OFFSET_NED,
+    v.send(v.mav.set_position_target_local_ned_encode(0, 1, 1, frame,
                                                       MASK_POSITION, 3.0, 3.0, -2.0, 0, 0, 0, 0, 0, 0, 0, 0))
     v.step(1)
-    _said_something(v, k0, "MAV_FRAME_BODY_OFFSET_NED setpoint")
+    _said_something(v, k0, f"frame {frame} setpoint")
+    assert any(f"frame {frame}" in t for t in v.texts(k0)), v.texts(k0)
     v.advance(1.0)
-    _still_fine(v, "a MAV_FRAME_BODY_OFFSET_NED setpoint")
+    _still_fine(v, f"a frame {frame} setpoint")
 
 
 def test_command_for_another_component_is_not_executed(vehicle):

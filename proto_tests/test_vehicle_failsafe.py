@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from vehicle_client import MODE_HOLD, MODE_LAND, MODE_OFFBOARD, dist, mavlink
+from vehicle_client import MODE_HOLD, MODE_LAND, MODE_OFFBOARD, MODE_RTL, dist, mavlink, protocol
 
 SETPOINT = (0.5, 0.0, -1.0)
 
@@ -102,4 +102,78 @@ def test_failsafe_hold_then_offboard_again(start_vehicle):
     v.wait_mode(MODE_HOLD, 2.5)
     v.enter_offboard(0.0, 0.5, -1.2)
     v.until_true(lambda: dist(v.position_ned(), (0.0, 0.5, -1.2)) < 0.1, 10.0, "offboard again after failsafe")
-    assert v.armed() and mavlink
+    assert v.armed() and v.mode() == MODE_OFFBOARD, v.describe_heartbeat()
+
+
+def test_offboard_loss_returns_home_when_com_obl_rc_act_is_3(start_vehicle):
+    v = start_vehicle()
+    v.step(2)
+    v.set_param_checked("COM_OBL_RC_ACT", 3)
+    v.step(5)
+    v.takeoff_to(1.0)
+    stream = v.enter_offboard(3.0, -2.0, -1.5)
+    v.until_true(lambda: dist(v.position_ned(), (3.0, -2.0, -1.5)) < 0.15, 10.0, "at the setpoint")
+    stream.active = False
+    v.stop_periodic()
+    v.wait_mode(MODE_RTL, 2.0)
+    v.wait_armed(False, 40.0)
+    north, east, down = v.truth_sim_state_ned()
+    assert math.hypot(north, east) < 0.3 and abs(down) < 0.05, f"returned to {north, east, down}"
+
+
+def test_offboard_loss_while_disarmed_is_a_no_op_not_a_crash(start_vehicle):
+    """OFFBOARD chosen on the ground while disarmed, COM_OBL_RC_ACT = land, setpoints stop: the
+    failsafe says so once and the vehicle stays on the ground, answering."""
+    v = start_vehicle()
+    v.step(2)
+    v.set_param_checked("COM_OBL_RC_ACT", 4)
+    v.send_setpoint(0.0, 0.0, -1.0)
+    assert v.set_mode(protocol.PX4_MAIN_MODE_OFFBOARD) == mavlink.MAV_RESULT_ACCEPTED
+    k0 = v.k
+    v.advance(3.0)
+    assert v.alive(), v.stderr_tail()
+    said = [t for t in v.texts(k0) if "failsafe" in t.lower()]
+    assert len(said) == 1, said
+    assert not v.armed() and v.mode() == MODE_HOLD, v.describe_heartbeat()
+    assert v.arm() == mavlink.MAV_RESULT_ACCEPTED  # still a working vehicle
+
+
+def test_a_refused_offboard_request_does_not_switch_the_failsafe_off(start_vehicle):
+    v = start_vehicle()
+    t_last, k_last = _offboard_then_silence(v)
+    v.advance(0.3)
+    v.set_mode(protocol.PX4_MAIN_MODE_OFFBOARD)  # accepted or not, the failsafe must still come
+    fired = _fire(v, k_last, 2.0)
+    assert abs(fired.t - t_last - 1.0) <= v.dt + 1e-6, f"fired {fired.t - t_last:.3f} s after the last setpoint"
+    v.wait_mode(MODE_HOLD, 1.5)
+
+
+def test_data_link_loss_returns_when_nav_dll_act_is_2(start_vehicle):
+    v = start_vehicle()
+    v.step(2)
+    v.set_param_checked("NAV_DLL_ACT", 2)
+    v.set_param_checked("COM_DL_LOSS_T", 2)
+    beat = v.every(1.0 / v.dt, v.gcs_heartbeat)
+    v.step(5)
+    v.takeoff_to(1.0)
+    v.advance(3.0)
+    assert v.mode() == MODE_HOLD, "data-link failsafe while the GCS heartbeat was alive"
+    beat.active = False
+    v.stop_periodic()
+    k0 = v.k
+    fired = v.until(lambda m: m.get_type() == "STATUSTEXT" and "data link lost" in m.text.lower(), 4.0,
+                    "the data-link failsafe")
+    assert 1.0 <= (fired.k - k0) * v.dt <= 3.0 + v.dt
+    v.wait_mode(MODE_RTL, 1.0)
+    v.gcs_heartbeat()
+    v.until(lambda m: m.get_type() == "STATUSTEXT" and "regained" in m.text.lower(), 1.0, "link regained")
+
+
+def test_data_link_loss_is_off_by_default_as_in_px4_sitl(start_vehicle):
+    v = start_vehicle()
+    v.gcs_heartbeat()
+    v.step(5)
+    v.takeoff_to(1.0)
+    v.advance(15.0)
+    assert v.mode() == MODE_HOLD and v.armed(), v.describe_heartbeat()
+    assert not any("data link" in t.lower() for t in v.texts())

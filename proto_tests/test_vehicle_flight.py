@@ -125,23 +125,26 @@ def test_arm_takeoff_offboard_converges_estimate_and_truth(vehicle):
     assert dist((od.x, od.y, od.z), TARGET) < 0.1
 
 
-def test_offboard_refused_without_a_setpoint_stream(vehicle):
+def test_offboard_needs_a_setpoint_within_com_of_loss_t(vehicle):
+    """PX4: OFFBOARD is available while a setpoint arrived within COM_OF_LOSS_T (1 s); one setpoint
+    followed at once by the mode change is enough (MAVSDK's offboard example)."""
     v = vehicle
     v.step(5)
     v.takeoff_to(1.0)
     refused = (mavlink.MAV_RESULT_DENIED, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
     r = v.set_mode(protocol.PX4_MAIN_MODE_OFFBOARD)
     assert r in refused, f"OFFBOARD without any setpoint: result {r}"
-    # one setpoint a second is below the 2 Hz PX4 needs
-    slow = v.stream_setpoints(0, 0, -1.0, hz=1.0)
-    v.advance(3.0)
-    r = v.set_mode(protocol.PX4_MAIN_MODE_OFFBOARD)
-    assert r in refused, f"OFFBOARD with setpoints at 1 Hz: result {r}"
+    v.send_setpoint(0, 0, -1.5)
     v.advance(1.5)
+    r = v.set_mode(protocol.PX4_MAIN_MODE_OFFBOARD)
+    assert r in refused, f"OFFBOARD 1.5 s after the only setpoint: result {r}"
     assert v.mode() == MODE_HOLD, f"mode {v.mode():#x} after refused OFFBOARD"
-    slow.active = False
-    v.stop_periodic()
-    v.enter_offboard(0, 0, -1.0, hz=4.0)
+    v.send_setpoint(0, 0, -1.5)
+    r = v.set_mode(protocol.PX4_MAIN_MODE_OFFBOARD)
+    assert r == mavlink.MAV_RESULT_ACCEPTED, f"OFFBOARD right after a setpoint: result {r}"
+    v.stream_setpoints(0, 0, -1.5, hz=10.0)
+    v.until_true(lambda: abs(v.position_ned()[2] + 1.5) < 0.1, 10.0, "the first setpoint flown")
+    assert v.mode() == MODE_OFFBOARD
 
 
 def test_setpoints_count_only_in_offboard(vehicle):

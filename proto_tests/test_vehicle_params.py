@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from sitl import params as sp
-from vehicle_client import MASK_POSITION, MODE_HOLD, f32, mavlink, protocol
+from vehicle_client import MASK_POSITION, MODE_HOLD, f32, mavlink, param_number, protocol
 
 NAMES = [p.mav_name for p in sp.PARAMS]
 N = len(NAMES)
@@ -42,10 +42,12 @@ def test_param_request_list_is_complete_and_consistent(vehicle):
     assert sorted(names) == sorted(NAMES), f"missing {set(NAMES) - set(names)}, extra {set(names) - set(NAMES)}"
     for pv in values:
         p = sp.BY_MAV_NAME[pv.param_id]
-        assert pv.param_type == mavlink.MAV_PARAM_TYPE_REAL32, f"{pv.param_id}: param_type {pv.param_type}"
-        assert f32(p.low) <= pv.param_value <= f32(p.high), f"{pv.param_id} = {pv.param_value} out of range"
+        want_type = mavlink.MAV_PARAM_TYPE_INT32 if p.integer else mavlink.MAV_PARAM_TYPE_REAL32
+        assert pv.param_type == want_type, f"{pv.param_id}: param_type {pv.param_type}"
+        assert f32(p.low) <= param_number(pv) <= f32(p.high), f"{pv.param_id} = {param_number(pv)} out of range"
         assert pv.get_srcSystem() == 1 and pv.get_srcComponent() == 1
-    value = {pv.param_id: pv.param_value for pv in values}
+    value = {pv.param_id: param_number(pv) for pv in values}
+    assert value["COM_RC_IN_MODE"] == 4 and value["COM_OBL_RC_ACT"] == 5, value
     assert value["COM_OF_LOSS_T"] == f32(1.0) and value["MIS_TAKEOFF_ALT"] == f32(2.5), value
 
 
@@ -58,7 +60,7 @@ def test_param_request_read_by_index_and_by_name(vehicle):
         v.param_read(name, -1)
         pv = v.wait_param(name, 0.1)
         assert pv.param_index == index_of[name] and pv.param_count == N, pv
-        assert pv.param_value == f32(sp.BY_MAV_NAME[name].value)
+        assert param_number(pv) == f32(sp.BY_MAV_NAME[name].value)
     for i in (0, 1, N // 2, N - 1):
         k0 = v.k
         v.param_read("", i)
@@ -88,7 +90,7 @@ BAD_VALUES = [
     ("MIS_TAKEOFF_ALT", math.inf),
     ("SMC_CZ", -math.inf),
     ("QUAD_M", 0.0),
-    ("COM_OBL_RC_ACT", 4.5),
+    ("COM_OBL_RC_ACT", 4.5),  # a C-cast (REAL32) client's non-whole number
     ("COM_OBL_RC_ACT", 9.0),
     ("COM_OF_LOSS_T", 61.0),
 ]
@@ -103,12 +105,12 @@ def test_param_set_rejected_echoes_current_value_and_says_why(vehicle, name, val
     v.step(1)
     pvs = [r.msg for r in v.log if r.k > k0 and r.type == "PARAM_VALUE" and r.msg.param_id == name]
     assert pvs, f"PARAM_SET {name}={value} not echoed in the next period"
-    assert pvs[0].param_value == f32(sp.BY_MAV_NAME[name].value), \
-        f"rejected PARAM_SET {name}={value} echoed {pvs[0].param_value}, not the current value"
+    assert param_number(pvs[0]) == f32(sp.BY_MAV_NAME[name].value), \
+        f"rejected PARAM_SET {name}={value} echoed {param_number(pvs[0])}, not the current value"
     v.step(2)
     assert v.texts(k0), f"no STATUSTEXT saying why {name}={value} was refused"
     v.param_read(name)
-    assert v.wait_param(name, 0.1).param_value == f32(sp.BY_MAV_NAME[name].value)
+    assert param_number(v.wait_param(name, 0.1)) == f32(sp.BY_MAV_NAME[name].value)
 
 
 def test_param_set_unknown_name_creates_nothing(vehicle):
@@ -174,7 +176,7 @@ def test_param_flag_and_config_file_override_defaults(start_vehicle, tmp_path: P
     for name, want in (("MIS_TAKEOFF_ALT", 1.7), ("COM_OF_LOSS_T", 2.0), ("MPC_LAND_SPEED", 0.7),
                        ("QUAD_M", sp.BY_MAV_NAME["QUAD_M"].value)):
         v.param_read(name)
-        assert v.wait_param(name, 0.1).param_value == f32(want), name
+        assert param_number(v.wait_param(name, 0.1)) == f32(want), name
 
 
 def test_custom_mode_helpers_match_protocol():

@@ -120,6 +120,25 @@ def f32(x: float) -> float:
     return struct.unpack("<f", struct.pack("<f", x))[0]
 
 
+def param_wire(name: str, value: float) -> tuple[float, int]:
+    """(float field, param_type) of a PARAM_SET as PX4's clients send it: a declared integer
+    parameter with a whole value goes bytewise as INT32, anything else as REAL32."""
+    from sitl import params as sp
+
+    decl = sp.BY_MAV_NAME.get(name)
+    if decl is not None and decl.integer and math.isfinite(value) and float(value).is_integer() \
+            and -2 ** 31 <= value < 2 ** 31:
+        return struct.unpack("<f", struct.pack("<i", int(value)))[0], mavlink.MAV_PARAM_TYPE_INT32
+    return float(value), mavlink.MAV_PARAM_TYPE_REAL32
+
+
+def param_number(pv) -> float:
+    """The value a PARAM_VALUE carries: INT32 bytewise (PX4), REAL32 as it is."""
+    if pv.param_type == mavlink.MAV_PARAM_TYPE_INT32:
+        return float(struct.unpack("<i", struct.pack("<f", pv.param_value))[0])
+    return pv.param_value
+
+
 def mode_name(custom_mode: int) -> str:
     return protocol.PX4_MODE_NAMES.get(custom_mode, f"custom_mode=0x{custom_mode:08x}")
 
@@ -590,8 +609,12 @@ class Vehicle:
         self.periodic = []
 
     # --- parameters -----------------------------------------------------------------------------
-    def param_set(self, name: str, value: float, ptype: int = mavlink.MAV_PARAM_TYPE_REAL32):
-        self.send(self.mav.param_set_encode(self.sysid, 1, name.encode(), float(value), ptype))
+    def param_set(self, name: str, value: float, ptype: int | None = None):
+        """PARAM_SET; ptype None: as param_wire() encodes the declared type."""
+        wire, kind = param_wire(name, value)
+        if ptype is not None:
+            wire, kind = float(value), ptype
+        self.send(self.mav.param_set_encode(self.sysid, 1, name.encode(), wire, kind))
 
     def param_read(self, name: str = "", index: int = -1):
         self.send(self.mav.param_request_read_encode(self.sysid, 1, name.encode(), index))
@@ -603,7 +626,7 @@ class Vehicle:
     def set_param_checked(self, name: str, value: float) -> None:
         self.param_set(name, value)
         pv = self.wait_param(name)
-        assert pv.param_value == f32(value), f"PARAM_SET {name}={value} echoed {pv.param_value}"
+        assert param_number(pv) == f32(value), f"PARAM_SET {name}={value} echoed {param_number(pv)}"
 
     # --- flight recipes (each step is asserted) -------------------------------------------------
     def takeoff_to(self, height_m: float, timeout: float = 15.0):
