@@ -1,5 +1,6 @@
-"""The command line: start-up lines, bad flags and busy ports (exit 2, one line on stderr naming the
-flag, no traceback), and a real-time flight with --speed."""
+"""The command line: start-up lines, bad flags (argparse's usage and one `sitl-quad: error:` line
+naming the flag and, for a number, its range; exit 2, no traceback), busy ports (one line naming
+the flag and the port) and a real-time flight with --speed."""
 
 from __future__ import annotations
 
@@ -9,59 +10,84 @@ import time
 
 import pytest
 
+from sitl import params
 from vehicle_client import (MODE_HOLD, MODE_LAND, Vehicle, free_port, mavlink, run_cli)
 
+ERROR_PREFIX = "sitl-quad: error: "
+DT = params.BY_SYMBOL["dt"]
+DT_RANGE = f"[{DT.low:g}, {DT.high:g}]"
 
-def _assert_usage_error(proc, flag: str, or_names: str | None = None):
+
+def error_line(proc) -> str:
+    """The one `sitl-quad: error: ...` line of a run that must have failed with exit code 2."""
     err = proc.stderr
-    lines = [ln for ln in err.splitlines() if ln.strip()]
     assert proc.returncode == 2, f"exit code {proc.returncode}, want 2; stderr:\n{err}"
     assert "Traceback" not in err, f"traceback on stderr:\n{err}"
-    assert len(lines) == 1, f"want a one-line error, got {len(lines)} lines:\n{err}"
-    assert flag in lines[0] or (or_names is not None and or_names in lines[0]), \
-        f"the error line does not name {flag}" + (f" (or {or_names})" if or_names else "") + f": {lines[0]!r}"
+    errors = [ln for ln in err.splitlines() if ln.startswith(ERROR_PREFIX)]
+    assert len(errors) == 1, f"want one {ERROR_PREFIX!r} line, got {len(errors)}:\n{err}"
+    return errors[0]
+
+
+def assert_usage_error(proc, flag: str, or_names: str | None = None, allowed: str | None = None) -> str:
+    """argparse's usage, then the error line naming `flag` (or `or_names`) and the `allowed` range."""
+    line = error_line(proc)
+    assert proc.stderr.startswith("usage: sitl-quad"), f"no usage before the error:\n{proc.stderr}"
+    assert flag in line or (or_names is not None and or_names in line), \
+        f"the error line does not name {flag}" + (f" (or {or_names})" if or_names else "") + f": {line!r}"
+    if allowed is not None:
+        assert allowed in line, f"the error line does not give the allowed range {allowed}: {line!r}"
+    return line
 
 
 BAD_FLAGS = [
-    (["--dt", "9"], "--dt"),
-    (["--dt", "0"], "--dt"),
-    (["--dt", "abc"], "--dt"),
-    (["--speed", "-1"], "--speed"),
-    (["--speed", "0"], "--speed"),
-    (["--speed", "nan"], "--speed"),
-    (["--home", "100,0,0"], "--home"),
-    (["--home", "0,200,0"], "--home"),
-    (["--home", "1,2"], "--home"),
-    (["--home", "a,b,c"], "--home"),
-    (["--instance", "-1"], "--instance"),
-    (["--autopilot", "ardupilot"], "--autopilot"),
-    (["--paper", "4.3"], "--paper"),
-    (["--param", "NO_SUCH_PARAM=1"], "--param"),
-    (["--param", "MIS_TAKEOFF_ALT=1000"], "--param"),
-    (["--param", "MIS_TAKEOFF_ALT"], "--param"),
-    (["--seed", "x"], "--seed"),
-    (["--udp", "notaport"], "--udp"),
-    (["--udp", "70000"], "--udp"),
-    (["--tcp", "-5"], "--tcp"),
-    (["--config", "/nonexistent/dir/vehicle.toml"], "--config"),  # (naming the file is enough)
-    (["--target-host", "no-such-host.invalid"], "--target-host"),
-    (["--bogus-flag"], "--bogus-flag"),
+    (["--dt", "9"], "--dt", DT_RANGE),
+    (["--dt", "0"], "--dt", DT_RANGE),
+    (["--dt", "abc"], "--dt", None),
+    (["--speed", "-1"], "--speed", "[0.01, 1000]"),
+    (["--speed", "0"], "--speed", "[0.01, 1000]"),
+    (["--speed", "nan"], "--speed", "[0.01, 1000]"),
+    (["--home", "100,0,0"], "--home", "[-90, 90]"),
+    (["--home", "0,200,0"], "--home", "[-180, 180]"),
+    (["--home", "1,2"], "--home", None),
+    (["--home", "a,b,c"], "--home", None),
+    (["--instance", "-1"], "--instance", "[0, 253]"),
+    (["--instance", "254"], "--instance", "[0, 253]"),  # system id 255 is the ground station's
+    (["--autopilot", "ardupilot"], "--autopilot", "px4"),
+    (["--paper", "4.3"], "--paper", "4.1"),
+    (["--param", "NO_SUCH_PARAM=1"], "--param", None),
+    (["--param", "MIS_TAKEOFF_ALT=1000"], "--param", None),
+    (["--param", "MIS_TAKEOFF_ALT"], "--param", None),
+    (["--seed", "x"], "--seed", None),
+    (["--udp", "notaport"], "--udp", None),
+    (["--udp", "70000"], "--udp", "[1, 65535]"),
+    (["--tcp", "-5"], "--tcp", "[1, 65535]"),
+    (["--config", "/nonexistent/dir/vehicle.toml"], "--config", None),  # (naming the file is enough)
+    (["--target-host", "no-such-host.invalid"], "--target-host", None),
+    (["--bogus-flag"], "--bogus-flag", None),
 ]
 
 
-@pytest.mark.parametrize("args,flag", BAD_FLAGS, ids=[" ".join(a) for a, _ in BAD_FLAGS])
-def test_bad_flag_is_a_one_line_error_exit_2(args, flag):
+@pytest.mark.parametrize("args,flag,allowed", BAD_FLAGS, ids=[" ".join(a) for a, _, _ in BAD_FLAGS])
+def test_bad_flag_is_a_usage_error_naming_the_flag_exit_2(args, flag, allowed):
     # --lockstep and a real --udp so that, were the flag accepted, the vehicle would exit on 'quit'
     proc = run_cli(["--lockstep", "--udp", str(free_port())] + args)
-    _assert_usage_error(proc, flag, or_names=args[1] if flag == "--config" else None)
+    assert_usage_error(proc, flag, or_names=args[1] if flag == "--config" else None, allowed=allowed)
 
 
 @pytest.mark.parametrize("content", ["MIS_TAKEOFF_ALT = 1000\n", "NO_SUCH_PARAM = 1\n", "this is [not toml\n"])
-def test_bad_config_file_is_a_one_line_error_exit_2(tmp_path, content):
+def test_bad_config_file_is_a_usage_error_exit_2(tmp_path, content):
     cfg = tmp_path / "bad.toml"
     cfg.write_text(content)
     proc = run_cli(["--lockstep", "--udp", str(free_port()), "--config", str(cfg)])
-    _assert_usage_error(proc, "--config", or_names=cfg.name)
+    assert_usage_error(proc, "--config", or_names=cfg.name)
+
+
+def assert_one_line_error(proc, flag: str, port: int) -> None:
+    """A run-time failure (not a bad flag): exactly one stderr line, naming the flag and the port."""
+    line = error_line(proc)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert lines == [line], f"want only the error line on stderr, got:\n{proc.stderr}"
+    assert flag in line and str(port) in line, f"the error line does not name {flag} and port {port}: {line!r}"
 
 
 def test_busy_tcp_port_is_a_one_line_error_exit_2():
@@ -70,7 +96,7 @@ def test_busy_tcp_port_is_a_one_line_error_exit_2():
         s.listen(1)
         port = s.getsockname()[1]
         proc = run_cli(["--lockstep", "--udp", str(free_port()), "--tcp", str(port)])
-    _assert_usage_error(proc, "--tcp")
+    assert_one_line_error(proc, "--tcp", port)
 
 
 def test_busy_udp_local_port_is_a_one_line_error_exit_2():
@@ -78,7 +104,7 @@ def test_busy_udp_local_port_is_a_one_line_error_exit_2():
         s.bind(("0.0.0.0", 0))
         local = s.getsockname()[1]
         proc = run_cli(["--lockstep", "--udp", f"{free_port()}:{local}"])
-    _assert_usage_error(proc, "--udp")
+    assert_one_line_error(proc, "--udp", local)
 
 
 def test_startup_lines_and_quit(start_vehicle):

@@ -16,25 +16,23 @@ import sys
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from sitl import params, scenarios  # noqa: E402
+from sitl.mav import protocol  # noqa: E402  (constants only)
 
 log = logging.getLogger("sitl-quad")
 
 SPEED_RANGE = (0.01, 1000.0)
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str):
-        """One line naming the flag, exit code 2 (argparse would print the usage first)."""
-        self.exit(2, f"{self.prog}: error: {message}\n")
+INSTANCE_RANGE = (0, 254 - protocol.VEHICLE_SYSID)
+"""System id = VEHICLE_SYSID + instance stays within [1, 254]: 0 is broadcast, 255 the ground station's."""
+PORT_MAX = 65535
 
 
 def _udp(text: str) -> tuple[int, int]:
     try:
         parts = [int(x) for x in text.split(":")]
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--udp takes PORT or PORT:LOCAL_PORT, got {text!r}") from None
-    if len(parts) not in (1, 2) or not all(0 < x < 65536 for x in parts):
-        raise argparse.ArgumentTypeError(f"--udp ports must be within [1, 65535], got {text!r}")
+        raise argparse.ArgumentTypeError(f"takes PORT or PORT:LOCAL_PORT, got {text!r}") from None
+    if len(parts) not in (1, 2) or not all(0 < x <= PORT_MAX for x in parts):
+        raise argparse.ArgumentTypeError(f"ports must be within [1, {PORT_MAX}], got {text!r}")
     return parts[0], parts[1] if len(parts) == 2 else 0
 
 
@@ -42,20 +40,21 @@ def _port(text: str) -> int:
     try:
         port = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--tcp takes a port number, got {text!r}") from None
-    if not 0 < port < 65536:
-        raise argparse.ArgumentTypeError(f"--tcp port must be within [1, 65535], got {port}")
+        raise argparse.ArgumentTypeError(f"takes a port number, got {text!r}") from None
+    if not 0 < port <= PORT_MAX:
+        raise argparse.ArgumentTypeError(f"port must be within [1, {PORT_MAX}], got {port}")
     return port
 
 
-def _ranged(flag: str, low: float, high: float, kind=float):
+def _ranged(low: float, high: float, kind=float):
+    """An argparse type: a number within [low, high] (argparse names the flag)."""
     def parse(text: str):
         try:
             value = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{flag} takes a number, got {text!r}") from None
+            raise argparse.ArgumentTypeError(f"takes a number, got {text!r}") from None
         if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"{flag} must be within [{low:g}, {high:g}], got {text}")
+            raise argparse.ArgumentTypeError(f"must be within [{low:g}, {high:g}], got {text}")
         return value
 
     return parse
@@ -64,7 +63,7 @@ def _ranged(flag: str, low: float, high: float, kind=float):
 def _param(text: str) -> tuple[str, float | str]:
     name, sep, value = text.partition("=")
     if not sep or not name or not value:
-        raise argparse.ArgumentTypeError(f"--param takes NAME=VALUE, got {text!r}")
+        raise argparse.ArgumentTypeError(f"takes NAME=VALUE, got {text!r}")
     try:
         return name, float(value)
     except ValueError:
@@ -73,22 +72,23 @@ def _param(text: str) -> tuple[str, float | str]:
 
 def build_parser() -> argparse.ArgumentParser:
     dt = params.BY_SYMBOL["dt"]
-    parser = _Parser(prog="sitl-quad", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="sitl-quad", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--udp", type=_udp, action="append", metavar="PORT[:LOCAL]",
                         help="send to TARGET_HOST:PORT from LOCAL (default: any free port); repeatable")
     parser.add_argument("--tcp", type=_port, action="append", metavar="PORT",
                         help="serve TCP clients on PORT (ArduPilot style, e.g. 5760); repeatable")
     parser.add_argument("--target-host", default="127.0.0.1", help="host of the --udp ports")
-    parser.add_argument("--instance", type=_ranged("--instance", 0, 254, int), default=0,
-                        help="instance N: system id N + 1, every port + N")
+    parser.add_argument("--instance", type=_ranged(*INSTANCE_RANGE, int), default=0,
+                        help=f"instance N in [{INSTANCE_RANGE[0]}, {INSTANCE_RANGE[1]}]: system id N + "
+                             f"{protocol.VEHICLE_SYSID}, every port + N")
     parser.add_argument("--autopilot", choices=("px4", "generic"), default="px4")
-    parser.add_argument("--dt", type=_ranged("--dt", dt.low, dt.high), default=dt.value,
+    parser.add_argument("--dt", type=_ranged(dt.low, dt.high), default=dt.value,
                         help=f"control period T in s (default {dt.value:g}: {1 / dt.value:g} Hz)")
-    parser.add_argument("--speed", type=_ranged("--speed", *SPEED_RANGE), default=1.0,
+    parser.add_argument("--speed", type=_ranged(*SPEED_RANGE), default=1.0,
                         help="simulated seconds per wall-clock second")
     parser.add_argument("--lockstep", action="store_true",
                         help="advance only on 'step N' lines from stdin; prints 'stepped K t=S'")
-    parser.add_argument("--seed", type=_ranged("--seed", 0, 2 ** 32 - 1, int), default=0)
+    parser.add_argument("--seed", type=_ranged(0, 2 ** 32 - 1, int), default=0)
     parser.add_argument("--home", default="47.397742,8.545594,488.0", metavar="LAT,LON,ALT",
                         help="home position: origin of local NED (deg, deg, m AMSL)")
     parser.add_argument("--paper", choices=("4.1", "4.2"), help="start the paper's experiment live")
@@ -129,38 +129,50 @@ def _resolve(host: str) -> None:
         raise ValueError(f"--target-host: cannot resolve {host!r}: {exc.strerror or exc}") from None
 
 
+def instance_ports(args) -> tuple[list[tuple[int, int]], list[int]]:
+    """The UDP (remote, local) and TCP ports of `args`, shifted by the instance; ValueError naming
+    the flag and the range its ports must be within when a shifted port would pass 65535."""
+    shift = args.instance * protocol.INSTANCE_PORT_STEP
+    udp = args.udp or ([] if args.tcp else [(protocol.GCS_PORT, 0), (protocol.API_PORT, 0)])
+    highest = PORT_MAX - shift
+    for flag, ports in (("--udp", [port for pair in udp for port in pair]), ("--tcp", args.tcp or [])):
+        too_high = [port for port in ports if port > highest]
+        if too_high:
+            raise ValueError(f"argument {flag}: port {too_high[0]} + --instance {args.instance} passes {PORT_MAX}: "
+                             f"with --instance {args.instance}, {flag} ports must be within [1, {highest}] "
+                             f"(or --instance within [0, {min(INSTANCE_RANGE[1], PORT_MAX - max(ports))}])")
+    return ([(remote + shift, local + shift if local else 0) for remote, local in udp],
+            [port + shift for port in (args.tcp or [])])
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     from sitl.mav.server import home_from_text
 
     try:
+        ports = instance_ports(args)
         home = home_from_text(args.home)
         p = _parameters(args)
         _resolve(args.target_host)
     except ValueError as exc:
-        print(f"sitl-quad: error: {exc}", file=sys.stderr)
-        return 2
-    return _serve(args, p, home)
+        parser.error(str(exc))  # usage and the message, exit 2, as for any other bad flag
+    return _serve(args, p, home, *ports)
 
 
-def _serve(args, p: dict[str, float], home) -> int:
+def _serve(args, p: dict[str, float], home, udp: list[tuple[int, int]], tcp: list[int]) -> int:
     import numpy as np
 
     from sitl import realtime
-    from sitl.mav import protocol
     from sitl.mav.handlers import Identity
     from sitl.mav.link import LinkError, open_link
     from sitl.mav.mavlink import mavlink
     from sitl.mav.server import Server
     from sitl.vehicle import Vehicle
 
-    n = args.instance
-    udp = args.udp or ([] if args.tcp else [(protocol.GCS_PORT, 0), (protocol.API_PORT, 0)])
-    udp = [(remote + n, local + n if local else 0) for remote, local in udp]
-    tcp = [port + n for port in (args.tcp or [])]
-    sysid = protocol.VEHICLE_SYSID + n
+    sysid = protocol.VEHICLE_SYSID + args.instance
     try:
         link = open_link(udp, args.target_host, tcp, sysid, protocol.VEHICLE_COMPID)
     except LinkError as exc:

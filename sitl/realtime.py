@@ -9,7 +9,7 @@ tests (a fake clock gives a run that is bit-identical to the batch run with the 
 from __future__ import annotations
 
 import logging
-import select
+import selectors
 import time
 from typing import Callable, Protocol, TextIO
 
@@ -28,7 +28,12 @@ class Clock(Protocol):
 
 
 class WallClock:
-    """time.monotonic(), waiting in select() so that a command is answered at once."""
+    """time.monotonic(), waiting on a selector (epoll where there is one: no 1024-descriptor limit
+    as with select()) so that a command is answered at once."""
+
+    def __init__(self):
+        self._selector = selectors.DefaultSelector()
+        self._unwatchable: set = set()
 
     def now(self) -> float:
         return time.monotonic()
@@ -37,8 +42,33 @@ class WallClock:
         timeout = deadline - time.monotonic()
         if timeout <= 0.0:
             return False
-        readable, _, _ = select.select(sockets, [], [], timeout)
-        return bool(readable)
+        if not self._watch(sockets):
+            return True  # a socket that cannot be watched: reading it tells its endpoint what is wrong
+        return bool(self._selector.select(timeout))
+
+    def _watch(self, sockets: list) -> bool:
+        """Watch exactly `sockets` for reading; False when one of them newly cannot be (a bad descriptor)."""
+        want = set(sockets)
+        self._unwatchable &= want
+        for key in list(self._selector.get_map().values()):
+            if key.fileobj not in want:
+                try:
+                    self._selector.unregister(key.fileobj)
+                except (KeyError, ValueError):
+                    log.debug("socket %r was no longer registered", key.fileobj)
+        ok = True
+        registered = {key.fileobj for key in self._selector.get_map().values()}
+        for sock in want - registered - self._unwatchable:
+            try:
+                self._selector.register(sock, selectors.EVENT_READ)
+            except (KeyError, ValueError, OSError) as exc:
+                log.debug("cannot watch socket %r: %s", sock, exc)
+                self._unwatchable.add(sock)
+                ok = False
+        return ok
+
+    def close(self) -> None:
+        self._selector.close()
 
 
 class Periodic(Protocol):

@@ -1,25 +1,56 @@
 """The vehicle's only sockets: UDP endpoints (as PX4 SITL) and an ArduPilot-style TCP server.
 
 A UDP endpoint is bound to a local port and sends to its remote (the ground station port on
-127.0.0.1 by default) and to every address that has sent to it. A TCP server accepts clients
-and sends to all of them. Each endpoint has its own MAVLink encoder (its own sequence numbers).
-Every datagram is parsed on its own (a broken one cannot spoil the next); a TCP stream keeps
-its parser per client. Nothing here blocks.
+127.0.0.1 by default, never forgotten) and to every address that has sent to it within the last
+PEER_TIMEOUT_S seconds (at most MAX_PEERS of them; a new sender replaces the one heard from
+least recently). A TCP server accepts clients and sends every frame whole and in order to each
+of them: what a client's socket does not take at once waits in that client's backlog, which is
+flushed on every write and every poll (each control period); a client whose backlog grows past
+MAX_BACKLOG_BYTES is dropped. Each endpoint has its own MAVLink encoder (its own sequence
+numbers). Every datagram is parsed on its own (a broken one cannot spoil the next); a TCP stream
+keeps its parser per client.
+
+Nothing here blocks. An error that will not go away (a closed descriptor, errors on every
+receive) closes the endpoint with one log line and the others carry on; the ICMP errors a UDP
+socket reports after sending to a port nobody listens on are expected and ignored.
 """
 
 from __future__ import annotations
 
+import errno
 import logging
 import socket
-from typing import NamedTuple
+import time
+from collections import OrderedDict
+from typing import Callable, NamedTuple
 
 from sitl.mav.mavlink import mavlink
 
 log = logging.getLogger(__name__)
 
-MAX_PEERS = 16
-"""How many distinct UDP senders an endpoint answers."""
+PEER_TIMEOUT_S = 10.0
+"""A UDP sender not heard from for this long (s, on the endpoint's clock) is no longer sent to."""
+MAX_PEERS = 256
+"""At most this many UDP senders per endpoint (besides the remote); a new one evicts the stalest."""
+MAX_BACKLOG_BYTES = 256 * 1024
+"""A TCP client with more than this waiting to be sent (bytes; ~15 s of the default streams,
+after the kernel's own buffers are full) is dropped."""
+MAX_TCP_CLIENTS = 64
+"""Further TCP clients are accepted and closed at once, with a log line."""
 RECV_BYTES = 65535
+ERRORS_PER_CALL = 64
+"""Transient receive errors handled in one receive() before it gives up for this call."""
+PERSISTENT_CALLS = 20
+"""receive() calls in a row that end on ERRORS_PER_CALL errors: the endpoint is closed."""
+
+TRANSIENT_ERRNOS = frozenset({
+    errno.ECONNREFUSED,  # ICMP port unreachable after a sendto: nobody listens there (yet)
+    errno.EHOSTUNREACH, errno.ENETUNREACH, errno.EHOSTDOWN, errno.ENETDOWN, errno.ECONNRESET,
+    errno.ENOBUFS, errno.ENOMEM, errno.EMSGSIZE, errno.EAGAIN, errno.EINTR,
+})
+"""Errors of one datagram or one moment; any other error means the socket itself is broken."""
+ACCEPT_RETRY_ERRNOS = frozenset({errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM})
+"""accept() errors for want of descriptors or memory: stop watching the listener until next poll."""
 
 
 class LinkError(Exception):
@@ -39,10 +70,20 @@ def _parser() -> mavlink.MAVLink:
     return p
 
 
+def _transient(exc: OSError) -> bool:
+    return isinstance(exc, (BlockingIOError, InterruptedError)) or exc.errno in TRANSIENT_ERRNOS
+
+
 class Endpoint:
-    """Base: an encoder bound to this endpoint (`mav.send(msg)` writes here)."""
+    """Base: an encoder bound to this endpoint (`mav.send(msg)` writes here).
+
+    Subclasses implement fileno_list, receive, write and close; flush (called by Link.poll before
+    receiving) is for work due every period and does nothing by default. `closed` is True once
+    the endpoint has been closed (by close() or after an error it cannot recover from).
+    """
 
     description = ""
+    closed = False
 
     def __init__(self, sysid: int, compid: int):
         self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
@@ -58,13 +99,30 @@ class Endpoint:
     def write(self, buf: bytes) -> None:
         raise NotImplementedError
 
+    def flush(self) -> None:
+        """Periodic housekeeping (send backlogs, forget silent peers); must not block."""
+
     def close(self) -> None:
         raise NotImplementedError
 
+    def fail(self, what: str, exc: OSError) -> None:
+        """Close after an unrecoverable error, with one log line (later calls do nothing)."""
+        if self.closed:
+            return
+        log.error("%s: %s failed (%s); endpoint closed, the others carry on", self.description, what,
+                  exc.strerror or exc)
+        self.close()
+
 
 class UdpEndpoint(Endpoint):
-    def __init__(self, remote: tuple[str, int], local_port: int, sysid: int, compid: int, bind_host: str = "0.0.0.0"):
+    def __init__(self, remote: tuple[str, int], local_port: int, sysid: int, compid: int, bind_host: str = "0.0.0.0",
+                 clock: Callable[[], float] = time.monotonic, peer_timeout_s: float = PEER_TIMEOUT_S,
+                 max_peers: int = MAX_PEERS):
         super().__init__(sysid, compid)
+        try:
+            remote_ip = socket.getaddrinfo(remote[0], remote[1], socket.AF_INET, socket.SOCK_DGRAM)[0][4][0]
+        except OSError as exc:
+            raise LinkError(f"--target-host: cannot resolve {remote[0]!r}: {exc.strerror or exc}") from None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((bind_host, local_port))
@@ -72,41 +130,104 @@ class UdpEndpoint(Endpoint):
             self.sock.close()
             raise LinkError(f"--udp: cannot bind local UDP port {local_port}: {exc.strerror}") from None
         self.sock.setblocking(False)
-        self.peers: list[tuple[str, int]] = [remote]
+        self.remote = (remote_ip, remote[1])
+        self.heard: OrderedDict[tuple[str, int], float] = OrderedDict()
+        """Senders other than the remote -> when last heard (clock s), least recent first."""
+        self.clock = clock
+        self.peer_timeout_s = peer_timeout_s
+        self.max_peers = max_peers
+        self._error_calls = 0
         self.local = self.sock.getsockname()
         self.description = f"udp {bind_host}:{self.local[1]} -> {remote[0]}:{remote[1]}"
 
+    @property
+    def peers(self) -> list[tuple[str, int]]:
+        """Every address a frame goes to: the remote first, then the senders heard recently."""
+        return [self.remote, *self.heard]
+
     def fileno_list(self) -> list[socket.socket]:
-        return [self.sock]
+        return [] if self.closed else [self.sock]
 
     def write(self, buf: bytes) -> None:
         for addr in self.peers:
+            if self.closed:
+                return
             try:
                 self.sock.sendto(buf, addr)
                 self.bytes_sent += len(buf)
-            except OSError:
+            except OSError as exc:
+                if not _transient(exc):
+                    self.fail(f"sendto {addr[0]}:{addr[1]}", exc)
+                    return
                 self.send_errors += 1  # nobody listening yet (ICMP refused) or a full buffer
+
+    def flush(self) -> None:
+        self._expire(self.clock())
+
+    def _expire(self, now: float) -> None:
+        while self.heard:
+            addr, last = next(iter(self.heard.items()))
+            if now - last < self.peer_timeout_s:
+                return
+            del self.heard[addr]
+            log.info("udp %d: peer %s:%d silent for %.0f s, no longer sent to", self.local[1], *addr,
+                     self.peer_timeout_s)
+
+    def _heard_from(self, addr: tuple[str, int]) -> None:
+        if addr == self.remote:
+            return
+        if addr in self.heard:
+            self.heard.move_to_end(addr)
+        else:
+            if len(self.heard) >= self.max_peers:
+                old = next(iter(self.heard))
+                del self.heard[old]
+                log.info("udp %d: %d peers, forgetting %s:%d (heard from least recently)", self.local[1],
+                         self.max_peers, *old)
+            log.info("udp %d: new peer %s:%d", self.local[1], *addr)
+        self.heard[addr] = self.clock()
 
     def receive(self) -> list[object]:
         out: list[object] = []
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(RECV_BYTES)
-            except (BlockingIOError, InterruptedError):
-                return out
-            except OSError:
-                continue  # a previous sendto's ICMP error surfaced here; the next datagram may be fine
-            if addr not in self.peers and len(self.peers) < MAX_PEERS:
-                self.peers.append(addr)
-                log.info("udp %s: new peer %s:%d", self.local[1], *addr)
-            out.extend(_parser().parse_buffer(data) or [])
+        if self.closed:
+            return out
+        for _ in range(ERRORS_PER_CALL):
+            while True:
+                try:
+                    data, addr = self.sock.recvfrom(RECV_BYTES)
+                except (BlockingIOError, InterruptedError):
+                    self._error_calls = 0
+                    return out
+                except OSError as exc:
+                    if not _transient(exc):
+                        self.fail("recvfrom", exc)
+                        return out
+                    break  # a previous sendto's ICMP error surfaced here; the next datagram may be fine
+                self._heard_from(addr)
+                out.extend(_parser().parse_buffer(data) or [])
+        self._error_calls += 1
+        if self._error_calls >= PERSISTENT_CALLS:
+            self.fail("recvfrom", OSError(f"an error on every receive, {PERSISTENT_CALLS} polls in a row"))
+        return out
 
     def close(self) -> None:
+        self.closed = True
         self.sock.close()
 
 
+class _Client:
+    """One TCP client: its socket, address, stream parser and the bytes it has yet to be sent."""
+
+    def __init__(self, sock: socket.socket, addr: tuple[str, int]):
+        self.sock = sock
+        self.addr = addr
+        self.parser = _parser()
+        self.backlog = bytearray()
+
+
 class TcpServer(Endpoint):
-    def __init__(self, host: str, port: int, sysid: int, compid: int):
+    def __init__(self, host: str, port: int, sysid: int, compid: int, max_backlog: int = MAX_BACKLOG_BYTES,
+                 max_clients: int = MAX_TCP_CLIENTS):
         super().__init__(sysid, compid)
         self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
@@ -115,60 +236,107 @@ class TcpServer(Endpoint):
         except OSError as exc:
             self.listener.close()
             raise LinkError(f"--tcp: cannot listen on TCP port {port}: {exc.strerror}") from None
-        self.listener.listen(4)
+        self.listener.listen(16)
         self.listener.setblocking(False)
-        self.clients: dict[socket.socket, mavlink.MAVLink] = {}
+        self.max_backlog = max_backlog
+        self.max_clients = max_clients
+        self.clients: dict[socket.socket, _Client] = {}
+        self.dropped_slow = 0
+        self._accepting = True
         self.description = f"tcp listening {host}:{self.listener.getsockname()[1]}"
 
     def fileno_list(self) -> list[socket.socket]:
-        return [self.listener, *self.clients]
+        if self.closed:
+            return []
+        return ([self.listener] if self._accepting else []) + list(self.clients)
 
     def _accept(self) -> None:
         while True:
             try:
                 conn, addr = self.listener.accept()
             except (BlockingIOError, InterruptedError):
+                self._accepting = True
                 return
+            except OSError as exc:
+                if exc.errno in ACCEPT_RETRY_ERRNOS:
+                    if self._accepting:
+                        log.warning("tcp: cannot accept a client now (%s); retrying every period", exc.strerror)
+                    self._accepting = False
+                    return
+                if exc.errno in (errno.ECONNABORTED, errno.EPROTO, errno.EPERM):
+                    continue  # that client gave up before it was accepted
+                self.fail("accept", exc)
+                return
+            if len(self.clients) >= self.max_clients:
+                log.warning("tcp: refusing client %s:%d: %d clients already", *addr, self.max_clients)
+                conn.close()
+                continue
             conn.setblocking(False)
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self.clients[conn] = _parser()
+            self.clients[conn] = _Client(conn, addr)
             log.info("tcp: client %s:%d", *addr)
 
     def write(self, buf: bytes) -> None:
-        for conn in list(self.clients):
+        for client in list(self.clients.values()):
+            idle = not client.backlog
+            client.backlog += buf
+            if idle:
+                self._flush(client)  # otherwise the socket was full a moment ago: flush() retries
+            if client.sock in self.clients and len(client.backlog) > self.max_backlog:
+                self.dropped_slow += 1
+                self._drop(client, f"not reading: {len(client.backlog)} bytes waiting "
+                                   f"(limit {self.max_backlog})", logging.WARNING)
+
+    def _flush(self, client: _Client) -> None:
+        """Send as much of the backlog as the socket takes now; frames stay whole and in order."""
+        while client.backlog:
             try:
-                conn.send(buf)
-                self.bytes_sent += len(buf)
+                n = client.sock.send(client.backlog)
             except (BlockingIOError, InterruptedError):
-                self.send_errors += 1  # a slow client loses this frame, the vehicle does not wait
-            except OSError:
-                self._drop(conn)
+                self.send_errors += 1
+                return
+            except OSError as exc:
+                self._drop(client, f"send failed ({exc.strerror})")
+                return
+            self.bytes_sent += n
+            del client.backlog[:n]
+
+    def flush(self) -> None:
+        for client in list(self.clients.values()):
+            if client.backlog:
+                self._flush(client)
 
     def receive(self) -> list[object]:
-        self._accept()
         out: list[object] = []
-        for conn, parser in list(self.clients.items()):
-            while True:
+        if self.closed:
+            return out
+        self._accept()
+        for client in list(self.clients.values()):
+            while not self.closed:
                 try:
-                    data = conn.recv(RECV_BYTES)
+                    data = client.sock.recv(RECV_BYTES)
                 except (BlockingIOError, InterruptedError):
                     break
-                except OSError:
-                    data = b""
-                if not data:
-                    self._drop(conn)
+                except OSError as exc:
+                    self._drop(client, f"receive failed ({exc.strerror})")
                     break
-                out.extend(parser.parse_buffer(data) or [])
+                if not data:
+                    self._drop(client, "left")
+                    break
+                out.extend(client.parser.parse_buffer(data) or [])
         return out
 
-    def _drop(self, conn: socket.socket) -> None:
-        self.clients.pop(conn, None)
-        conn.close()
-        log.info("tcp: client left")
+    def _drop(self, client: _Client, why: str, level: int = logging.INFO) -> None:
+        if self.clients.pop(client.sock, None) is None:
+            return
+        client.sock.close()
+        log.log(level, "tcp: client %s:%d %s", *client.addr, why)
 
     def close(self) -> None:
-        for conn in list(self.clients):
-            self._drop(conn)
+        self.closed = True
+        for client in self.clients.values():
+            client.sock.close()
+        self.clients.clear()
         self.listener.close()
 
 
@@ -178,29 +346,42 @@ class Link:
     def __init__(self, endpoints: list[Endpoint]):
         self.endpoints = endpoints
 
+    def open_endpoints(self) -> list[Endpoint]:
+        return [ep for ep in self.endpoints if not ep.closed]
+
     def poll(self) -> list[Received]:
-        """Every message that has arrived on any endpoint, in arrival order per endpoint."""
-        return [Received(ep, m) for ep in self.endpoints for m in ep.receive()]
+        """Flush every endpoint, then every message that has arrived on any endpoint, in arrival
+        order per endpoint."""
+        self.flush()
+        return [Received(ep, m) for ep in self.open_endpoints() for m in ep.receive()]
+
+    def flush(self) -> None:
+        """Send what waits in the TCP backlogs and forget silent UDP peers (never blocks)."""
+        for ep in self.open_endpoints():
+            ep.flush()
 
     def send(self, msg) -> None:
-        """Send to every endpoint, each with its own sequence numbers."""
-        for ep in self.endpoints:
+        """Send to every open endpoint, each with its own sequence numbers."""
+        for ep in self.open_endpoints():
             ep.mav.send(msg)
 
     def sockets(self) -> list[socket.socket]:
-        return [s for ep in self.endpoints for s in ep.fileno_list()]
+        """The sockets worth waiting on now (none of a closed endpoint)."""
+        return [s for ep in self.open_endpoints() for s in ep.fileno_list()]
 
     def close(self) -> None:
-        for ep in self.endpoints:
+        for ep in self.open_endpoints():
             ep.close()
 
 
-def open_link(udp: list[tuple[int, int]], target_host: str, tcp: list[int], sysid: int, compid: int) -> Link:
-    """Open every endpoint: `udp` as (remote_port, local_port) pairs (local 0: any free port)."""
+def open_link(udp: list[tuple[int, int]], target_host: str, tcp: list[int], sysid: int, compid: int,
+              clock: Callable[[], float] = time.monotonic) -> Link:
+    """Open every endpoint: `udp` as (remote_port, local_port) pairs (local 0: any free port).
+    `clock` (s, monotonic) times the UDP peers' silence."""
     endpoints: list[Endpoint] = []
     try:
         for remote_port, local_port in udp:
-            endpoints.append(UdpEndpoint((target_host, remote_port), local_port, sysid, compid))
+            endpoints.append(UdpEndpoint((target_host, remote_port), local_port, sysid, compid, clock=clock))
         for port in tcp:
             endpoints.append(TcpServer("0.0.0.0", port, sysid, compid))
     except LinkError:
