@@ -33,8 +33,11 @@ PEER_TIMEOUT_S = 10.0
 MAX_PEERS = 256
 """At most this many UDP senders per endpoint (besides the remote); a new one evicts the stalest."""
 MAX_BACKLOG_BYTES = 256 * 1024
-"""A TCP client with more than this waiting to be sent (bytes; ~15 s of the default streams,
-after the kernel's own buffers are full) is dropped."""
+"""A TCP client with more than this waiting to be sent (bytes; ~15 s of the default streams at
+17.7 kB/s, after the kernel's buffers, ~100-250 kB, are full) is dropped."""
+TCP_SNDBUF_BYTES = 64 * 1024
+"""SO_SNDBUF of a TCP client (Linux doubles it): without it the kernel's send buffer grows to
+megabytes for a client that does not read, hiding it from MAX_BACKLOG_BYTES for minutes."""
 MAX_TCP_CLIENTS = 64
 """Further TCP clients are accepted and closed at once, with a log line."""
 RECV_BYTES = 65535
@@ -68,6 +71,14 @@ def _parser() -> mavlink.MAVLink:
     p = mavlink.MAVLink(None)
     p.robust_parsing = True
     return p
+
+
+def _close(sock: socket.socket) -> None:
+    """Close a socket whose descriptor may already be gone (closed under it: EBADF)."""
+    try:
+        sock.close()
+    except OSError as exc:
+        log.debug("closing %r: %s", sock, exc)
 
 
 def _transient(exc: OSError) -> bool:
@@ -137,6 +148,7 @@ class UdpEndpoint(Endpoint):
         self.peer_timeout_s = peer_timeout_s
         self.max_peers = max_peers
         self._error_calls = 0
+        self.recv_errors = 0
         self.local = self.sock.getsockname()
         self.description = f"udp {bind_host}:{self.local[1]} -> {remote[0]}:{remote[1]}"
 
@@ -202,6 +214,7 @@ class UdpEndpoint(Endpoint):
                     if not _transient(exc):
                         self.fail("recvfrom", exc)
                         return out
+                    self.recv_errors += 1
                     break  # a previous sendto's ICMP error surfaced here; the next datagram may be fine
                 self._heard_from(addr)
                 out.extend(_parser().parse_buffer(data) or [])
@@ -212,7 +225,7 @@ class UdpEndpoint(Endpoint):
 
     def close(self) -> None:
         self.closed = True
-        self.sock.close()
+        _close(self.sock)
 
 
 class _Client:
@@ -273,6 +286,7 @@ class TcpServer(Endpoint):
                 continue
             conn.setblocking(False)
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, TCP_SNDBUF_BYTES)
             self.clients[conn] = _Client(conn, addr)
             log.info("tcp: client %s:%d", *addr)
 
@@ -329,15 +343,15 @@ class TcpServer(Endpoint):
     def _drop(self, client: _Client, why: str, level: int = logging.INFO) -> None:
         if self.clients.pop(client.sock, None) is None:
             return
-        client.sock.close()
+        _close(client.sock)
         log.log(level, "tcp: client %s:%d %s", *client.addr, why)
 
     def close(self) -> None:
         self.closed = True
         for client in self.clients.values():
-            client.sock.close()
+            _close(client.sock)
         self.clients.clear()
-        self.listener.close()
+        _close(self.listener)
 
 
 class Link:
