@@ -170,3 +170,30 @@ def test_the_highest_instance_is_system_254(start_vehicle):
     hb = v.until(lambda m: m.get_type() == "HEARTBEAT", 2.0, "HEARTBEAT").msg
     assert hb.get_srcSystem() == 254
     assert v.vehicle_addr is not None and any(link[2][1] == v.gcs_port for link in v.links if link[0] == "udp")
+
+
+def test_realtime_tcp_client_that_never_reads_does_not_hold_up_the_others(start_vehicle):
+    """The paced loop at --speed 10: the stalled client is dropped within the wall-clock budget while
+    the reading client's heartbeats keep pace with simulated time."""
+    port = free_port(socket.SOCK_STREAM)
+    v = start_vehicle("--tcp", str(port), "--speed", "10", lockstep=False)
+    stalled = TcpReader(port, rcvbuf=4096)
+    reader = TcpReader(port)
+    try:
+        deadline = time.monotonic() + 30.0
+        while not any(DROP_LINE in line for line in v.stderr_all) and time.monotonic() < deadline:
+            reader.read(timeout=0.05)
+            v.drain()
+        assert any(DROP_LINE in line for line in v.stderr_all), \
+            f"not dropped within 30 s wall; stderr:\n{v.stderr_tail()}"
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end:
+            reader.read(timeout=0.05)
+        assert_whole_frames_in_order(reader.msgs, "the reading TCP client")
+        sim_s = max(m.time_usec for m in reader.msgs if m.get_type() == "HIL_STATE_QUATERNION") / 1e6
+        heartbeats = [m for m in reader.msgs if m.get_type() == "HEARTBEAT"]
+        assert sim_s > 15.0 and len(heartbeats) >= sim_s - 3, \
+            f"{len(heartbeats)} heartbeats over TCP in {sim_s:.1f} s sim"
+    finally:
+        stalled.close()
+        reader.close()

@@ -72,7 +72,8 @@ def _param(text: str) -> tuple[str, float | str]:
 
 def build_parser() -> argparse.ArgumentParser:
     dt = params.BY_SYMBOL["dt"]
-    parser = argparse.ArgumentParser(prog="sitl-quad", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="sitl-quad", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--udp", type=_udp, action="append", metavar="PORT[:LOCAL]",
                         help="send to TARGET_HOST:PORT from LOCAL (default: any free port); repeatable")
     parser.add_argument("--tcp", type=_port, action="append", metavar="PORT",

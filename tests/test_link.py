@@ -395,6 +395,32 @@ def test_a_closed_socket_closes_its_endpoint_once_and_the_other_keeps_working(ca
         s.close()
 
 
+def test_sending_on_a_closed_socket_closes_the_endpoint_once(caplog):
+    caplog.set_level(logging.INFO, LOGGER)
+    ep = UdpEndpoint(("127.0.0.1", free_udp_port()), 0, 1, 1, bind_host="127.0.0.1")
+    link = Link([ep])
+    ep.sock.close()
+    for i in range(5):
+        link.send(statustext(ep.mav, i))
+    assert ep.closed and link.sockets() == [] and len(link_warnings(caplog, "sendto")) == 1
+
+
+def test_an_address_that_refuses_every_send_is_reported_once_and_the_rest_carry_on(caplog):
+    caplog.set_level(logging.INFO, LOGGER)
+    ep = UdpEndpoint(("255.255.255.255", free_udp_port()), 0, 1, 1, bind_host="127.0.0.1")  # EACCES
+    link = Link([ep])
+    peer = udp_socket()
+    peer.sendto(gcs_heartbeat(), ("127.0.0.1", ep.local[1]))
+    wait_for(lambda: bool(link.poll()), sockets=link.sockets, what="the peer's heartbeat")
+    for i in range(5):
+        link.send(statustext(ep.mav, i))
+    assert not ep.closed and ep.send_errors == 5
+    assert len(link_warnings(caplog)) <= 1
+    wait_for(lambda: len(datagrams(peer)) > 0, sockets=[peer], what="the peer still gets frames")
+    link.close()
+    peer.close()
+
+
 def test_open_link_closes_what_it_opened_when_a_port_is_busy():
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as busy:
         busy.bind(("0.0.0.0", 0))

@@ -52,6 +52,9 @@ TRANSIENT_ERRNOS = frozenset({
     errno.ENOBUFS, errno.ENOMEM, errno.EMSGSIZE, errno.EAGAIN, errno.EINTR,
 })
 """Errors of one datagram or one moment; any other error means the socket itself is broken."""
+SOCKET_GONE_ERRNOS = frozenset({errno.EBADF, errno.ENOTSOCK})
+"""sendto() errors about the socket itself (any other is about one address: EPERM from a firewall,
+EACCES for a broadcast address, ...)."""
 ACCEPT_RETRY_ERRNOS = frozenset({errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM})
 """accept() errors for want of descriptors or memory: stop watching the listener until next poll."""
 
@@ -149,6 +152,7 @@ class UdpEndpoint(Endpoint):
         self.max_peers = max_peers
         self._error_calls = 0
         self.recv_errors = 0
+        self._refused: set[tuple[str, int]] = set()
         self.local = self.sock.getsockname()
         self.description = f"udp {bind_host}:{self.local[1]} -> {remote[0]}:{remote[1]}"
 
@@ -168,10 +172,14 @@ class UdpEndpoint(Endpoint):
                 self.sock.sendto(buf, addr)
                 self.bytes_sent += len(buf)
             except OSError as exc:
-                if not _transient(exc):
-                    self.fail(f"sendto {addr[0]}:{addr[1]}", exc)
+                if exc.errno in SOCKET_GONE_ERRNOS:
+                    self.fail("sendto", exc)
                     return
-                self.send_errors += 1  # nobody listening yet (ICMP refused) or a full buffer
+                self.send_errors += 1  # nobody listening yet (ICMP refused), a full buffer, ...
+                if not _transient(exc) and addr not in self._refused:
+                    self._refused.add(addr)
+                    log.warning("%s: cannot send to %s:%d (%s); still trying", self.description, *addr,
+                                exc.strerror or exc)
 
     def flush(self) -> None:
         self._expire(self.clock())
