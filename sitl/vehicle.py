@@ -40,6 +40,8 @@ LANDED_ALT_M = 0.05
 """Estimated height below which the vehicle may count as landed (m)."""
 LANDED_SPEED_M_S = 0.2
 """Estimated vertical speed below which the vehicle may count as landed (m/s)."""
+GROUND_REF_M = 0.15
+"""A reference at most this high (m) with the estimate near it is "on the ground" while armed."""
 NOTICE_INTERVAL_S = 1.0
 """A rate-limited STATUSTEXT (one cause) goes out at most once per this much simulated time."""
 MAX_QUEUED_TEXTS = 64
@@ -192,12 +194,16 @@ class Vehicle:
 
     @property
     def landed(self) -> bool:
-        """On the ground as far as the vehicle knows (its estimate), or disarmed. Armed on the
-        ground before a takeoff counts as landed (PX4's land detector; MAVSDK's in_air())."""
+        """On the ground as far as the vehicle knows, or disarmed. Armed on the ground with the
+        reference on the ground (before a takeoff) counts as landed, as PX4's land detector has it
+        (MAVSDK's in_air() is false then); in LAND only the touchdown does."""
         if not self.armed:
             return True
-        return self.on_ground and self.mode not in (Mode.TAKEOFF, Mode.RETURN) and \
-            self.ref.pos[2] < LANDED_ALT_M + ARRIVED_M
+        if self.mode in (Mode.TAKEOFF, Mode.RETURN, Mode.PAPER):
+            return False
+        if self.mode == Mode.LAND:
+            return self.on_ground
+        return bool(self.ref.pos[2] <= GROUND_REF_M and self.estimate[2] < GROUND_REF_M + ARRIVED_M)
 
     def truth_accelerations(self) -> np.ndarray:
         """The true accelerations (6,) at the last sample: Eqs. 1-2 on the truth, with the
