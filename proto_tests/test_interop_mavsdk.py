@@ -212,3 +212,57 @@ def test_mavsdk_offboard_start_without_setpoint_is_refused(vehicle_port, drone_f
     err, mode = run(go())
     assert str(err).startswith("NO_SETPOINT_SET"), str(err)
     assert mode == FlightMode.HOLD
+
+
+def test_mavsdk_reads_and_writes_px4_integer_parameters(vehicle_port, drone_factory):
+    """MAVSDK checks the type the vehicle reports: PX4's integer parameters are INT32, bytewise."""
+    async def go():
+        drone = drone_factory()
+        await connect(drone, vehicle_port)
+        before = await asyncio.wait_for(drone.param.get_param_int("COM_RC_IN_MODE"), STEP_TIMEOUT_S)
+        await asyncio.wait_for(drone.param.set_param_int("COM_RC_IN_MODE", 3), STEP_TIMEOUT_S)
+        after = await asyncio.wait_for(drone.param.get_param_int("COM_RC_IN_MODE"), STEP_TIMEOUT_S)
+        await asyncio.wait_for(drone.param.set_param_float("MIS_TAKEOFF_ALT", 3.5), STEP_TIMEOUT_S)
+        alt = await asyncio.wait_for(drone.param.get_param_float("MIS_TAKEOFF_ALT"), STEP_TIMEOUT_S)
+        every = await asyncio.wait_for(drone.param.get_all_params(), 30.0)
+        return before, after, alt, every
+
+    before, after, alt, every = run(go())
+    assert (before, after) == (4, 3)
+    assert alt == pytest.approx(3.5)
+    ints = {p.name: p.value for p in every.int_params}
+    floats = {p.name for p in every.float_params}
+    assert ints["COM_OBL_RC_ACT"] == 5 and ints["COM_RC_IN_MODE"] == 3 and "SMC_FORM" in ints, ints
+    assert "COM_OF_LOSS_T" in floats and not set(ints) & floats
+
+
+def test_mavsdk_offboard_example_as_the_docs_write_it(vehicle_port, drone_factory):
+    """MAVSDK-Python's examples/offboard_position_ned.py: arm on the ground, one setpoint at
+    (0, 0, 0), offboard.start() at once, then the legs (waits for arrival instead of sleeps)."""
+    from mavsdk_grpc.offboard import OffboardError
+
+    legs = [(0.0, 0.0, -5.0, 0.0), (5.0, 0.0, -5.0, 90.0), (5.0, 10.0, -5.0, 90.0), (0.0, 0.0, -5.0, 0.0)]
+
+    async def go():
+        drone = drone_factory()
+        await connect(drone, vehicle_port)
+        await first(drone.telemetry.health(), lambda h: h.is_global_position_ok and h.is_home_position_ok,
+                    what="health ok")
+        await asyncio.wait_for(drone.action.arm(), STEP_TIMEOUT_S)
+        in_air_before = await first(drone.telemetry.in_air(), what="in_air before takeoff")
+        await drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, 0.0, 0.0))
+        try:
+            await asyncio.wait_for(drone.offboard.start(), STEP_TIMEOUT_S)
+        except OffboardError as error:
+            raise AssertionError(f"offboard.start() refused: {error._result.result}") from None
+        for north, east, down, yaw in legs:
+            await drone.offboard.set_position_ned(PositionNedYaw(north, east, down, yaw))
+            await first(drone.telemetry.position_velocity_ned(),
+                        lambda p, t=(north, east, down): settled_at(p, t, 0.2, 0.1), 40.0, f"leg {north, east, down}")
+        await asyncio.wait_for(drone.offboard.stop(), STEP_TIMEOUT_S)
+        mode = await first(drone.telemetry.flight_mode(), lambda m: m != FlightMode.OFFBOARD, what="left OFFBOARD")
+        return in_air_before, mode
+
+    in_air_before, mode = run(go(), 240.0)
+    assert in_air_before is False
+    assert mode == FlightMode.HOLD
