@@ -15,14 +15,36 @@ from sitl import loop, scenarios, smc
 
 class SeededBatch:
     """A stand-in for np.random.Generator over a batch: row i of every draw comes from its own
-    generator (seeded with seeds[i]), so a run does not depend on the others in its batch."""
+    generator (seeded with seeds[i]), so a run does not depend on the others in its batch.
+
+    Each generator's stream is drawn ahead in blocks (one call per generator per block, not one
+    per period) and served in order: row i gets exactly the numbers generators[i].random would
+    give call by call, and uniform(low, high) = low + (high - low) random(), as numpy computes it.
+    """
+
+    BUFFER_DOUBLES = 1 << 22
+    """About how many draws are held ahead for the whole batch (32 MB)."""
 
     def __init__(self, seeds: Sequence[int]):
         self.generators = [np.random.default_rng(int(s)) for s in seeds]
+        self._block = max(64, self.BUFFER_DOUBLES // max(1, len(self.generators)))
+        self._ahead = np.empty((len(self.generators), 0))
+        self._used = 0
+
+    def random(self, size: tuple[int, ...]) -> np.ndarray:
+        """Draws in [0, 1) of shape `size`, whose first axis is the batch axis."""
+        m = int(np.prod(size[1:], dtype=int))
+        if self._used + m > self._ahead.shape[1]:
+            fresh = np.stack([g.random(max(self._block, m)) for g in self.generators])
+            self._ahead = np.concatenate([self._ahead[:, self._used:], fresh], axis=1)
+            self._used = 0
+        out = self._ahead[:, self._used:self._used + m].reshape(size)
+        self._used += m
+        return out
 
     def uniform(self, low: float, high: float, size: tuple[int, ...]) -> np.ndarray:
-        """Draws of shape `size`, whose first axis is the batch axis."""
-        return np.stack([g.uniform(low, high, size=size[1:]) for g in self.generators])
+        """Uniform draws on [low, high) of shape `size` (the first axis is the batch axis)."""
+        return low + (high - low) * self.random(size)
 
 
 class Trace(NamedTuple):
@@ -57,13 +79,16 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
     ref_pos = scenarios.reference(scenario, (n,))
     ref = smc.hold(ref_pos)
     rng = SeededBatch(seeds)
-    samples = []
-    for k in range(scenarios.steps(scenario, p)):
+    K = scenarios.steps(scenario, p)
+    t = np.empty(K)
+    fields = ("truth", "y", "est", "P", "nu", "S", "u", "s")
+    shapes = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,)}
+    out = {name: np.empty((n, K) + shape) for name, shape in shapes.items()}
+    for k in range(K):
         state, sample = loop.step(state, ref, p, scenario.noise, rng)
-        samples.append(sample)
+        t[k] = sample.t
+        for name in fields:
+            out[name][:, k] = getattr(sample, name)
         if progress is not None:
             progress(k)
-    stack = lambda name: np.stack([getattr(s_, name) for s_ in samples], axis=1)
-    t = np.array([s_.t for s_ in samples])
-    return Trace(t, stack("truth"), stack("y"), stack("est"), stack("P"), stack("nu"), stack("S"),
-                 stack("u"), stack("s"), ref_pos, state.fault)
+    return Trace(t, *(out[name] for name in fields), ref_pos, state.fault)

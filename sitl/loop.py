@@ -11,7 +11,7 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from sitl import okf, plant, sensors, smc
+from sitl import kernels, okf, packing, plant, sensors, smc
 
 
 class VehicleState(NamedTuple):
@@ -36,7 +36,7 @@ class VehicleState(NamedTuple):
 class Sample(NamedTuple):
     """One period's record, all at time t (s): the truth, the measurement y, the estimate
     x(k|k) with P(k|k), the innovation nu and its variance S, the command u, the sliding
-    variables s."""
+    variables s, the truth's accelerations."""
 
     t: float
     truth: np.ndarray
@@ -47,6 +47,9 @@ class Sample(NamedTuple):
     S: np.ndarray
     u: np.ndarray
     s: np.ndarray
+    truth_acc: np.ndarray | None = None
+    """(..., 6) Eqs. 1-2 on the truth with the input the rotors delivered, without the process
+    noise (m/s^2, rad/s^2): what vehicle.truth_accelerations() recomputes."""
 
 
 def initial_state(p: Mapping[str, float], batch_shape: tuple[int, ...] = (),
@@ -85,8 +88,57 @@ def step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sen
          rng: np.random.Generator, armed: bool | np.ndarray = True) -> tuple[VehicleState, Sample]:
     """One control period T = p["dt"]: returns the next state and the record of this period.
 
-    Where not `armed` the motors are off (u = 0) whatever the controller asks.
+    Where not `armed` the motors are off (u = 0) whatever the controller asks. Runs the compiled
+    kernel (sitl.kernels) on the packed parameters (built once per parameter change); the numpy
+    `reference_step` gives the same numbers to rounding (tests/test_kernels.py). The generator
+    gives, per period and vehicle, six uniform draws for the measurement, then six for the
+    process noise (rng.random: uniform(-1, 1) is -1 + 2 random(), draw for draw).
     """
+    c = packing.packed(p)
+    t = s.k * p["dt"]
+    on = 1.0 if t >= noise.start_s else 0.0
+    batch = s.x.shape[:-1]
+    if not batch:
+        return _step_one(s, ref, c, noise, rng.random((12,)), on, armed, t)
+    return _step_batch(s, ref, c, noise, rng, on, armed, t, batch)
+
+
+def _step_one(s, ref, c, noise, draws, on, armed, t):
+    out = (np.empty(12), np.empty((6, 2)), np.empty((6, 2, 2)), np.empty(6), np.empty(4))
+    rec = (np.empty(6), np.empty(12), np.empty(6), np.empty(6), np.empty(4), np.empty(4), np.empty(6))
+    bad = kernels.step_one(s.x, s.xh, s.P, s.acc_cmd, s.omega, _f64(ref.pos), _f64(ref.vel), _f64(ref.acc),
+                           bool(armed), draws, on, noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc, c,
+                           *out, *rec)
+    y, est, nu, S, u, sliding, truth_acc = rec
+    nxt = VehicleState(s.k + 1, *out, s.fault | bad)
+    return nxt, Sample(t, s.x, y, est, out[2], nu, S, u, sliding, truth_acc)
+
+
+def _step_batch(s, ref, c, noise, rng, on, armed, t, batch):
+    n = int(np.prod(batch))
+    rows = lambda a, *shape: np.ascontiguousarray(np.broadcast_to(a, batch + shape), dtype=float).reshape((n,) + shape)
+    draws = np.concatenate([rng.random(batch + (6,)), rng.random(batch + (6,))], axis=-1).reshape(n, 12)
+    armed_rows = np.ascontiguousarray(np.broadcast_to(np.asarray(armed, dtype=bool), batch)).reshape(n)
+    shapes = ((12,), (6, 2), (6, 2, 2), (6,), (4,), (6,), (12,), (6,), (6,), (4,), (4,), (6,))
+    outs = [np.empty((n,) + shape) for shape in shapes]
+    bad = np.empty(n, dtype=bool)
+    kernels.step_batch(rows(s.x, 12), rows(s.xh, 6, 2), rows(s.P, 6, 2, 2), rows(s.acc_cmd, 6),
+                       rows(s.omega, 4), rows(ref.pos, 6), rows(ref.vel, 6), rows(ref.acc, 6), armed_rows,
+                       draws, on, noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc, c, *outs, bad)
+    x, xh, P, acc_cmd, omega, y, est, nu, S, u, sliding, truth_acc = (
+        a.reshape(batch + shape) for a, shape in zip(outs, shapes))
+    nxt = VehicleState(s.k + 1, x, xh, P, acc_cmd, omega, s.fault | bad.reshape(batch))
+    return nxt, Sample(t, s.x, y, est, P, nu, S, u, sliding, truth_acc)
+
+
+def _f64(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def reference_step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sensors.NoiseModel,
+                   rng: np.random.Generator, armed: bool | np.ndarray = True) -> tuple[VehicleState, Sample]:
+    """`step` on the numpy reference (sitl.plant, okf, smc, sensors): slow, readable, the same
+    numbers to rounding and the same draws. For the tests that pin the kernels and the benchmark."""
     T = p["dt"]
     model = okf.model_from_params(p, T)
     batch = s.x.shape[:-1]
@@ -106,8 +158,15 @@ def step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sen
     with np.errstate(all="ignore"):
         x = plant.rk4(s.x, u, p, T, p["h_max"], w, ground=bool(p["ground"]))  # integrate
         acc_cmd = plant.accelerations(est, delivered, omega, p)
+        truth_acc = plant.accelerations(s.x, delivered, omega, p)
     acc_cmd = np.where(np.isfinite(acc_cmd), acc_cmd, 0.0)
     if p["ground"]:
         acc_cmd = resting_on_ground(est, acc_cmd)
     nxt = VehicleState(s.k + 1, x, xh, P, acc_cmd, omega, s.fault | bad)
-    return nxt, Sample(t, s.x, y, est, P, nu, S, u, sliding)
+    return nxt, Sample(t, s.x, y, est, P, nu, S, u, sliding, truth_acc)
+
+
+def invalidate() -> None:
+    """Drop the cached packed parameters (PARAM_SET may call this; a changed value is also seen
+    without it, as the cache is keyed on the values)."""
+    packing.invalidate()

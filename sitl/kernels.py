@@ -1,0 +1,357 @@
+"""The compiled onboard loop: Eqs. 1-12 and one whole control period, for one vehicle or a batch.
+
+This is the one implementation the drivers run (sitl.loop.step calls `step_one` or `step_batch`).
+Written per vehicle on scalars and tiny arrays, compiled with numba (`@njit(cache=True)`); the
+batch kernel loops over the batch axis and calls the same per-vehicle code, so run i of a batch
+is bit-identical to a single run with the same draws. The numpy functions of sitl.plant, sitl.okf
+and sitl.smc are the readable reference; tests/test_kernels.py pins these kernels to them.
+
+Frame and units as in sitl.plant (paper frame, world z up): state x (12,) = [x, y, z, phi, theta,
+psi, x', y', z', phi', theta', psi'] (m, rad, m/s, rad/s), input u (4,) = [u1 (N), u2, u3, u4
+(N m)]. Filter xh (6, 2) = per DOF [position, velocity], P (6, 2, 2). Parameters arrive packed in
+a float array `c` built by sitl.packing (indices below), once per parameter change.
+
+Pure: no I/O, no clock, no random generator (the uniform draws in [0, 1) are passed in).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+JIT = {"cache": True, "error_model": "numpy", "nogil": True}
+"""numpy's error model: x / 0 gives inf or NaN as in the reference, instead of raising."""
+
+# ----- packed parameters: index of each entry of `c` (see sitl.packing.pack) ------------------------
+(M, G, IX, IY, IZ, JR, B, L, D,
+ K1_M, K2_M, K3_M, K4_IX, K5_IY, K6_IZ,  # drag over mass or inertia (Eqs. 1-2)
+ A_X, A_Y, A_Z,  # (Iy - Iz) / Ix, (Iz - Ix) / Iy, (Ix - Iy) / Iz (Eq. 2)
+ JR_IX, JR_IY,  # Jr / Ix, Jr / Iy (gyroscopic terms of Eq. 2)
+ K3, K4, K5, K6,
+ ROTOR_CLIP, GROUND, PERIOD, H_STEP, N_STEPS,
+ FIXED, CZ, CPSI, EPS1, EPS2, EPS3, EPS4, ETA1, ETA2, ETA3, ETA4, W1, W2, W3, W4,
+ SK1, SK2, SK5, SK6, C3, C4, C7, C8, TILT_MAX,
+ B_POS, Q0) = range(55)
+"""ETA3/ETA4 and W3/W4 are the effective reaching gains and boundary layers (the fixed form lowers
+them, smc.attitude_gains); Q0..Q0+5 and R0..R0+5 are the filter's Q_i and R_i (Eqs. 9-10)."""
+R0 = Q0 + 6
+N_PACKED = R0 + 6
+
+# ----- the plant, Eqs. 1-3 -----------------------------------------------------------------------
+
+
+@njit(**JIT)
+def _not_below_zero(v):
+    """np.maximum(v, 0.0) on a scalar: NaN stays NaN."""
+    return 0.0 if v < 0.0 else v
+
+
+@njit(**JIT)
+def applied_input(u, c, delivered, omega):
+    """Inverse of Eq. 3, clipped at 0, and the input the rotors deliver (see plant.applied_input).
+
+    Writes delivered (4,) = u (ideal) or M Omega^2 (clip), omega (4,) = rotor speeds (rad/s).
+    """
+    b, bl2 = c[B], 2.0 * c[B] * c[L]
+    common_13 = (u[0] / b + u[3] / c[D]) / 4.0
+    common_24 = (u[0] / b - u[3] / c[D]) / 4.0
+    w0 = _not_below_zero(common_13 - u[2] / bl2)  # Omega_1^2
+    w1 = _not_below_zero(common_24 - u[1] / bl2)  # Omega_2^2
+    w2 = _not_below_zero(common_13 + u[2] / bl2)  # Omega_3^2
+    w3 = _not_below_zero(common_24 + u[1] / bl2)  # Omega_4^2
+    if c[ROTOR_CLIP] != 0.0:  # Eq. 3 forwards: u = M Omega^2
+        bl, d = c[B] * c[L], c[D]
+        delivered[0] = b * w0 + b * w1 + b * w2 + b * w3
+        delivered[1] = 0.0 * w0 + (-bl) * w1 + 0.0 * w2 + bl * w3
+        delivered[2] = (-bl) * w0 + 0.0 * w1 + bl * w2 + 0.0 * w3
+        delivered[3] = d * w0 + (-d) * w1 + d * w2 + (-d) * w3
+    else:
+        for i in range(4):
+            delivered[i] = u[i]
+    omega[0], omega[1], omega[2], omega[3] = math.sqrt(w0), math.sqrt(w1), math.sqrt(w2), math.sqrt(w3)
+
+
+@njit(**JIT)
+def input_terms(u, omega, c, terms):
+    """The parts of Eqs. 1-2 held over a period: [u1/m, u2/Ix, u3/Iy, u4/Iz, Jr/Ix Omega_r, Jr/Iy Omega_r]."""
+    omega_r = omega[0] - omega[1] + omega[2] - omega[3]  # Omega_r, Sec. 2
+    terms[0] = u[0] / c[M]
+    terms[1] = u[1] / c[IX]
+    terms[2] = u[2] / c[IY]
+    terms[3] = u[3] / c[IZ]
+    terms[4] = c[JR_IX] * omega_r
+    terms[5] = c[JR_IY] * omega_r
+
+
+@njit(**JIT)
+def accelerations(x, terms, c, out):
+    """Eqs. 1-2: out (6,) = [x'', y'', z'', phi'', theta'', psi''] of state x under `terms`."""
+    cphi, sphi = math.cos(x[3]), math.sin(x[3])
+    cth, sth = math.cos(x[4]), math.sin(x[4])
+    cpsi, spsi = math.cos(x[5]), math.sin(x[5])
+    phid, thetad, psid = x[9], x[10], x[11]
+    thrust_m = terms[0]
+    out[0] = (cphi * sth * cpsi + sphi * spsi) * thrust_m - c[K1_M] * x[6]  # Eq. 1
+    out[1] = (cphi * sth * spsi - sphi * cpsi) * thrust_m - c[K2_M] * x[7]  # Eq. 1
+    out[2] = cphi * cth * thrust_m - c[G] - c[K3_M] * x[8]  # Eq. 1
+    out[3] = thetad * psid * c[A_X] + terms[4] * thetad + terms[1] - c[K4_IX] * phid  # Eq. 2
+    out[4] = phid * psid * c[A_Y] - terms[5] * phid + terms[2] - c[K5_IY] * thetad  # Eq. 2
+    out[5] = phid * thetad * c[A_Z] + terms[3] - c[K6_IZ] * psid  # Eq. 2
+
+
+@njit(**JIT)
+def _derivative(x, terms, w, c, acc, out):
+    """x' (12,) = [x[6:12], Eqs. 1-2 + w]; `acc` (6,) is scratch."""
+    accelerations(x, terms, c, acc)
+    for i in range(6):
+        out[i] = x[6 + i]
+        out[6 + i] = acc[i] + w[i]
+
+
+@njit(**JIT)
+def ground_contact(x):
+    """In place: a state on or below z = 0 moving down rests there (see plant.ground_contact)."""
+    if x[2] <= 0.0 and x[8] <= 0.0:
+        x[2] = 0.0
+        x[3] = 0.0
+        x[4] = 0.0
+        for i in range(6, 12):
+            x[i] = 0.0
+
+
+@njit(**JIT)
+def rk4(x, terms, w, c, out, work):
+    """Classical RK4 over one period, N_STEPS equal steps H_STEP, u and w held (plant.rk4).
+
+    work (6, 12) is scratch: rows k1..k4, the stage state, the accelerations.
+    """
+    n, h = int(c[N_STEPS]), c[H_STEP]
+    half, sixth = 0.5 * h, h / 6.0
+    k1, k2, k3, k4, xs, acc = work[0], work[1], work[2], work[3], work[4], work[5]
+    for i in range(12):
+        out[i] = x[i]
+    for _ in range(n):
+        _derivative(out, terms, w, c, acc, k1)
+        for i in range(12):
+            xs[i] = out[i] + half * k1[i]
+        _derivative(xs, terms, w, c, acc, k2)
+        for i in range(12):
+            xs[i] = out[i] + half * k2[i]
+        _derivative(xs, terms, w, c, acc, k3)
+        for i in range(12):
+            xs[i] = out[i] + h * k3[i]
+        _derivative(xs, terms, w, c, acc, k4)
+        for i in range(12):
+            out[i] = out[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        if c[GROUND] != 0.0:
+            ground_contact(out)
+
+
+# ----- the filter, Eqs. 8-12 ---------------------------------------------------------------------
+
+
+@njit(**JIT)
+def okf_predict(xh, P, acc, c, xp, Pp):
+    """Eqs. 8-9 per DOF: x(k|k-1) = A x + B u, P(k|k-1) = A P A' + G Q G' (okf.predict)."""
+    T = c[PERIOD]
+    g0, g1 = 0.5 * T * T, T
+    for i in range(6):
+        pos, vel, a, q = xh[i, 0], xh[i, 1], acc[i], c[Q0 + i]
+        xp[i, 0] = pos + T * vel + c[B_POS] * a  # Eq. 8
+        xp[i, 1] = vel + T * a
+        p00, p01, p11 = P[i, 0, 0], P[i, 0, 1], P[i, 1, 1]
+        a00 = p00 + 2.0 * T * p01 + T * T * p11 + g0 * g0 * q  # Eq. 9
+        a01 = p01 + T * p11 + g0 * g1 * q
+        a11 = p11 + g1 * g1 * q
+        Pp[i, 0, 0], Pp[i, 0, 1], Pp[i, 1, 0], Pp[i, 1, 1] = a00, a01, a01, a11
+
+
+@njit(**JIT)
+def okf_update(xp, Pp, y, c, xh, P, nu, S):
+    """Eqs. 10-12, Joseph form, per DOF (okf.update). A non-finite y_i is not fused: DOF i keeps
+    its prediction and nu_i is NaN."""
+    for i in range(6):
+        p00, p01, p11, r = Pp[i, 0, 0], Pp[i, 0, 1], Pp[i, 1, 1], c[R0 + i]
+        s = p00 + r  # C P C' + R
+        k0, k1 = p00 / s, p01 / s  # Eq. 10
+        S[i] = s
+        if math.isfinite(y[i]):
+            v = y[i] - xp[i, 0]
+            xh[i, 0] = xp[i, 0] + k0 * v  # Eq. 11
+            xh[i, 1] = xp[i, 1] + k1 * v
+            a = 1 - k0  # Eq. 12, Joseph form: (I - K C) P (I - K C)' + K R K'
+            j00 = a * a * p00 + k0 * k0 * r
+            j01 = a * (p01 - k1 * p00) + k0 * k1 * r
+            j11 = p11 - 2.0 * k1 * p01 + k1 * k1 * p00 + k1 * k1 * r
+            P[i, 0, 0], P[i, 0, 1], P[i, 1, 0], P[i, 1, 1] = j00, j01, j01, j11
+            nu[i] = v
+        else:
+            xh[i, 0], xh[i, 1] = xp[i, 0] + k0 * 0.0, xp[i, 1] + k1 * 0.0
+            P[i, 0, 0], P[i, 0, 1], P[i, 1, 0], P[i, 1, 1] = p00, p01, Pp[i, 1, 0], p11
+            nu[i] = np.nan
+
+
+# ----- the controller, Eq. 4 ---------------------------------------------------------------------
+
+
+@njit(**JIT)
+def _switch(s, width, fixed):
+    """sgn(s) (paper) or sat(s / width) (fixed); NaN stays NaN."""
+    if fixed:
+        v = s / width
+        return 1.0 if v > 1.0 else (-1.0 if v < -1.0 else v)
+    return 1.0 if s > 0.0 else (-1.0 if s < 0.0 else (0.0 if s == 0.0 else s))
+
+
+@njit(**JIT)
+def _limit_tilt(q, dq, q_max):
+    """Saturate the x/y part of s3 or s4 at q_max (smc._limit_tilt)."""
+    if abs(q) > q_max:
+        return (1.0 if q > 0.0 else -1.0) * q_max, 0.0
+    return q, dq
+
+
+@njit(**JIT)
+def control(est, ref_pos, ref_vel, ref_acc, omega_prev, c, u, s, work):
+    """Eq. 4 from the estimate est (12,): writes u (4,) and s (4,) = [s1, s2, s3, s4] (smc.control).
+
+    work (2, 6) is scratch (the input terms and the accelerations of Eq. 1 at u1(k)).
+    """
+    fixed = c[FIXED] != 0.0
+    m, g, Ix, Iy, Iz, Jr = c[M], c[G], c[IX], c[IY], c[IZ], c[JR]
+    phi, theta, psi = est[3], est[4], est[5]
+    phid, thetad, psid = est[9], est[10], est[11]
+    e3, e4, e5 = ref_pos[3] - est[3], ref_pos[4] - est[4], ref_pos[5] - est[5]  # (q_d - q)
+    ed2, ed3, ed4, ed5 = ref_vel[2] - est[8], ref_vel[3] - est[9], ref_vel[4] - est[10], ref_vel[5] - est[11]
+    omega_r = omega_prev[0] - omega_prev[1] + omega_prev[2] - omega_prev[3]
+
+    # altitude, Eq. 4 u1 with d1 = K3 z'
+    s1 = c[CZ] * (ref_pos[2] - est[2]) + ed2
+    u1 = (m * (c[CZ] * ed2 + ref_acc[2] + g + c[EPS1] * _switch(s1, c[W1], fixed) + c[ETA1] * s1)
+          + c[K3] * est[8]) / (math.cos(phi) * math.cos(theta))
+    if fixed:
+        u1 = _not_below_zero(u1)
+
+    # yaw, Eq. 4 u4 with d2 = -phi' theta' (Ix - Iy) + K6 psi'
+    s2 = c[CPSI] * e5 + ed5
+    u4 = (Iz * (c[CPSI] * ed5 + ref_acc[5] + c[EPS2] * _switch(s2, c[W2], fixed) + c[ETA2] * s2)
+          - phid * thetad * (Ix - Iy) + c[K6] * psid)
+
+    # x and y accelerations the estimate implies with u1(k) (Eq. 1), for the c1 x'' and c5 y'' terms
+    terms, acc = work[0], work[1]
+    now = work[1, 0:4]
+    now[0], now[1], now[2], now[3] = u1, 0.0, 0.0, u4
+    input_terms(now, omega_prev, c, terms)
+    accelerations(est, terms, c, acc)
+    ex, ey = ref_pos[0] - est[0], ref_pos[1] - est[1]
+    exd, eyd = ref_vel[0] - est[6], ref_vel[1] - est[7]
+    exa, eya = ref_acc[0] - acc[0], ref_acc[1] - acc[1]  # (x_d'' - x''), (y_d'' - y'')
+    if fixed:  # errors in the heading frame
+        cpsi, spsi = math.cos(psi), math.sin(psi)
+        ex, ey = cpsi * ex + spsi * ey, -spsi * ex + cpsi * ey
+        exd, eyd = cpsi * exd + spsi * eyd, -spsi * exd + cpsi * eyd
+        exa, eya = cpsi * exa + spsi * eya, -spsi * exa + cpsi * eya
+        heading = 1.0
+        thrust = u1 if u1 > 1e-6 else 1e-6
+    else:
+        heading = math.cos(psi)
+        thrust = u1
+    cos_phi = math.cos(phi)
+    c1 = c[SK1] * m / (thrust * cos_phi * heading)  # Table 2
+    c2 = c[SK2] * m / (thrust * cos_phi * heading)
+    c5 = -c[SK5] * m / (thrust * heading)
+    c6 = -c[SK6] * m / (thrust * heading)
+
+    # pitch / x: q3 = c1 (x_d' - x') + c2 (x_d - x), its derivative dq3
+    q3, dq3 = c1 * exd + c2 * ex, c1 * exa + c2 * exd
+    q4, dq4 = c5 * eyd + c6 * ey, c5 * eya + c6 * eyd
+    if fixed:
+        q3, dq3 = _limit_tilt(q3, dq3, c[C4] * c[TILT_MAX])
+        q4, dq4 = _limit_tilt(q4, dq4, c[C8] * c[TILT_MAX])
+    s3 = q3 + c[C3] * ed4 + c[C4] * e4
+    u3 = (Iy / c[C3] * (dq3 + c[C3] * ref_acc[4] + c[C4] * ed4 + c[EPS3] * _switch(s3, c[W3], fixed)
+                        + c[ETA3] * s3)
+          - phid * psid * (Iz - Ix) + Jr * phid * omega_r + c[K5] * thetad)  # d3 (+ K5 theta')
+    s4 = q4 + c[C7] * ed3 + c[C8] * e3
+    u2 = (Ix / c[C7] * (dq4 + c[C7] * ref_acc[3] + c[C8] * ed3 + c[EPS4] * _switch(s4, c[W4], fixed)
+                        + c[ETA4] * s4)
+          - thetad * psid * (Iy - Iz) - Jr * thetad * omega_r + c[K4] * phid)  # d4 corrected
+    u[0], u[1], u[2], u[3] = u1, u2, u3, u4
+    s[0], s[1], s[2], s[3] = s1, s2, s3, s4
+
+
+# ----- one control period ------------------------------------------------------------------------
+
+
+@njit(**JIT)
+def vehicle_period(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
+                   amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, y, est, nu, S, u, s, truth_acc, work,
+                   xp, Pp):
+    """One period of one vehicle: sense -> estimate -> control -> integrate (see sitl.loop.step).
+
+    draws (12,): uniform draws in [0, 1), the first six for the measurement, the last six for
+    the process noise; on: 1.0 once the noise is on, else 0.0; amp_*: their half-widths.
+    Writes the next state (x_out, xh_out, P_out, acc_out, omega_out) and this period's record
+    (y, est, nu, S, u, s, truth_acc = Eqs. 1-2 on the truth with the delivered input, without w).
+    work (12, 12), xp (6, 2) and Pp (6, 2, 2) are scratch. Returns True when the controller's
+    command was not finite.
+    """
+    for i in range(6):  # sense, Eq. 6: y = C x + v, v uniform on [-a, a]
+        amp = (amp_pos if i < 3 else amp_ang) * on
+        y[i] = x[i] + amp * (-1.0 + 2.0 * draws[i])
+    okf_predict(xh, P, acc_cmd, c, xp, Pp)  # estimate, Eqs. 8-9
+    okf_update(xp, Pp, y, c, xh_out, P_out, nu, S)  # Eqs. 10-12
+    if c[GROUND] != 0.0 and xh_out[2, 0] < 0.0:  # never below the ground, never sinking there
+        xh_out[2, 0] = 0.0
+        xh_out[2, 1] = _not_below_zero(xh_out[2, 1])
+    for i in range(6):
+        est[i], est[6 + i] = xh_out[i, 0], xh_out[i, 1]
+
+    control(est, ref_pos, ref_vel, ref_acc, omega, c, u, s, work[9:11, 0:6])  # Eq. 4
+    bad = False
+    for i in range(4):
+        if not math.isfinite(u[i]):
+            bad = True
+    if bad or not armed:  # a non-finite command becomes zero thrust
+        for i in range(4):
+            u[i] = 0.0
+
+    delivered, terms, w = work[11, 0:4], work[11, 4:10], work[10, 6:12]
+    applied_input(u, c, delivered, omega_out)
+    input_terms(delivered, omega_out, c, terms)
+    for i in range(6):
+        w[i] = amp_acc * on * (-1.0 + 2.0 * draws[6 + i])
+    rk4(x, terms, w, c, x_out, work[0:6])  # integrate
+    accelerations(x, terms, c, truth_acc)
+
+    accelerations(est, terms, c, acc_out)  # the filter's next input u(k)
+    for i in range(6):
+        if not math.isfinite(acc_out[i]):
+            acc_out[i] = 0.0
+    if c[GROUND] != 0.0 and est[2] <= 0.02 and acc_out[2] < 0.0:  # the ground holds it
+        for i in range(6):
+            acc_out[i] = 0.0
+    return bad
+
+
+@njit(**JIT)
+def step_one(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang, amp_acc,
+             c, x_out, xh_out, P_out, acc_out, omega_out, y, est, nu, S, u, s, truth_acc):
+    """vehicle_period for one vehicle (arrays without a batch axis)."""
+    return vehicle_period(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos,
+                          amp_ang, amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, y, est, nu, S, u, s,
+                          truth_acc, np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2)))
+
+
+@njit(**JIT)
+def step_batch(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang, amp_acc,
+               c, x_out, xh_out, P_out, acc_out, omega_out, y, est, nu, S, u, s, truth_acc, bad):
+    """vehicle_period for every row of a batch (the first axis of every array; armed (n,) bool)."""
+    work, xp, Pp = np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2))
+    for i in range(x.shape[0]):
+        bad[i] = vehicle_period(x[i], xh[i], P[i], acc_cmd[i], omega[i], ref_pos[i], ref_vel[i], ref_acc[i],
+                                armed[i], draws[i], on, amp_pos, amp_ang, amp_acc, c, x_out[i], xh_out[i],
+                                P_out[i], acc_out[i], omega_out[i], y[i], est[i], nu[i], S[i], u[i], s[i],
+                                truth_acc[i], work, xp, Pp)
