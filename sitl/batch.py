@@ -27,18 +27,22 @@ class SeededBatch:
 
     def __init__(self, seeds: Sequence[int]):
         self.generators = [np.random.default_rng(int(s)) for s in seeds]
-        self._block = max(64, self.BUFFER_DOUBLES // max(1, len(self.generators)))
-        self._ahead = np.empty((len(self.generators), 0))
-        self._used = 0
+        self._ahead = np.empty((len(self.generators), max(64, self.BUFFER_DOUBLES // max(1, len(self.generators)))))
+        self._used = self._ahead.shape[1]
 
     def random(self, size: tuple[int, ...]) -> np.ndarray:
         """Draws in [0, 1) of shape `size`, whose first axis is the batch axis."""
         m = int(np.prod(size[1:], dtype=int))
-        if self._used + m > self._ahead.shape[1]:
-            fresh = np.stack([g.random(max(self._block, m)) for g in self.generators])
-            self._ahead = np.concatenate([self._ahead[:, self._used:], fresh], axis=1)
+        width = self._ahead.shape[1]
+        if m > width:
+            return np.stack([g.random(size[1:]) for g in self.generators])
+        if self._used + m > width:
+            left = width - self._used
+            self._ahead[:, :left] = self._ahead[:, self._used:]
+            for g, row in zip(self.generators, self._ahead):
+                g.random(out=row[left:])
             self._used = 0
-        out = self._ahead[:, self._used:self._used + m].reshape(size)
+        out = self._ahead[:, self._used:self._used + m].reshape(size).copy()
         self._used += m
         return out
 
@@ -48,7 +52,9 @@ class SeededBatch:
 
 
 class Trace(NamedTuple):
-    """Time histories, time on axis 1 of (runs, K, ...): see loop.Sample for the fields."""
+    """Time histories, time on axis 1 of (runs, K, ...): see loop.Sample for the fields.
+
+    `run` stores them time-major and returns (runs, K, ...) views (not C-contiguous)."""
 
     t: np.ndarray
     truth: np.ndarray
@@ -83,12 +89,12 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
     t = np.empty(K)
     fields = ("truth", "y", "est", "P", "nu", "S", "u", "s")
     shapes = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,)}
-    out = {name: np.empty((n, K) + shape) for name, shape in shapes.items()}
+    out = {name: np.empty((K, n) + shape) for name, shape in shapes.items()}  # time-major: contiguous writes
     for k in range(K):
         state, sample = loop.step(state, ref, p, scenario.noise, rng)
         t[k] = sample.t
         for name in fields:
-            out[name][:, k] = getattr(sample, name)
+            out[name][k] = getattr(sample, name)
         if progress is not None:
             progress(k)
-    return Trace(t, *(out[name] for name in fields), ref_pos, state.fault)
+    return Trace(t, *(out[name].swapaxes(0, 1) for name in fields), ref_pos, state.fault)

@@ -3,7 +3,10 @@
 Owns: paper (world North-West-Up, body Forward-Left-Up, Z-Y-X Euler angles, Euler-angle rates) to
 MAVLink (world local North-East-Down, body Forward-Right-Down, body rates) and back, and the
 flat-earth map between local NED and geodetic coordinates about home. Must not import pymavlink,
-socket, time or rich: pure numpy functions that broadcast over leading axes.
+socket, time or rich: pure numpy functions that broadcast over leading axes (the quaternion from
+scipy.spatial.transform.Rotation), plus `kinematics_ned_one`, the same conversions of one state
+compiled with numba for the one-vehicle telemetry path (tests/test_frames_fast.py pins it to the
+vectorised functions and to scipy).
 
 The paper's state x (..., 12) = [x, y, z, phi, theta, psi, x', y', z', phi', theta', psi'] (see
 sitl.plant) has R = Rz(psi) Ry(theta) Rx(phi), rotating body FLU vectors into world NWU. Both frame
@@ -18,9 +21,12 @@ See docs/frames.md for the matrices and worked examples.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
+from scipy.spatial.transform import Rotation
 
 D_DIAG = np.array([1.0, -1.0, -1.0])
 """The diagonal of D = diag(1, -1, -1): NWU <-> NED and FLU <-> FRD (both ways)."""
@@ -91,16 +97,12 @@ def body_rates_frd_rad_s(x) -> np.ndarray:
 def quaternion_from_euler_ned_frd(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
     """Unit quaternion (..., 4) [w, x, y, z] (Hamilton) rotating FRD body vectors into NED.
 
-    From Z-Y-X Euler angles (rad): R = Rz(yaw) Ry(pitch) Rx(roll), MAVLink's order and convention.
+    From Z-Y-X Euler angles (rad): R = Rz(yaw) Ry(pitch) Rx(roll), MAVLink's order and convention
+    (scipy's intrinsic "ZYX"), sign chosen with w >= 0.
     """
-    hr, hp, hy = 0.5 * _as_float(roll_rad), 0.5 * _as_float(pitch_rad), 0.5 * _as_float(yaw_rad)
-    cr, sr, cp, sp, cy, sy = np.cos(hr), np.sin(hr), np.cos(hp), np.sin(hp), np.cos(hy), np.sin(hy)
-    return np.stack([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ], axis=-1)
+    angles = np.stack(np.broadcast_arrays(_as_float(yaw_rad), _as_float(pitch_rad), _as_float(roll_rad)), axis=-1)
+    q = Rotation.from_euler("ZYX", angles.reshape(-1, 3)).as_quat(canonical=True, scalar_first=True)
+    return q.reshape(angles.shape[:-1] + (4,))
 
 
 def quaternion_ned_frd(x) -> np.ndarray:
@@ -165,8 +167,13 @@ def upper_triangle_21(diag6) -> np.ndarray:
     off-diagonal entry is 0. The diagonal sits at indices 0, 6, 11, 15, 18, 20.
     """
     diag6 = _as_float(diag6)
-    rows, cols = np.triu_indices(6)
-    return np.where(rows == cols, diag6[..., rows], 0.0)
+    out = np.zeros(diag6.shape[:-1] + (21,))
+    out[..., _TRIU_DIAGONAL] = diag6
+    return out
+
+
+_TRIU_DIAGONAL = np.array([0, 6, 11, 15, 18, 20])
+"""Where the diagonal of a 6x6 matrix sits in its 21-element row-major upper triangle."""
 
 
 class Home(NamedTuple):
@@ -201,3 +208,58 @@ def geodetic_from_ned(north_m, east_m, down_m, home) -> tuple[np.ndarray, np.nda
     lon_deg = lon0_deg + np.degrees(_as_float(east_m) / (EARTH_RADIUS_M * np.cos(np.radians(lat0_deg))))
     alt_m = alt0_m - _as_float(down_m)
     return lat_deg, lon_deg, alt_m
+
+
+KINEMATICS_LAYOUT = {"pos_ned_m": slice(0, 3), "vel_ned_m_s": slice(3, 6), "acc_ned_m_s2": slice(6, 9),
+                     "euler_rad": slice(9, 12), "rates_frd_rad_s": slice(12, 15), "quat": slice(15, 19),
+                     "lat_deg": 19, "lon_deg": 20, "alt_m": 21}
+"""Where each quantity sits in the (22,) vector of kinematics_ned / kinematics_ned_one."""
+
+
+def kinematics_ned(x, acc6, home) -> np.ndarray:
+    """One state in MAVLink terms (..., 22), laid out as KINEMATICS_LAYOUT, from the functions
+    above: NED position, velocity, acceleration (m, m/s, m/s^2; acc6 (..., 6) the paper's
+    accelerations), FRD-in-NED Euler angles (rad), FRD body rates (rad/s), the quaternion, and
+    geodetic latitude, longitude (deg) and altitude (m AMSL) about home."""
+    x = _as_float(x)
+    pos = pos_ned_m(x)
+    lat, lon, alt = geodetic_from_ned(pos[..., 0], pos[..., 1], pos[..., 2], home)
+    return np.concatenate([pos, vel_ned_m_s(x), accel_ned_m_s2(acc6), euler_ned_frd_rad(x), body_rates_frd_rad_s(x),
+                           quaternion_ned_frd(x), np.stack([lat, lon, alt], axis=-1)], axis=-1)
+
+
+def kinematics_ned_one(x: np.ndarray, acc6: np.ndarray, home) -> np.ndarray:
+    """kinematics_ned for one state x (12,) and acc6 (6,), compiled: the per-period telemetry path.
+
+    The same formulas written per scalar (the quaternion by the half-angle product that scipy's
+    from_euler("ZYX") computes); tests/test_frames_fast.py pins it to kinematics_ned and scipy.
+    """
+    out = np.empty(22)
+    lat0, lon0, alt0 = home
+    _kinematics_one(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(acc6, dtype=np.float64),
+                    float(lat0), float(lon0), float(alt0), out)
+    return out
+
+
+@njit(cache=True, error_model="numpy", nogil=True)
+def _kinematics_one(x, acc6, lat0, lon0, alt0, out):
+    out[0], out[1], out[2] = x[0], -x[1], -x[2]  # pos_ned = D pos
+    out[3], out[4], out[5] = x[6], -x[7], -x[8]  # vel_ned = D vel
+    out[6], out[7], out[8] = acc6[0], -acc6[1], -acc6[2]
+    roll, pitch = x[3], -x[4]  # (roll, pitch, yaw) = (phi, -theta, -psi), yaw wrapped into (-pi, pi]
+    yaw = math.pi - (math.pi - -x[5]) % (2.0 * math.pi)
+    out[9], out[10], out[11] = roll, pitch, yaw
+    phi, theta, phid, thetad, psid = x[3], x[4], x[9], x[10], x[11]  # omega_frd = D W(phi, theta) eta'
+    out[12] = phid - math.sin(theta) * psid
+    out[13] = -(math.cos(phi) * thetad + math.sin(phi) * math.cos(theta) * psid)
+    out[14] = -(-math.sin(phi) * thetad + math.cos(phi) * math.cos(theta) * psid)
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)  # q = q_z(yaw) q_y(pitch) q_x(roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    w, qx = cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy
+    qy, qz = cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy
+    sign = -1.0 if w < 0.0 else 1.0  # w >= 0, as quaternion_from_euler_ned_frd
+    out[15], out[16], out[17], out[18] = sign * w, sign * qx, sign * qy, sign * qz
+    out[19] = lat0 + (out[0] / EARTH_RADIUS_M) * (180.0 / math.pi)  # geodetic_from_ned
+    out[20] = lon0 + (out[1] / (EARTH_RADIUS_M * math.cos(lat0 * (math.pi / 180.0)))) * (180.0 / math.pi)
+    out[21] = alt0 - out[2]

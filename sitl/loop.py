@@ -116,7 +116,12 @@ def _step_one(s, ref, c, noise, draws, on, armed, t):
 
 def _step_batch(s, ref, c, noise, rng, on, armed, t, batch):
     n = int(np.prod(batch))
-    rows = lambda a, *shape: np.ascontiguousarray(np.broadcast_to(a, batch + shape), dtype=float).reshape((n,) + shape)
+
+    def rows(a, *shape):
+        if not (type(a) is np.ndarray and a.shape == batch + shape and a.dtype == np.float64 and a.flags.c_contiguous):
+            a = np.ascontiguousarray(np.broadcast_to(a, batch + shape), dtype=np.float64)
+        return a.reshape((n,) + shape)
+
     draws = np.concatenate([rng.random(batch + (6,)), rng.random(batch + (6,))], axis=-1).reshape(n, 12)
     armed_rows = np.ascontiguousarray(np.broadcast_to(np.asarray(armed, dtype=bool), batch)).reshape(n)
     shapes = ((12,), (6, 2), (6, 2, 2), (6,), (4,), (6,), (12,), (6,), (6,), (4,), (4,), (6,))

@@ -1,18 +1,23 @@
-"""One period's telemetry in MAVLink's frames and units, converted once for every stream.
+"""One period's telemetry in MAVLink's frames and units, converted once, when a stream needs it.
 
 The only place where the vehicle's paper-frame numbers become NED/FRD numbers for the wire (it
 calls sitl.frames for every conversion). Estimate and truth come from the same sample, so they
-share one time base (time_usec = simulated time of the sample).
+share one time base (time_usec = simulated time of the sample). Every field is computed on first
+use and kept (functools.cached_property): a period whose due streams read only the estimate
+converts only the estimate, and each conversion runs once however many streams read it.
 """
 
 from __future__ import annotations
 
+from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
 
 from sitl import frames
 from sitl.vehicle import Vehicle
+
+_K = frames.KINEMATICS_LAYOUT
 
 
 class Kinematics(NamedTuple):
@@ -30,72 +35,108 @@ class Kinematics(NamedTuple):
     alt_m: float
 
 
-class Snapshot(NamedTuple):
-    """Everything the streams send for one period."""
-
-    time_usec: int
-    estimate: Kinematics
-    truth: Kinematics
-    pose_var_ned: np.ndarray
-    """(6,) variances of north, east, down (m^2), roll, pitch, yaw (rad^2)."""
-    vel_var_ned: np.ndarray
-    """(6,) variances of vn, ve, vd (m^2/s^2) and of the Euler-angle rates (rad^2/s^2)."""
-    pose_cov_21: np.ndarray
-    """diag(pose_var_ned) as MAVLink's 21-element row-major upper triangle (ODOMETRY)."""
-    vel_cov_21: np.ndarray
-    pos_vel_cov_ned: np.ndarray
-    """(3,) covariance of each NED position with its own velocity (m^2/s)."""
-    nis: np.ndarray
-    """(6,) normalised innovation squared per DOF (north, east, down, roll, pitch, yaw)."""
-    measured: Kinematics
-    """The measurement (positions, angles; rates zero): what a GPS and an AHRS would report."""
-    target_pos_ned_m: np.ndarray
-    target_vel_ned_m_s: np.ndarray
-    target_yaw_rad: float
-    throttle_pct: float
-    """Collective thrust u1 as a percentage of twice the hover thrust m g."""
-    home: frames.Home
-
-
 def _kinematics(x: np.ndarray, acc6: np.ndarray, home: frames.Home) -> Kinematics:
-    pos = frames.pos_ned_m(x)
-    lat, lon, alt = frames.geodetic_from_ned(pos[0], pos[1], pos[2], home)
-    return Kinematics(pos, frames.vel_ned_m_s(x), frames.accel_ned_m_s2(acc6), frames.euler_ned_frd_rad(x),
-                      frames.body_rates_frd_rad_s(x), frames.quaternion_ned_frd(x),
-                      float(lat), float(lon), float(alt))
+    v = frames.kinematics_ned_one(x, acc6, home)
+    return Kinematics(v[_K["pos_ned_m"]], v[_K["vel_ned_m_s"]], v[_K["acc_ned_m_s2"]], v[_K["euler_rad"]],
+                      v[_K["rates_frd_rad_s"]], v[_K["quat"]], float(v[_K["lat_deg"]]), float(v[_K["lon_deg"]]),
+                      float(v[_K["alt_m"]]))
+
+
+class Snapshot:
+    """Everything the streams send for one period (attributes as below, computed when first read).
+
+    Holds the vehicle's immutable records of this period (sample, state, reference), so a field
+    read later in the period has the value it would have had at once.
+    """
+
+    def __init__(self, v: Vehicle, home: frames.Home):
+        s = v.last_sample
+        self.home = home
+        self._ref = v.ref
+        self._P = v.state.P
+        if s is None:
+            self._truth_x, self._truth_acc, self._est_x, t = v.state.x, np.zeros(6), v.estimate, 0.0
+            self._y, self._nu, self._S, thrust = v.state.x[0:6], None, None, 0.0
+        else:
+            self._truth_x, self._est_x, t = s.truth, s.est, s.t
+            self._truth_acc = s.truth_acc if s.truth_acc is not None else v.truth_accelerations()
+            self._y, self._nu, self._S, thrust = s.y, s.nu, s.S, float(s.u[0])
+        self._acc_cmd = v.state.acc_cmd
+        self.time_usec: int = int(round(t * 1e6))
+        self.throttle_pct: float = 50.0 * thrust / (v.p["m"] * v.p["g"])
+        """Collective thrust u1 as a percentage of twice the hover thrust m g."""
+
+    @cached_property
+    def estimate(self) -> Kinematics:
+        """The filter's estimate x(k|k), with the accelerations the command implies."""
+        return _kinematics(self._est_x, self._acc_cmd, self.home)
+
+    @cached_property
+    def truth(self) -> Kinematics:
+        """The plant's true state, with its accelerations (Eqs. 1-2, process noise not included)."""
+        return _kinematics(self._truth_x, self._truth_acc, self.home)
+
+    @cached_property
+    def measured(self) -> Kinematics:
+        """The measurement (positions, angles; rates zero): what a GPS and an AHRS would report.
+        A measurement that was not finite is reported as the truth."""
+        y = np.zeros(12)
+        y[0:6] = np.where(np.isfinite(self._y), self._y, self._truth_x[0:6])
+        return _kinematics(y, np.zeros(6), self.home)
+
+    @cached_property
+    def _variances(self) -> tuple[np.ndarray, np.ndarray]:
+        return frames.variances_ned_from_dof_cov(self._P)
+
+    @property
+    def pose_var_ned(self) -> np.ndarray:
+        """(6,) variances of north, east, down (m^2), roll, pitch, yaw (rad^2)."""
+        return self._variances[0]
+
+    @property
+    def vel_var_ned(self) -> np.ndarray:
+        """(6,) variances of vn, ve, vd (m^2/s^2) and of the Euler-angle rates (rad^2/s^2)."""
+        return self._variances[1]
+
+    @cached_property
+    def pose_cov_21(self) -> np.ndarray:
+        """diag(pose_var_ned) as MAVLink's 21-element row-major upper triangle (ODOMETRY)."""
+        return frames.upper_triangle_21(self.pose_var_ned)
+
+    @cached_property
+    def vel_cov_21(self) -> np.ndarray:
+        return frames.upper_triangle_21(self.vel_var_ned)
+
+    @cached_property
+    def pos_vel_cov_ned(self) -> np.ndarray:
+        """(3,) covariance of each NED position with its own velocity (m^2/s)."""
+        return self._P[0:3, 0, 1].copy()
+
+    @cached_property
+    def nis(self) -> np.ndarray:
+        """(6,) normalised innovation squared per DOF (north, east, down, roll, pitch, yaw)."""
+        if self._nu is None:
+            return np.zeros(6)
+        return np.nan_to_num(self._nu * self._nu / self._S)
+
+    @cached_property
+    def _target(self) -> tuple[np.ndarray, np.ndarray, float]:
+        ref_x = np.concatenate([self._ref.pos, self._ref.vel])
+        return frames.pos_ned_m(ref_x), frames.vel_ned_m_s(ref_x), float(frames.euler_ned_frd_rad(ref_x)[2])
+
+    @property
+    def target_pos_ned_m(self) -> np.ndarray:
+        return self._target[0]
+
+    @property
+    def target_vel_ned_m_s(self) -> np.ndarray:
+        return self._target[1]
+
+    @property
+    def target_yaw_rad(self) -> float:
+        return self._target[2]
 
 
 def take(v: Vehicle, home: frames.Home) -> Snapshot:
     """The snapshot of the vehicle's last sample (or of its initial state before the first)."""
-    s = v.last_sample
-    if s is None:
-        truth_x, est_x, t = v.state.x, v.estimate, 0.0
-        P = v.state.P
-        y = np.concatenate([v.state.x[0:6], np.zeros(6)])
-        nis = np.zeros(6)
-        thrust = 0.0
-    else:
-        truth_x, est_x, t, P = s.truth, s.est, s.t, s.P
-        y = np.concatenate([np.where(np.isfinite(s.y), s.y, s.truth[0:6]), np.zeros(6)])
-        nis = np.nan_to_num(s.nu * s.nu / s.S)
-        thrust = float(s.u[0])
-    pose_var, vel_var = frames.variances_ned_from_dof_cov(P)
-    ref = v.ref
-    ref_x = np.concatenate([ref.pos, ref.vel])
-    return Snapshot(
-        time_usec=int(round(t * 1e6)),
-        estimate=_kinematics(est_x, v.state.acc_cmd, home),
-        truth=_kinematics(truth_x, v.truth_accelerations(), home),
-        pose_var_ned=pose_var,
-        vel_var_ned=vel_var,
-        pose_cov_21=frames.upper_triangle_21(pose_var),
-        vel_cov_21=frames.upper_triangle_21(vel_var),
-        pos_vel_cov_ned=P[0:3, 0, 1].copy(),
-        nis=nis,
-        measured=_kinematics(y, np.zeros(6), home),
-        target_pos_ned_m=frames.pos_ned_m(ref_x),
-        target_vel_ned_m_s=frames.vel_ned_m_s(ref_x),
-        target_yaw_rad=float(frames.euler_ned_frd_rad(ref_x)[2]),
-        throttle_pct=50.0 * thrust / (v.p["m"] * v.p["g"]),
-        home=home,
-    )
+    return Snapshot(v, home)
