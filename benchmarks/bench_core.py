@@ -1,15 +1,24 @@
-"""Costs of the onboard loop, measured side by side (interleaved rounds, medians).
+"""Costs of the onboard loop, compiled kernels against the numpy reference, side by side.
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_core.py [--rounds 7]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_core.py [--rounds 7] [--mc-rounds 3] [--no-start]
 
-Prints: one control period of one vehicle (the step function), per vehicle in a batch of 1000,
-the filter alone against a textbook 12-state matrix filter, and the speed-up over real time of
-the full SITL period (step + snapshot + every stream encoded) at the default 50 Hz.
+Every figure is the median over interleaved rounds (compiled and reference alternate within a
+round, so machine load hits both alike), printed with its spread (min..max over the rounds):
+
+- one control period of one vehicle (loop.step against loop.reference_step);
+- the lock-step SITL period at T = 0.02 s: step + snapshot + every default stream encoded and sent
+  to two null endpoints (as sitl-quad's two UDP links would), and x real time. The reference
+  column runs the numpy step and an eager numpy snapshot (every field converted every period,
+  the pre-kernel behaviour);
+- Monte Carlo: 1000 runs x 40 s of scenario 4.2 at T = 0.2 s and at T = 0.01 s (batch.run), and
+  a batch of one against a plain single-vehicle loop;
+- the first HEARTBEAT of a real sitl-quad with a cold and a warm numba cache (bench_start.py).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import statistics
 import time
@@ -18,12 +27,17 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from sitl import frames, loop, okf, params, scenarios, smc  # noqa: E402
+from sitl import batch, frames, loop, params, scenarios, smc  # noqa: E402
+from sitl.mav import snapshot  # noqa: E402
 from sitl.mav.handlers import Identity  # noqa: E402
 from sitl.mav.link import Link  # noqa: E402
 from sitl.mav.mavlink import mavlink  # noqa: E402
 from sitl.mav.server import Server  # noqa: E402
 from sitl.vehicle import Vehicle  # noqa: E402
+
+import bench_start  # noqa: E402
+
+SC = scenarios.SCENARIOS["4.2"]
 
 
 class NullEndpoint:
@@ -45,72 +59,139 @@ class NullEndpoint:
         pass
 
 
-def _time(fn, n: int) -> float:
+def _eager_numpy_kinematics(x, acc6, home):
+    v = frames.kinematics_ned(x, acc6, home)
+    k = frames.KINEMATICS_LAYOUT
+    return snapshot.Kinematics(*(v[k[name]] for name in snapshot.Kinematics._fields[:6]),
+                               float(v[19]), float(v[20]), float(v[21]))
+
+
+class _EagerSnapshot(snapshot.Snapshot):
+    """The pre-kernel snapshot: every field converted (numpy) whether a stream reads it or not."""
+
+    def __init__(self, v, home):
+        super().__init__(v, home)
+        for name in ("estimate", "truth", "measured", "pose_cov_21", "vel_cov_21", "pos_vel_cov_ned", "nis",
+                     "target_pos_ned_m"):
+            getattr(self, name)
+
+
+@contextlib.contextmanager
+def reference_path():
+    """Run the numpy reference step and the eager numpy snapshot instead of the compiled ones."""
+    saved = loop.step, snapshot._kinematics, snapshot.take
+    loop.step, snapshot._kinematics, snapshot.take = loop.reference_step, _eager_numpy_kinematics, _EagerSnapshot
+    try:
+        yield
+    finally:
+        loop.step, snapshot._kinematics, snapshot.take = saved
+
+
+def _per_call(fn, n: int) -> float:
     start = time.perf_counter()
     for _ in range(n):
         fn()
     return (time.perf_counter() - start) / n
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--rounds", type=int, default=7)
-    args = ap.parse_args()
+def _sitl_server() -> Server:
+    p = params.with_overrides(params.defaults(), {"dt": 0.02, "ground": 1})
+    vehicle = Vehicle(p, np.random.default_rng(2), paper="4.2")
+    link = Link([NullEndpoint(), NullEndpoint()])
+    return Server(vehicle, link, Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, frames.Home(47, 8, 500)))
+
+
+def _mc_params(dt: float) -> dict[str, float]:
+    return batch.scenario_params(params.with_overrides(params.defaults(), {"dt": dt}), SC)
+
+
+def _plain_single_run(p, seed: int) -> None:
+    state, ref, rng = loop.initial_state(p), smc.hold(np.array(SC.ref_pos)), np.random.default_rng(seed)
+    for _ in range(scenarios.steps(SC, p)):
+        state, _ = loop.step(state, ref, p, SC.noise, rng)
+
+
+def _cases() -> dict[str, tuple]:
+    """name -> (setup() -> fn, calls per timing, applies to the reference column too)."""
     p = params.with_overrides(params.defaults(), {"dt": 0.02})
-    noise = scenarios.SCENARIOS["4.2"].noise._replace(start_s=0.0)
+    noise = SC.noise._replace(start_s=0.0)
     ref1 = smc.hold(np.array(scenarios.PAPER_REF))
-    rng = np.random.default_rng(0)
-    single = [loop.initial_state(p)]
-    n_batch = 1000
-    ref_b = smc.hold(scenarios.reference(scenarios.SCENARIOS["4.2"], (n_batch,)))
-    many = [loop.initial_state(p, (n_batch,))]
-    rng_b = np.random.default_rng(1)
 
     def step_one():
-        single[0], _ = loop.step(single[0], ref1, p, noise, rng)
+        holder = [loop.initial_state(p), np.random.default_rng(0)]
 
-    def step_batch():
-        many[0], _ = loop.step(many[0], ref_b, p, noise, rng_b)
+        def fn():
+            holder[0], _ = loop.step(holder[0], ref1, p, noise, holder[1])
+        return fn
 
-    model = okf.model_from_params(p, 0.02)
-    xh, P = okf.initial((), 1.0)
-    acc, y = np.zeros(6), np.zeros(6)
+    def sitl_period():
+        server = _sitl_server()
+        return server.period
 
-    def filter_per_dof():
-        xp, Pp = okf.predict(xh, P, acc, model)
-        okf.update(xp, Pp, y, model)
+    def mc(dt, runs):
+        pp = _mc_params(dt)
+        return lambda: batch.run(pp, SC, range(runs))
 
-    A = np.kron(np.array([[1.0, 0.02], [0.0, 1.0]]), np.eye(6))
-    C = np.hstack([np.eye(6), np.zeros((6, 6))])
-    Qm, Rm, P12, x12 = np.eye(12) * 1e-3, np.eye(6) * 3e-3, np.eye(12), np.zeros(12)
+    def one_batch():
+        pp = _mc_params(0.2)
+        return lambda: batch.run(pp, SC, [7])
 
-    def filter_matrix_12():
-        xp = A @ x12
-        Pp = A @ P12 @ A.T + Qm
-        S = C @ Pp @ C.T + Rm
-        K = np.linalg.solve(S, C @ Pp).T
-        ikc = np.eye(12) - K @ C
-        _ = xp + K @ (y - C @ xp), ikc @ Pp @ ikc.T + K @ Rm @ K.T
+    def one_plain():
+        pp = _mc_params(0.2)
+        return lambda: _plain_single_run(pp, 7)
 
-    vehicle = Vehicle(p | {"ground": 1.0}, np.random.default_rng(2), paper="4.2")
-    server = Server(vehicle, Link([NullEndpoint()]), Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, frames.Home(47, 8, 500)))
+    return {
+        "step, 1 vehicle (us)": (step_one, 2000, 1e6),
+        "SITL period T=0.02, 2 links (us)": (sitl_period, 2000, 1e6),
+        "MC 1000 x 40 s, T=0.2 (s)": (lambda: mc(0.2, 1000), 1, 1.0),
+        "MC 1000 x 40 s, T=0.01 (s)": (lambda: mc(0.01, 1000), 1, 1.0),
+        "batch of one, 40 s, T=0.2 (ms)": (one_batch, 3, 1e3),
+        "plain single run, 40 s, T=0.2 (ms)": (one_plain, 3, 1e3),
+    }
 
-    cases = {"step, 1 vehicle": (step_one, 200), "step, batch of 1000 (whole batch)": (step_batch, 20),
-             "filter, per-DOF closed form": (filter_per_dof, 2000), "filter, 12-state matrices": (filter_matrix_12, 2000),
-             "SITL period (step + all streams)": (server.period, 200)}
-    results = {name: [] for name in cases}
-    for _ in range(args.rounds):
-        for name, (fn, n) in cases.items():
-            results[name].append(_time(fn, n))
-    med = {name: statistics.median(v) for name, v in results.items()}
-    print(f"{'case':40s} {'median':>12s}")
-    for name, value in med.items():
-        print(f"{name:40s} {value * 1e6:10.1f} us")
+
+def _spread(values: list[float], scale: float) -> str:
+    return f"{statistics.median(values) * scale:10.2f} [{min(values) * scale:.2f}..{max(values) * scale:.2f}]"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rounds", type=int, default=7, help="rounds of the per-period cases")
+    ap.add_argument("--mc-rounds", type=int, default=3, help="rounds of the Monte Carlo cases")
+    ap.add_argument("--no-start", action="store_true", help="skip the sitl-quad start-up measurement")
+    args = ap.parse_args()
+    cases = _cases()
+    results = {name: {"compiled": [], "reference": []} for name in cases}
+    fns = {}
+    for name, (setup, _, _) in cases.items():
+        fns[name, "compiled"] = setup()
+        fns[name, "compiled"]()  # compile / load the kernels, warm the caches
+        with reference_path():
+            fns[name, "reference"] = setup()
+    for r in range(max(args.rounds, args.mc_rounds)):
+        for name, (_, n, _) in cases.items():
+            is_mc = n == 1
+            if r >= (args.mc_rounds if is_mc else args.rounds):
+                continue
+            for column in ("compiled", "reference"):
+                ctx = reference_path() if column == "reference" else contextlib.nullcontext()
+                with ctx:
+                    results[name][column].append(_per_call(fns[name, column], n))
+    print(f"{'case':38s} {'compiled: median [min..max]':>32s} {'numpy reference: median [min..max]':>38s} {'speed-up':>9s}")
+    med = {}
+    for name, (_, _, scale) in cases.items():
+        c, ref = results[name]["compiled"], results[name]["reference"]
+        med[name] = statistics.median(c), statistics.median(ref)
+        print(f"{name:38s} {_spread(c, scale):>32s} {_spread(ref, scale):>38s} {med[name][1] / med[name][0]:8.1f}x")
+    period = med["SITL period T=0.02, 2 links (us)"]
     print()
-    print(f"batch per vehicle / single step: {med['step, batch of 1000 (whole batch)'] / n_batch / med['step, 1 vehicle']:.4f}")
-    print(f"per-DOF filter / 12-state matrix filter: {med['filter, per-DOF closed form'] / med['filter, 12-state matrices']:.3f}")
-    print(f"SITL at T = 0.02 s, fastest possible: {0.02 / med['SITL period (step + all streams)']:.0f}x real time")
-    print(f"SITL period: step share {med['step, 1 vehicle'] / med['SITL period (step + all streams)']:.2f}")
+    print(f"SITL lock-step at T = 0.02 s: {0.02 / period[0]:.0f}x real time (reference {0.02 / period[1]:.0f}x)")
+    one, plain = med["batch of one, 40 s, T=0.2 (ms)"][0], med["plain single run, 40 s, T=0.2 (ms)"][0]
+    print(f"batch of one / plain single run (compiled): {one / plain:.2f}")
+    if not args.no_start:
+        start = bench_start.measure(3)
+        print(f"first HEARTBEAT of sitl-quad: cold numba cache {start['cold_s']:.2f} s, warm median "
+              f"{statistics.median(start['warm_s']):.2f} s [{min(start['warm_s']):.2f}..{max(start['warm_s']):.2f}]")
 
 
 if __name__ == "__main__":
