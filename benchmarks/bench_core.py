@@ -7,7 +7,8 @@ round, so machine load hits both alike), printed with its spread (min..max over 
 
 - one control period of one vehicle (loop.step against loop.reference_step);
 - the lock-step SITL period at T = 0.02 s: step + snapshot + every default stream encoded and sent
-  to two null endpoints (as sitl-quad's two UDP links would), and x real time. The reference
+  to two null endpoints, and x real time; again with no endpoint (the messages are built but
+  never packed), which shows what the wire code costs per link. The reference
   column runs the numpy step and an eager numpy snapshot (every field converted every period,
   the pre-kernel behaviour);
 - Monte Carlo: 1000 runs x 40 s of scenario 4.2 at T = 0.2 s and at T = 0.01 s (batch.run), and
@@ -94,10 +95,10 @@ def _per_call(fn, n: int) -> float:
     return (time.perf_counter() - start) / n
 
 
-def _sitl_server() -> Server:
+def _sitl_server(links: int) -> Server:
     p = params.with_overrides(params.defaults(), {"dt": 0.02, "ground": 1})
     vehicle = Vehicle(p, np.random.default_rng(2), paper="4.2")
-    link = Link([NullEndpoint(), NullEndpoint()])
+    link = Link([NullEndpoint() for _ in range(links)])
     return Server(vehicle, link, Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, frames.Home(47, 8, 500)))
 
 
@@ -105,10 +106,14 @@ def _mc_params(dt: float) -> dict[str, float]:
     return batch.scenario_params(params.with_overrides(params.defaults(), {"dt": dt}), SC)
 
 
-def _plain_single_run(p, seed: int) -> None:
+def _plain_single_run(p, seed: int) -> list:
+    """One vehicle looping loop.step, keeping its samples (the least a run must do)."""
     state, ref, rng = loop.initial_state(p), smc.hold(np.array(SC.ref_pos)), np.random.default_rng(seed)
+    samples = []
     for _ in range(scenarios.steps(SC, p)):
-        state, _ = loop.step(state, ref, p, SC.noise, rng)
+        state, sample = loop.step(state, ref, p, SC.noise, rng)
+        samples.append(sample)
+    return samples
 
 
 def _cases() -> dict[str, tuple]:
@@ -124,9 +129,8 @@ def _cases() -> dict[str, tuple]:
             holder[0], _ = loop.step(holder[0], ref1, p, noise, holder[1])
         return fn
 
-    def sitl_period():
-        server = _sitl_server()
-        return server.period
+    def sitl_period(links):
+        return lambda: _sitl_server(links).period
 
     def mc(dt, runs):
         pp = _mc_params(dt)
@@ -142,7 +146,8 @@ def _cases() -> dict[str, tuple]:
 
     return {
         "step, 1 vehicle (us)": (step_one, 2000, 1e6),
-        "SITL period T=0.02, 2 links (us)": (sitl_period, 2000, 1e6),
+        "SITL period T=0.02, 2 links (us)": (sitl_period(2), 2000, 1e6),
+        "  same, 0 links: no pack/send (us)": (sitl_period(0), 2000, 1e6),
         "MC 1000 x 40 s, T=0.2 (s)": (lambda: mc(0.2, 1000), 1, 1.0),
         "MC 1000 x 40 s, T=0.01 (s)": (lambda: mc(0.01, 1000), 1, 1.0),
         "batch of one, 40 s, T=0.2 (ms)": (one_batch, 3, 1e3),

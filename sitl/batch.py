@@ -81,10 +81,11 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
         progress: Callable[[int], None] | None = None) -> Trace:
     """Run `scenario` for every seed at once; `progress(k)` is called after each period."""
     n = len(seeds)
-    state = loop.initial_state(p, (n,))
     ref_pos = scenarios.reference(scenario, (n,))
-    ref = smc.hold(ref_pos)
-    rng = SeededBatch(seeds)
+    if n == 1:  # one vehicle: the single-vehicle path, the same kernel and the same draws
+        state, ref, rng = loop.initial_state(p), smc.hold(ref_pos[0]), np.random.default_rng(int(seeds[0]))
+    else:
+        state, ref, rng = loop.initial_state(p, (n,)), smc.hold(ref_pos), SeededBatch(seeds)
     K = scenarios.steps(scenario, p)
     t = np.empty(K)
     fields = ("truth", "y", "est", "P", "nu", "S", "u", "s")
@@ -97,4 +98,4 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
             out[name][k] = getattr(sample, name)
         if progress is not None:
             progress(k)
-    return Trace(t, *(out[name].swapaxes(0, 1) for name in fields), ref_pos, state.fault)
+    return Trace(t, *(out[name].swapaxes(0, 1) for name in fields), ref_pos, np.reshape(state.fault, (n,)))

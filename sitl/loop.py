@@ -55,7 +55,7 @@ class Sample(NamedTuple):
 def initial_state(p: Mapping[str, float], batch_shape: tuple[int, ...] = (),
                   x0: np.ndarray | None = None) -> VehicleState:
     """At rest at the origin (Sec. 4.1) or at x0, the filter at 0 with P = p0 I."""
-    x = np.zeros(batch_shape + (12,)) if x0 is None else np.broadcast_to(x0, batch_shape + (12,)).copy()
+    x = np.zeros(batch_shape + (12,)) if x0 is None else np.array(np.broadcast_to(x0, batch_shape + (12,)), dtype=float)
     xh, P = okf.initial(batch_shape, p["p0"])
     return VehicleState(0, x, xh, P, np.zeros(batch_shape + (6,)), np.zeros(batch_shape + (4,)),
                         np.zeros(batch_shape, dtype=bool))
