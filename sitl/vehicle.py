@@ -210,6 +210,8 @@ class Vehicle:
         command the rotors delivered (m/s^2, rad/s^2; the process noise not included)."""
         if self.last_sample is None:
             return np.zeros(6)
+        if self.last_sample.truth_acc is not None:
+            return self.last_sample.truth_acc
         delivered, omega = plant.applied_input(self.last_sample.u, self.p)
         return plant.accelerations(self.last_sample.truth, delivered, omega, self.p)
 
