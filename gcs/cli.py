@@ -1,7 +1,7 @@
 """gcs-monitor: command line, start-up and shut-down around gcs.runner.
 
-Every flag is checked before anything opens or is sent; a bad one gets a one-line error naming the
-flag and what is allowed, and exit status 2.
+Every flag is checked before anything opens or is sent; a bad one gets argparse's standard error (the
+usage line, then `gcs-monitor: error: argument --flag: ...` naming what is allowed) and exit status 2.
 """
 
 import argparse
@@ -23,35 +23,56 @@ MAX_DURATION_S = 1e6
 SEND_FLAGS = ("goto", "schedule", "param", "sitl", "forward", "tlog")
 
 
-class Parser(argparse.ArgumentParser):
-    """argparse with one-line errors (no usage dump), exit status 2."""
+def _number(low: float, high: float, what: str, kind=float, low_open: bool = False):
+    """An argparse type: a number of kind in [low, high] ((low, high] if low_open), described by what."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not ((low < value if low_open else low <= value) and value <= high):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text}")
+        return value
+    return parse
 
-    def error(self, message: str):
-        self.exit(2, f"{self.prog}: error: {message}\n")
+
+def _url(text: str) -> str:
+    """An argparse type: a pymavlink URL, with a port 1-65535 for udp and tcp ones."""
+    if not text.startswith(URL_PREFIXES):
+        raise argparse.ArgumentTypeError(f"expected a pymavlink URL (udpin:HOST:PORT, udpout:HOST:PORT, "
+                                         f"tcp:HOST:PORT, tcpin:HOST:PORT or a serial device), got {text!r}")
+    if text.startswith(("udp", "tcp")):
+        host, _, port = text.split(":", 1)[1].rpartition(":")
+        if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+            raise argparse.ArgumentTypeError(f"expected HOST:PORT with PORT 1-65535 after the scheme, got {text!r}")
+    return text
 
 
-def _build_parser() -> Parser:
-    p = Parser(prog="gcs-monitor", description="Terminal MAVLink ground station: flies the vehicle and shows "
+def _build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="gcs-monitor", description="Terminal MAVLink ground station: flies the vehicle and shows "
                "its onboard estimate against the simulator's truth.",
                epilog="Keys on the screen: a arm, d disarm, t takeoff, l land, h hold, r return, g goto, "
                "p param, : command line, ? help, q quit. See docs/gcs.md.")
-    p.add_argument("--connect", metavar="URL", help=f"pymavlink URL of the vehicle link (default {DEFAULT_CONNECT})")
-    p.add_argument("--target-system", type=int, default=0, metavar="N",
+    p.add_argument("--connect", metavar="URL", type=_url,
+                   help=f"pymavlink URL of the vehicle link (default {DEFAULT_CONNECT})")
+    p.add_argument("--target-system", type=_number(0, 255, "an integer 0-255", kind=int), default=0, metavar="N",
                    help="system id of the vehicle to follow, 1-255 (default 0: the first vehicle heard)")
     p.add_argument("--goto", nargs="+", metavar="N E D [YAW]",
                    help="fly to local NED N E D (m) [yaw deg]: stream setpoints, switch to OFFBOARD, arm if needed")
     p.add_argument("--schedule", metavar="FILE", help="timed setpoints, lines 'T_S N E D [YAW_DEG]'")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
-    p.add_argument("--duration", type=float, metavar="S", help="run headless for S seconds, then exit")
+    p.add_argument("--duration", type=_number(0, MAX_DURATION_S, f"a number of seconds > 0 and <= {MAX_DURATION_S:g}",
+                                              low_open=True), metavar="S", help="run headless for S seconds, then exit")
     p.add_argument("--summary-json", metavar="PATH", help="write error, link and command statistics (headless)")
     p.add_argument("--headless", action="store_true", help="no screen; log events to stderr")
     p.add_argument("--tlog", metavar="PATH", help="record every message to a telemetry log (.tlog)")
     p.add_argument("--replay", metavar="PATH", help="play a .tlog into the view instead of connecting")
-    p.add_argument("--replay-speed", type=float, default=1.0, metavar="X",
+    p.add_argument("--replay-speed", type=_number(0.01, 100, "a factor 0.01-100"), default=1.0, metavar="X",
                    help="replay speed factor on the screen, 0.01-100 (default 1; headless replays run flat out)")
-    p.add_argument("--forward", action="append", default=[], metavar="URL",
+    p.add_argument("--forward", action="append", type=_url, default=[], metavar="URL",
                    help="bridge the link both ways to URL, e.g. udpout:127.0.0.1:14551 (repeatable)")
-    p.add_argument("--refresh-hz", type=float, default=5.0, metavar="HZ", help="screen refresh rate, 1-30 (default 5)")
+    p.add_argument("--refresh-hz", type=_number(1, 30, "a rate 1-30 Hz"), default=5.0, metavar="HZ",
+                   help="screen refresh rate, 1-30 (default 5)")
     p.add_argument("--log", metavar="PATH", help="write the event log to PATH (on the screen it goes nowhere else)")
     p.add_argument("--sitl-command", metavar="CMD", help="command that starts the simulator (default: sitl-quad)")
     p.add_argument("--sitl", nargs=argparse.REMAINDER, metavar="ARGS",
@@ -59,51 +80,29 @@ def _build_parser() -> Parser:
     return p
 
 
-def _check_url(parser: Parser, flag: str, url: str) -> None:
-    if not url.startswith(URL_PREFIXES):
-        parser.error(f"{flag}: expected a pymavlink URL (udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, "
-                     f"tcpin:HOST:PORT or a serial device), got {url!r}")
-    if url.startswith(("udp", "tcp")):
-        host_port = url.split(":", 1)[1]
-        host, _, port = host_port.rpartition(":")
-        if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
-            parser.error(f"{flag}: expected HOST:PORT with PORT 1-65535 after the scheme, got {url!r}")
-
-
-def _check_ranges(parser: Parser, args) -> None:
-    if not 0 <= args.target_system <= 255:
-        parser.error(f"--target-system must be 0-255, got {args.target_system}")
-    if args.duration is not None and not 0 < args.duration <= MAX_DURATION_S:
-        parser.error(f"--duration must be > 0 and <= {MAX_DURATION_S:g} s, got {args.duration:g}")
-    if not 0.01 <= args.replay_speed <= 100:
-        parser.error(f"--replay-speed must be 0.01-100, got {args.replay_speed:g}")
-    if not 1 <= args.refresh_hz <= 30:
-        parser.error(f"--refresh-hz must be 1-30, got {args.refresh_hz:g}")
-
-
-def _actions(parser: Parser, args) -> tuple[list, list]:
+def _actions(parser: argparse.ArgumentParser, args) -> tuple[list, list]:
     """(actions at start, schedule) from --param, --goto, --schedule; errors exit 2."""
     start: list = []
     try:
         start += [actions.param_from_assignment(text) for text in args.param]
     except actions.InputError as error:
-        parser.error(f"--param: {error}")
+        parser.error(f"argument --param: {error}")
     if args.goto is not None:
         try:
             start.append(actions.goto_from_words(args.goto))
         except actions.InputError as error:
-            parser.error(f"--goto: {error}")
+            parser.error(f"argument --goto: {error}")
     schedule: list = []
     if args.schedule:
         if args.goto is not None:
-            parser.error("--schedule and --goto cannot be combined (put the goto in the schedule at time 0)")
+            parser.error("argument --schedule: cannot be combined with --goto (put the goto in the schedule at time 0)")
         try:
             with open(args.schedule, encoding="utf-8") as schedule_file:
                 schedule = parse_schedule(schedule_file.read(), args.schedule)
         except OSError as error:
-            parser.error(f"--schedule: cannot read {args.schedule}: {error.strerror}")
+            parser.error(f"argument --schedule: cannot read {args.schedule}: {error.strerror}")
         except actions.InputError as error:
-            parser.error(f"--schedule: {error}")
+            parser.error(f"argument --schedule: {error}")
     return start, schedule
 
 
@@ -111,18 +110,14 @@ def parse_args(argv: list[str] | None = None):
     """Checked arguments plus derived .start_actions, .schedule_entries, .headless."""
     parser = _build_parser()
     args = parser.parse_args(argv)
-    _check_ranges(parser, args)
-    for flag, url in [("--connect", args.connect)] + [("--forward", u) for u in args.forward]:
-        if url is not None:
-            _check_url(parser, flag, url)
     if args.replay:
         used = [f"--{name.replace('_', '-')}" for name in SEND_FLAGS if getattr(args, name) not in (None, [], False)]
         if args.connect is not None:
             used.insert(0, "--connect")
         if used:
-            parser.error(f"--replay plays a log and sends nothing; it cannot be combined with {', '.join(used)}")
+            parser.error(f"argument --replay: plays a log and sends nothing; it cannot be combined with {', '.join(used)}")
         if not os.path.isfile(args.replay):
-            parser.error(f"--replay: no such file {args.replay!r}")
+            parser.error(f"argument --replay: no such file {args.replay!r}")
     args.start_actions, args.schedule_entries = _actions(parser, args)
     args.headless = args.headless or args.duration is not None or args.summary_json is not None
     return args

@@ -1,9 +1,10 @@
 """Estimate-against-truth bookkeeping: pairing samples by vehicle time, per-axis error statistics.
 
-Pure functions on frozen dataclasses; no pymavlink, no clock. The six axes are the local NED position
-(north_m, east_m, down_m) and the ZYX Euler attitude of the FRD body in NED (roll_rad, pitch_rad,
-yaw_rad). They travel in two groups, position and attitude, because vehicles send them in different
-messages (LOCAL_POSITION_NED and ATTITUDE) or together (ODOMETRY); each group is paired on its own.
+No pymavlink and no clock. The six axes are the local NED position (north_m, east_m, down_m) and the
+ZYX Euler attitude of the FRD body in NED (roll_rad, pitch_rad, yaw_rad). They travel in two groups,
+position and attitude, because vehicles send them in different messages (LOCAL_POSITION_NED and
+ATTITUDE) or together (ODOMETRY); each group is paired on its own. ErrorTrack is updated in place,
+once per sample (see gcs.model for why the state is mutable); Sample is an immutable tuple.
 
 Pairing: an estimate sample and a truth sample form one error sample when their vehicle times
 (seconds since vehicle boot) differ by at most PAIR_TOLERANCE_S; each sample is used at most once.
@@ -11,8 +12,10 @@ A sample without a time (SIM_STATE carries none) pairs with the newest waiting c
 Error = estimate - truth; angle errors are wrapped into [-pi, pi).
 """
 
-from dataclasses import dataclass, field, replace
+from collections import deque
+from dataclasses import dataclass, field
 import math
+from typing import NamedTuple
 
 from gcs.geo import wrap_pi
 
@@ -33,8 +36,7 @@ TREND_WINDOW_S = 10.0
 NAN3 = (math.nan, math.nan, math.nan)
 
 
-@dataclass(frozen=True, slots=True)
-class Sample:
+class Sample(NamedTuple):
     """Three axes of one group at one vehicle time.
 
     time_s: seconds since vehicle boot, or None when the message carries no time.
@@ -47,7 +49,7 @@ class Sample:
     two_sigma: tuple[float, float, float] = NAN3
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class AxisStats:
     """Running error statistics of one axis since the vehicle was first seen (units of the axis)."""
 
@@ -73,88 +75,90 @@ class AxisStats:
         return self.inside_two_sigma / self.judged if self.judged else math.nan
 
 
-def _add_error(stats: AxisStats, error: float, two_sigma: float) -> AxisStats:
-    judged = math.isfinite(two_sigma)
-    return AxisStats(
-        samples=stats.samples + 1,
-        sum_error=stats.sum_error + error,
-        sum_squared_error=stats.sum_squared_error + error * error,
-        max_abs_error=max(stats.max_abs_error, abs(error)),
-        judged=stats.judged + judged,
-        inside_two_sigma=stats.inside_two_sigma + (judged and abs(error) <= two_sigma),
-    )
+def _add_error(stats: AxisStats, error: float, two_sigma: float) -> None:
+    magnitude = abs(error)
+    stats.samples += 1
+    stats.sum_error += error
+    stats.sum_squared_error += error * error
+    if magnitude > stats.max_abs_error:
+        stats.max_abs_error = magnitude
+    if math.isfinite(two_sigma):
+        stats.judged += 1
+        stats.inside_two_sigma += magnitude <= two_sigma
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class GroupTrack:
     """Waiting samples of one group, both sides, newest last."""
 
-    estimates: tuple[Sample, ...] = ()
-    truths: tuple[Sample, ...] = ()
+    estimates: list[Sample] = field(default_factory=list)
+    truths: list[Sample] = field(default_factory=list)
 
 
-@dataclass(frozen=True, slots=True)
+def _six(value):
+    return field(default_factory=lambda: [value] * 6)
+
+
+@dataclass(slots=True)
 class ErrorTrack:
     """Everything the monitor knows about estimation error, per axis (index as in AXES)."""
 
-    stats: tuple[AxisStats, ...] = (AxisStats(),) * 6
-    last_error: tuple[float, ...] = (math.nan,) * 6
-    last_two_sigma: tuple[float, ...] = (math.nan,) * 6
-    trend: tuple[tuple[tuple[float, float], ...], ...] = ((),) * 6
+    stats: list[AxisStats] = field(default_factory=lambda: [AxisStats() for _ in AXES])
+    last_error: list[float] = _six(math.nan)
+    last_two_sigma: list[float] = _six(math.nan)
+    trend: list[deque] = field(default_factory=lambda: [deque() for _ in AXES])
     """Per axis, (receive time s, error) pairs of the last TREND_WINDOW_S, oldest first."""
-    groups: tuple[GroupTrack, GroupTrack] = field(default=(GroupTrack(), GroupTrack()))
+    groups: tuple[GroupTrack, GroupTrack] = field(default_factory=lambda: (GroupTrack(), GroupTrack()))
 
 
-def _time_gap_s(a: Sample, b: Sample) -> float:
-    if a.time_s is None or b.time_s is None:
-        return 0.0
-    return abs(a.time_s - b.time_s)
-
-
-def _best_match(sample: Sample, waiting: tuple[Sample, ...]) -> int | None:
+def _best_match(sample: Sample, waiting: list[Sample]) -> int | None:
     """Index of the waiting sample closest in time within tolerance (newest wins ties), or None."""
+    time_s = sample.time_s
     best_index, best_gap_s = None, PAIR_TOLERANCE_S
     for index in range(len(waiting) - 1, -1, -1):
-        gap_s = _time_gap_s(sample, waiting[index])
+        other_s = waiting[index].time_s
+        gap_s = 0.0 if time_s is None or other_s is None else abs(time_s - other_s)
         if gap_s <= best_gap_s and (best_index is None or gap_s < best_gap_s):
             best_index, best_gap_s = index, gap_s
+            if gap_s == 0.0:
+                break
     return best_index
 
 
 def _record_pair(track: ErrorTrack, axes: tuple[int, ...], estimate: Sample, truth: Sample,
-                 now_s: float) -> ErrorTrack:
-    stats, last_error, last_sigma, trend = list(track.stats), list(track.last_error), \
-        list(track.last_two_sigma), list(track.trend)
+                 now_s: float) -> None:
+    oldest_s = now_s - TREND_WINDOW_S
     for k, axis in enumerate(axes):
         error = estimate.values[k] - truth.values[k]
         if axis in ATTITUDE_AXES:
             error = wrap_pi(error)
         if not math.isfinite(error):
             continue
-        stats[axis] = _add_error(stats[axis], error, estimate.two_sigma[k])
-        last_error[axis], last_sigma[axis] = error, estimate.two_sigma[k]
-        trend[axis] = tuple(p for p in trend[axis] if p[0] > now_s - TREND_WINDOW_S) + ((now_s, error),)
-    return replace(track, stats=tuple(stats), last_error=tuple(last_error),
-                   last_two_sigma=tuple(last_sigma), trend=tuple(trend))
+        two_sigma = estimate.two_sigma[k]
+        _add_error(track.stats[axis], error, two_sigma)
+        track.last_error[axis], track.last_two_sigma[axis] = error, two_sigma
+        trend = track.trend[axis]
+        trend.append((now_s, error))
+        while trend[0][0] <= oldest_s:
+            trend.popleft()
 
 
 def add_sample(track: ErrorTrack, group: int, sample: Sample, is_truth: bool, now_s: float) -> ErrorTrack:
     """Add an estimate (is_truth False) or truth sample of group 0 (position) or 1 (attitude).
 
-    Pairs it with the best waiting counterpart and records the error, or leaves it waiting.
+    Pairs it with the best waiting counterpart and records the error, or leaves it waiting. Updates
+    track in place and returns it.
     """
     waiting = track.groups[group]
-    counterparts = waiting.estimates if is_truth else waiting.truths
+    own, counterparts = (waiting.truths, waiting.estimates) if is_truth else (waiting.estimates, waiting.truths)
     match = _best_match(sample, counterparts)
     if match is None:
-        own = (waiting.truths if is_truth else waiting.estimates) + (sample,)
-        own = own[-MAX_WAITING:]
-        new_group = replace(waiting, truths=own) if is_truth else replace(waiting, estimates=own)
-    else:
-        other = counterparts[match]
-        estimate, truth = (other, sample) if is_truth else (sample, other)
-        track = _record_pair(track, GROUPS[group], estimate, truth, now_s)
-        rest = counterparts[match + 1:]
-        new_group = replace(waiting, estimates=rest) if is_truth else replace(waiting, truths=rest)
-    groups = tuple(new_group if g == group else track.groups[g] for g in range(2))
-    return replace(track, groups=groups)
+        own.append(sample)
+        if len(own) > MAX_WAITING:
+            del own[0]
+        return track
+    other = counterparts[match]
+    estimate, truth = (other, sample) if is_truth else (sample, other)
+    _record_pair(track, GROUPS[group], estimate, truth, now_s)
+    del counterparts[:match + 1]
+    return track

@@ -1,16 +1,36 @@
-"""What changed between two states, as lines for a log: the headless monitor's running commentary.
+"""What changed during a turn, as lines for a log: the headless monitor's running commentary.
 
-Pure. Scripts and tests read these lines (e.g. "link lost", "link recovered") from stderr or --log.
+The state changes in place (gcs.model), so the runner takes a Mark before a turn and asks afterwards
+what happened since: events(mark, state). Pure. Scripts and tests read these lines (e.g. "link lost",
+"link recovered") from stderr or --log. Vehicle text in them is already escaped (gcs.sanitize).
 """
 
-from gcs.model import GcsState
+from typing import NamedTuple
+
+from gcs.commandlog import CommandRecord
+from gcs.model import GcsState, Vehicle
 from gcs.names import enum_name
 from sitl.mav.protocol import HEARTBEAT_TIMEOUT_S
 
 
-def _vehicle_events(before: GcsState, after: GcsState) -> list[str]:
+class Mark(NamedTuple):
+    """The parts of a state that events() compares; all immutable, so a later change cannot reach it."""
+
+    vehicle: Vehicle | None
+    lost_events: int
+    recoveries: int
+    commands: tuple[CommandRecord, ...]
+    statustext_total: int
+
+
+def mark(state: GcsState) -> Mark:
+    return Mark(state.vehicle, state.link.lost_events, state.link.recoveries, state.commands,
+                state.statustext_total)
+
+
+def _vehicle_events(before: Mark, after: GcsState) -> list[str]:
     old, new = before.vehicle, after.vehicle
-    if new is None:
+    if new is None or new is old:
         return []
     if old is None:
         return [f"vehicle found: system {new.system_id} component {new.component_id} "
@@ -25,15 +45,17 @@ def _vehicle_events(before: GcsState, after: GcsState) -> list[str]:
     return lines
 
 
-def _link_events(before: GcsState, after: GcsState) -> list[str]:
-    if after.link.lost_events > before.link.lost_events:
+def _link_events(before: Mark, after: GcsState) -> list[str]:
+    if after.link.lost_events > before.lost_events:
         return [f"link lost: no heartbeat for {HEARTBEAT_TIMEOUT_S} s"]
-    if after.link.recoveries > before.link.recoveries:
+    if after.link.recoveries > before.recoveries:
         return ["link recovered: heartbeats are back"]
     return []
 
 
-def _command_events(before: GcsState, after: GcsState) -> list[str]:
+def _command_events(before: Mark, after: GcsState) -> list[str]:
+    if after.commands is before.commands:
+        return []
     was_pending = {r.key for r in before.commands if r.pending}
     known = {r.key for r in before.commands}
     lines = []
@@ -45,13 +67,13 @@ def _command_events(before: GcsState, after: GcsState) -> list[str]:
     return lines
 
 
-def _statustext_events(before: GcsState, after: GcsState) -> list[str]:
-    seen = set(before.statustext)
-    return [f"vehicle says ({enum_name('MAV_SEVERITY', t.severity)}): {t.text}" for t in after.statustext
-            if t not in seen]
+def _statustext_events(before: Mark, after: GcsState) -> list[str]:
+    new = min(after.statustext_total - before.statustext_total, len(after.statustext))
+    texts = list(after.statustext)[len(after.statustext) - new:] if new > 0 else []
+    return [f"vehicle says ({enum_name('MAV_SEVERITY', t.severity)}): {t.text}" for t in texts]
 
 
-def events(before: GcsState, after: GcsState) -> list[str]:
-    """Log lines for what happened between before and after."""
+def events(before: Mark, after: GcsState) -> list[str]:
+    """Log lines for what happened between the mark and the state now."""
     return (_vehicle_events(before, after) + _link_events(before, after) + _command_events(before, after)
             + _statustext_events(before, after))

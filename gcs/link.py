@@ -14,6 +14,7 @@ from typing import Callable
 from gcs import outgoing
 from gcs.mav import mavlink, mavutil
 from gcs.model import is_bad
+from gcs.sanitize import safe_text
 from sitl.mav.protocol import GCS_COMPID, GCS_PORT, GCS_SYSID
 
 log = logging.getLogger(__name__)
@@ -37,7 +38,7 @@ def _drain(connection, name: str) -> list:
         try:
             msg = connection.recv_msg()
         except (OSError, mavlink.MAVError) as error:
-            log.warning("%s: receive failed: %s", name, error)
+            log.warning("%s: receive failed: %s", name, safe_text(str(error)))
             break
         if msg is None:
             break

@@ -1,23 +1,20 @@
 """Link health: heartbeat age, message rates, sequence loss, bytes/s, and lost/recovered events.
 
-Pure functions on a frozen dataclass; times are the caller's clock in seconds (monotonic when live,
-the log's clock when replaying). Only valid, decoded messages from the vehicle count as activity;
-corrupt frames and unknown message ids are counted apart and never refresh the link.
+No I/O and no clock: times are the caller's in seconds (monotonic when live, the log's clock when
+replaying). LinkStats is a mutable record updated in place once per message (see gcs.model for why the
+state is mutable). Only valid, decoded messages from the vehicle count as activity; corrupt frames
+and unknown message ids are counted apart and never refresh the link.
 """
 
-from dataclasses import dataclass, field, replace
-from types import MappingProxyType
-from typing import Mapping
+from dataclasses import dataclass, field
 
 from sitl.mav.protocol import HEARTBEAT_TIMEOUT_S
 
 RATE_WINDOW_S = 1.0
 """Rates are counts over windows of at least this length (s)."""
 
-EMPTY: Mapping = MappingProxyType({})
 
-
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class LinkStats:
     """Counters of the vehicle link. Rates are per second over the last completed window."""
 
@@ -34,43 +31,43 @@ class LinkStats:
     lost: bool = False
     lost_events: int = 0
     recoveries: int = 0
-    last_seq: Mapping[tuple[int, int], int] = field(default_factory=lambda: EMPTY)
-    counts: Mapping[str, int] = field(default_factory=lambda: EMPTY)
+    last_seq: dict[tuple[int, int], int] = field(default_factory=dict)
+    """(system, component) -> sequence number of its last frame."""
+    counts: dict[str, int] = field(default_factory=dict)
     window_start_s: float | None = None
-    window_counts: Mapping[str, int] = field(default_factory=lambda: EMPTY)
+    window_counts: dict[str, int] = field(default_factory=dict)
     window_bytes: int = 0
-    rates_hz: Mapping[str, float] = field(default_factory=lambda: EMPTY)
+    rates_hz: dict[str, float] = field(default_factory=dict)
+    """Replaced (not changed) when a window closes, so a reference to it stays a consistent picture."""
     bytes_per_s: float = 0.0
 
 
-def _seq_gap(last_seq: int | None, seq: int) -> int:
-    """Frames missing between last_seq and seq (sequence numbers wrap at 256)."""
-    return 0 if last_seq is None else (seq - last_seq - 1) % 256
-
-
 def count_message(stats: LinkStats, msg_type: str, source: tuple[int, int], seq: int, size_bytes: int,
-                  now_s: float) -> LinkStats:
+                  now_s: float) -> None:
     """Count one valid message from the vehicle (source = (system, component))."""
-    last_seq = dict(stats.last_seq)
-    gap = _seq_gap(last_seq.get(source), seq)
-    last_seq[source] = seq
-    counts = dict(stats.counts)
+    last = stats.last_seq.get(source)
+    if last is not None:
+        stats.seq_lost += (seq - last - 1) % 256
+    stats.last_seq[source] = seq
+    counts = stats.counts
     counts[msg_type] = counts.get(msg_type, 0) + 1
-    window_counts = dict(stats.window_counts)
-    window_counts[msg_type] = window_counts.get(msg_type, 0) + 1
-    stats = replace(stats, messages=stats.messages + 1, bytes=stats.bytes + size_bytes,
-                    seq_lost=stats.seq_lost + gap, last_seq=MappingProxyType(last_seq),
-                    counts=MappingProxyType(counts), window_counts=MappingProxyType(window_counts),
-                    window_bytes=stats.window_bytes + size_bytes)
-    return tick(stats, now_s)
+    window = stats.window_counts
+    window[msg_type] = window.get(msg_type, 0) + 1
+    stats.messages += 1
+    stats.bytes += size_bytes
+    stats.window_bytes += size_bytes
+    tick(stats, now_s)
 
 
-def count_heartbeat(stats: LinkStats, now_s: float) -> LinkStats:
+def count_heartbeat(stats: LinkStats, now_s: float) -> None:
     """A vehicle heartbeat: the link is alive (again)."""
-    recovered = stats.lost
-    return replace(stats, heartbeats=stats.heartbeats + 1, last_heartbeat_s=now_s,
-                   first_heartbeat_s=now_s if stats.first_heartbeat_s is None else stats.first_heartbeat_s,
-                   lost=False, recoveries=stats.recoveries + recovered)
+    if stats.lost:
+        stats.recoveries += 1
+        stats.lost = False
+    if stats.first_heartbeat_s is None:
+        stats.first_heartbeat_s = now_s
+    stats.heartbeats += 1
+    stats.last_heartbeat_s = now_s
 
 
 def heartbeat_age_s(stats: LinkStats, now_s: float) -> float | None:
@@ -78,22 +75,23 @@ def heartbeat_age_s(stats: LinkStats, now_s: float) -> float | None:
     return None if stats.last_heartbeat_s is None else max(0.0, now_s - stats.last_heartbeat_s)
 
 
-def tick(stats: LinkStats, now_s: float) -> LinkStats:
+def tick(stats: LinkStats, now_s: float) -> None:
     """Advance time: close a rate window when due, and declare the link lost after the timeout.
 
     A link declared lost forgets its sequence numbers, so a restarted vehicle's fresh count is no loss.
     """
     if stats.window_start_s is None:
-        stats = replace(stats, window_start_s=now_s)
+        stats.window_start_s = now_s
     elapsed_s = now_s - stats.window_start_s
     if elapsed_s >= RATE_WINDOW_S:
-        rates = {name: n / elapsed_s for name, n in stats.window_counts.items()}
-        stats = replace(stats, window_start_s=now_s, window_counts=EMPTY, window_bytes=0,
-                        rates_hz=MappingProxyType(rates), bytes_per_s=stats.window_bytes / elapsed_s)
-    age_s = heartbeat_age_s(stats, now_s)
-    if not stats.lost and age_s is not None and age_s > HEARTBEAT_TIMEOUT_S:
-        stats = replace(stats, lost=True, lost_events=stats.lost_events + 1, last_seq=EMPTY)
-    return stats
+        stats.rates_hz = {name: n / elapsed_s for name, n in stats.window_counts.items()}
+        stats.bytes_per_s = stats.window_bytes / elapsed_s
+        stats.window_start_s, stats.window_counts, stats.window_bytes = now_s, {}, 0
+    last_s = stats.last_heartbeat_s
+    if not stats.lost and last_s is not None and now_s - last_s > HEARTBEAT_TIMEOUT_S:
+        stats.lost = True
+        stats.lost_events += 1
+        stats.last_seq = {}
 
 
 def total_rate_hz(stats: LinkStats) -> float:

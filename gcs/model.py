@@ -1,29 +1,38 @@
-"""GcsState, everything the monitor knows, and apply(state, msg, now_s) -> state.
+"""GcsState, everything the monitor knows, and apply(state, msg, now_s), which updates it.
 
-Pure: no sockets, no clock, no printing; the caller passes each received pymavlink message and the
-time it arrived (seconds, monotonic when live, the log's clock when replaying). State is immutable;
-apply returns a new one. Frames and units: positions in local NED metres, attitudes as ZYX Euler
-angles of the FRD body in NED (rad), vehicle times in seconds since vehicle boot.
+No sockets, no clock, no printing; the caller passes each received pymavlink message and the time it
+arrived (seconds, monotonic when live, the log's clock when replaying), so the same messages always
+give the same state. Frames and units: positions in local NED metres, attitudes as ZYX Euler angles of
+the FRD body in NED (rad), vehicle times in seconds since vehicle boot.
+
+The state is mutable: apply() and tick() change it in place (and return it, for chaining). An
+immutable state rebuilt per message (dataclasses.replace of the state, the link counters and the error
+track, copies of the per-type counters and of the 10 s error trend) cost about 140 us a message, which
+held a headless replay to 7k messages per CPU second; in place it is a few microseconds (docs/gcs.md,
+"Speed"). What must not change under a reader's feet is still immutable and replaced whole: Vehicle,
+Setpoint, Home, the command log (a tuple of frozen records) and each StatusText. The runner compares a
+Mark (gcs.events) taken before a turn with the state after it to write the event log.
 
 The vehicle is the first system whose HEARTBEAT looks like an autopilot (not a GCS, not INVALID), or
-the system given as target. Only valid messages from it count as link activity.
+the system given as target. Only valid messages from it count as link activity. Every string from the
+wire is stored escaped (gcs.sanitize), so nothing downstream ever sees a raw control character.
 """
 
+from collections import deque
 from dataclasses import dataclass, field, replace
 import math
-from types import MappingProxyType
-from typing import Mapping
 
 from gcs import commandlog, estimation, linkstats, paramcodec
 from gcs.estimation import ErrorTrack, Sample
 from gcs.geo import Home, quaternion_to_euler_rad
 from gcs.mav import mavlink
 from gcs.names import enum_name, mode_name
+from gcs.sanitize import wire_text
 from gcs.truth import truth_samples
 from sitl.mav.protocol import GCS_SYSID
 
 
-NAN6 = (math.nan,) * 6
+NAN = math.nan
 NOT_VEHICLE_TYPES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL,
                      mavlink.MAV_TYPE_ADSB}
 STATUSTEXT_KEEP = 30
@@ -68,6 +77,8 @@ class Setpoint:
 
 @dataclass(frozen=True, slots=True)
 class StatusText:
+    """One STATUSTEXT; text is escaped (gcs.sanitize.safe_text)."""
+
     received_s: float
     severity: int
     text: str
@@ -80,7 +91,11 @@ class Param:
     index: int
 
 
-@dataclass(frozen=True, slots=True)
+def _nan6() -> list[float]:
+    return [NAN] * 6
+
+
+@dataclass(slots=True)
 class GcsState:
     """What the monitor shows. estimate/truth: latest six axes (see estimation.AXES), NaN unknown."""
 
@@ -90,17 +105,21 @@ class GcsState:
     vehicle: Vehicle | None = None
     link: linkstats.LinkStats = field(default_factory=linkstats.LinkStats)
     home: Home | None = None
-    estimate: tuple[float, ...] = NAN6
-    estimate_two_sigma: tuple[float, ...] = NAN6
-    truth: tuple[float, ...] = NAN6
+    estimate: list[float] = field(default_factory=_nan6)
+    estimate_two_sigma: list[float] = field(default_factory=_nan6)
+    truth: list[float] = field(default_factory=_nan6)
     estimate_source: str = ""
     truth_source: str = ""
     errors: ErrorTrack = field(default_factory=ErrorTrack)
     setpoint: Setpoint | None = None
-    statustext: tuple[StatusText, ...] = ()
+    statustext: deque = field(default_factory=lambda: deque(maxlen=STATUSTEXT_KEEP))
+    """The last STATUSTEXT_KEEP StatusTexts, oldest first."""
+    statustext_total: int = 0
+    """STATUSTEXTs received so far (the newest statustext_total - n were not there n messages ago)."""
     commands: tuple[commandlog.CommandRecord, ...] = ()
     next_command_key: int = 1
-    params: Mapping[str, Param] = field(default_factory=lambda: MappingProxyType({}))
+    params: dict[str, Param] = field(default_factory=dict)
+    """Parameter id (escaped) -> value."""
     param_count: int | None = None
 
     @property
@@ -116,142 +135,147 @@ def is_vehicle_heartbeat(msg) -> bool:
 
 def is_bad(msg) -> bool:
     """A frame that did not decode: bad CRC, garbage bytes, or an id this dialect does not know."""
-    return msg.get_type() == "BAD_DATA" or msg.get_msgId() < 0 or msg.get_type().startswith("UNKNOWN")
+    msg_type = msg.get_type()
+    return msg_type == "BAD_DATA" or msg.get_msgId() < 0 or msg_type.startswith("UNKNOWN")
 
 
 def apply(state: GcsState, msg, now_s: float) -> GcsState:
-    """The state after receiving msg (a pymavlink message) at now_s."""
+    """Update state with msg (a pymavlink message, or any object with its get_* header methods and,
+    for the types in HANDLERS, its fields) received at now_s. Returns state."""
+    link = state.link
     if is_bad(msg):
-        return replace(state, link=replace(state.link, bad_frames=state.link.bad_frames + 1))
-    if state.vehicle is None and is_vehicle_heartbeat(msg) and state.target_system in (0, msg.get_srcSystem()):
-        state = replace(state, vehicle=Vehicle(msg.get_srcSystem(), msg.get_srcComponent(), msg.type, msg.autopilot))
-    if state.vehicle is None or msg.get_srcSystem() != state.vehicle.system_id:
-        return replace(state, link=replace(state.link, other_messages=state.link.other_messages + 1))
-    link = linkstats.count_message(state.link, msg.get_type(), (msg.get_srcSystem(), msg.get_srcComponent()),
-                                   msg.get_seq(), len(msg.get_msgbuf()), now_s)
-    state = replace(state, link=link)
-    handler = HANDLERS.get(msg.get_type())
-    return handler(state, msg, now_s) if handler else state
+        link.bad_frames += 1
+        return state
+    system, component = msg.get_srcSystem(), msg.get_srcComponent()
+    vehicle = state.vehicle
+    if vehicle is None:
+        if not (is_vehicle_heartbeat(msg) and state.target_system in (0, system)):
+            link.other_messages += 1
+            return state
+        state.vehicle = Vehicle(system, component, msg.type, msg.autopilot)
+    elif system != vehicle.system_id:
+        link.other_messages += 1
+        return state
+    msg_type = msg.get_type()
+    linkstats.count_message(link, msg_type, (system, component), msg.get_seq(), len(msg.get_msgbuf()), now_s)
+    handler = HANDLERS.get(msg_type)
+    if handler is not None:
+        handler(state, msg, now_s)
+    return state
 
 
 def tick(state: GcsState, now_s: float) -> GcsState:
-    """Advance time without a message: rates, link-loss detection, command time-outs."""
-    return replace(state, link=linkstats.tick(state.link, now_s), commands=commandlog.expire(state.commands, now_s))
+    """Advance time without a message: rates, link-loss detection, command time-outs. Returns state."""
+    linkstats.tick(state.link, now_s)
+    if state.commands:
+        state.commands = commandlog.expire(state.commands, now_s)
+    return state
 
 
-def _heartbeat(state: GcsState, msg, now_s: float) -> GcsState:
+def _heartbeat(state: GcsState, msg, now_s: float) -> None:
     if msg.get_srcComponent() != state.vehicle.component_id or not is_vehicle_heartbeat(msg):
-        return state
-    vehicle = replace(state.vehicle, mav_type=msg.type, autopilot=msg.autopilot, base_mode=msg.base_mode,
-                      custom_mode=msg.custom_mode, system_status=msg.system_status, mode=mode_name(msg))
-    return replace(state, vehicle=vehicle, link=linkstats.count_heartbeat(state.link, now_s))
+        return
+    state.vehicle = replace(state.vehicle, mav_type=msg.type, autopilot=msg.autopilot, base_mode=msg.base_mode,
+                            custom_mode=msg.custom_mode, system_status=msg.system_status, mode=mode_name(msg))
+    linkstats.count_heartbeat(state.link, now_s)
 
 
 def _two_sigma(covariance, indices) -> tuple[float, ...]:
     """2 * sqrt of the given diagonal entries; NaN for all when the first entry is NaN (unknown)."""
     if not covariance or not math.isfinite(covariance[0]):
-        return (math.nan,) * len(indices)
-    return tuple(2.0 * math.sqrt(covariance[i]) if covariance[i] >= 0.0 else math.nan for i in indices)
+        return (NAN,) * len(indices)
+    return tuple(2.0 * math.sqrt(covariance[i]) if covariance[i] >= 0.0 else NAN for i in indices)
 
 
-def _merge(current: tuple[float, ...], axes: tuple[int, ...], new: tuple[float, ...],
-           keep_when_nan: bool = False) -> tuple[float, ...]:
-    """The six values current with those at axes replaced by new (NaN keeps the old one if keep_when_nan)."""
-    merged = list(current)
-    for axis, value in zip(axes, new):
-        if not (keep_when_nan and math.isnan(value)):
-            merged[axis] = value
-    return tuple(merged)
-
-
-def _estimate(state: GcsState, group: int, sample: Sample, source: str, now_s: float) -> GcsState:
+def _estimate(state: GcsState, group: int, sample: Sample, source: str, now_s: float) -> None:
     """Show an estimate sample of group 0 (position) or 1 (attitude) and offer it for pairing.
 
     A sample without a covariance is judged against the last 2-sigma known for its axes.
     """
     axes = estimation.GROUPS[group]
-    sigma = _merge(state.estimate_two_sigma, axes, sample.two_sigma, keep_when_nan=True)
-    state = replace(state, estimate=_merge(state.estimate, axes, sample.values), estimate_two_sigma=sigma)
+    estimate, sigma = state.estimate, state.estimate_two_sigma
+    for axis, value, two_sigma in zip(axes, sample.values, sample.two_sigma):
+        estimate[axis] = value
+        if not math.isnan(two_sigma):
+            sigma[axis] = two_sigma
     if state.estimate_source == "ODOMETRY" and source != "ODOMETRY":
-        return state
-    sample = replace(sample, two_sigma=tuple(sigma[i] for i in axes))
-    errors = estimation.add_sample(state.errors, group, sample, is_truth=False, now_s=now_s)
-    return replace(state, errors=errors, estimate_source=source)
+        return
+    sample = sample._replace(two_sigma=(sigma[axes[0]], sigma[axes[1]], sigma[axes[2]]))
+    estimation.add_sample(state.errors, group, sample, is_truth=False, now_s=now_s)
+    state.estimate_source = source
 
 
 def _local_position_ned(state, msg, now_s):
-    sample = Sample(msg.time_boot_ms / 1e3, (msg.x, msg.y, msg.z))
-    return _estimate(state, 0, sample, "LOCAL_POSITION_NED+ATTITUDE", now_s)
+    _estimate(state, 0, Sample(msg.time_boot_ms / 1e3, (msg.x, msg.y, msg.z)), "LOCAL_POSITION_NED+ATTITUDE", now_s)
 
 
 def _attitude(state, msg, now_s):
-    sample = Sample(msg.time_boot_ms / 1e3, (msg.roll, msg.pitch, msg.yaw))
-    return _estimate(state, 1, sample, "LOCAL_POSITION_NED+ATTITUDE", now_s)
+    _estimate(state, 1, Sample(msg.time_boot_ms / 1e3, (msg.roll, msg.pitch, msg.yaw)),
+              "LOCAL_POSITION_NED+ATTITUDE", now_s)
 
 
 def _odometry(state, msg, now_s):
     if msg.frame_id != mavlink.MAV_FRAME_LOCAL_NED:
-        return state
+        return
     sigma = _two_sigma(msg.pose_covariance, POSE_COVARIANCE_DIAGONAL)
     time_s = msg.time_usec / 1e6
-    state = _estimate(state, 0, Sample(time_s, (msg.x, msg.y, msg.z), sigma[:3]), "ODOMETRY", now_s)
-    return _estimate(state, 1, Sample(time_s, quaternion_to_euler_rad(*msg.q), sigma[3:]), "ODOMETRY", now_s)
+    _estimate(state, 0, Sample(time_s, (msg.x, msg.y, msg.z), sigma[:3]), "ODOMETRY", now_s)
+    _estimate(state, 1, Sample(time_s, quaternion_to_euler_rad(*msg.q), sigma[3:]), "ODOMETRY", now_s)
 
 
 def _local_position_ned_cov(state, msg, now_s):
     sigma = _two_sigma(msg.covariance, POSITION_COVARIANCE_DIAGONAL)
-    if not all(math.isfinite(s) for s in sigma):
-        return state
-    return replace(state, estimate_two_sigma=sigma + state.estimate_two_sigma[3:])
+    if all(math.isfinite(s) for s in sigma):
+        state.estimate_two_sigma[:3] = sigma
 
 
 def _truth(state, msg, now_s):
     source = msg.get_type()
     if state.truth_source == "HIL_STATE_QUATERNION" and source != "HIL_STATE_QUATERNION":
-        return state
-    truth, errors = state.truth, state.errors
+        return
+    truth = state.truth
     for group, sample in enumerate(truth_samples(msg, state.home)):
         if sample is not None:
-            truth = _merge(truth, estimation.GROUPS[group], sample.values)
-            errors = estimation.add_sample(errors, group, sample, is_truth=True, now_s=now_s)
-    return replace(state, truth=truth, errors=errors, truth_source=source)
+            for axis, value in zip(estimation.GROUPS[group], sample.values):
+                truth[axis] = value
+            estimation.add_sample(state.errors, group, sample, is_truth=True, now_s=now_s)
+    state.truth_source = source
 
 
 def _home_position(state, msg, now_s):
-    home = Home(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3, msg.x, msg.y, msg.z)
-    return replace(state, home=home)
+    state.home = Home(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3, msg.x, msg.y, msg.z)
 
 
 def _position_target(state, msg, now_s):
-    yaw_rad = math.nan if msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE else msg.yaw
-    return replace(state, setpoint=Setpoint(msg.x, msg.y, msg.z, yaw_rad, msg.type_mask))
+    yaw_rad = NAN if msg.type_mask & mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE else msg.yaw
+    state.setpoint = Setpoint(msg.x, msg.y, msg.z, yaw_rad, msg.type_mask)
 
 
 def _extended_sys_state(state, msg, now_s):
-    return replace(state, vehicle=replace(state.vehicle, landed_state=msg.landed_state))
+    if msg.landed_state != state.vehicle.landed_state:
+        state.vehicle = replace(state.vehicle, landed_state=msg.landed_state)
 
 
 def _statustext(state, msg, now_s):
-    text = StatusText(now_s, msg.severity, msg.text.rstrip("\0"))
-    return replace(state, statustext=(state.statustext + (text,))[-STATUSTEXT_KEEP:])
+    state.statustext.append(StatusText(now_s, msg.severity, wire_text(msg, "text")))
+    state.statustext_total += 1
 
 
 def _command_ack(state, msg, now_s):
     if msg.target_system not in (0, GCS_SYSID):
-        return state
-    commands = commandlog.resolve_ack(state.commands, msg.command, enum_name("MAV_RESULT", msg.result),
-                                      msg.progress, now_s)
-    return replace(state, commands=commands)
+        return
+    state.commands = commandlog.resolve_ack(state.commands, msg.command, enum_name("MAV_RESULT", msg.result),
+                                            msg.progress, now_s)
 
 
 def _param_value(state, msg, now_s):
-    name = msg.param_id.rstrip("\0") if isinstance(msg.param_id, str) else str(msg.param_id)
+    name = wire_text(msg, "param_id")
     bytewise = state.vehicle.autopilot == mavlink.MAV_AUTOPILOT_PX4
     value = paramcodec.decode(msg.param_value, msg.param_type, bytewise)
-    params = dict(state.params)
-    params[name] = Param(value, msg.param_type, msg.param_index)
-    return replace(state, params=MappingProxyType(params), param_count=msg.param_count,
-                   commands=commandlog.resolve_param(state.commands, name, value, now_s))
+    state.params[name] = Param(value, msg.param_type, msg.param_index)
+    state.param_count = msg.param_count
+    if state.commands:
+        state.commands = commandlog.resolve_param(state.commands, name, value, now_s)
 
 
 HANDLERS = {
@@ -269,11 +293,14 @@ HANDLERS = {
     "COMMAND_ACK": _command_ack,
     "PARAM_VALUE": _param_value,
 }
-"""Message type -> handler(state, msg, now_s) for messages from the vehicle."""
+"""Message type -> handler(state, msg, now_s) for messages from the vehicle; they update state."""
+USED_TYPES = frozenset(HANDLERS)
+"""The message types whose fields the model reads; of any other type only the header counts."""
 
 
 def add_command(state: GcsState, **fields) -> tuple[GcsState, commandlog.CommandRecord]:
-    """Record a command just sent; returns the new state and the record (with its key)."""
+    """Record a command just sent; returns the state and the record (with its key)."""
     record = commandlog.CommandRecord(key=state.next_command_key, **fields)
-    return replace(state, commands=commandlog.add(state.commands, record),
-                   next_command_key=state.next_command_key + 1), record
+    state.commands = commandlog.add(state.commands, record)
+    state.next_command_key += 1
+    return state, record

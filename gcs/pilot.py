@@ -7,7 +7,7 @@ OFFBOARD after OFFBOARD_LEAD_S, then arms), resends unanswered commands, and hol
 until the vehicle's parameter list has arrived so that a misspelt name can be caught.
 """
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 import difflib
 import logging
 import math
@@ -204,7 +204,8 @@ class Pilot:
             else:
                 out.append(CommandLong(record.command_id, record.params, confirmation=record.attempts))
             commands = commandlog.note_resent(commands, record, now_s)
-        return replace(state, commands=commands)
+        state.commands = commands
+        return state
 
     def _run_plan(self, state: GcsState, now_s: float, out: list[Outgoing]) -> GcsState:
         while self.plan:

@@ -11,8 +11,7 @@ import math
 import select
 import sys
 
-from gcs import actions, commandlog, keys, model
-from gcs.events import events
+from gcs import actions, commandlog, events, keys, model
 from gcs.keys import UiState
 from gcs.pilot import Pilot
 from gcs.summary import build_summary
@@ -90,16 +89,16 @@ class Monitor:
             self.submit(action)
 
     def step(self) -> None:
-        before = self.state
+        before = events.mark(self.state)
+        state, apply = self.state, model.apply
         for time_s, msg in self.source.receive():
-            self.state = model.apply(self.state, msg, time_s)
+            apply(state, msg, time_s)
         now_s = self.source.clock()
-        self.state = model.tick(self.state, now_s)
+        model.tick(state, now_s)
         if self.pilot:
             self._fly(now_s)
-        if self.state is not before:
-            for line in events(before, self.state):
-                log.info("%s", line)
+        for line in events.events(before, self.state):
+            log.info("%s", line)
         self.on_turn(self)
 
     def _fly(self, now_s: float) -> None:

@@ -7,6 +7,7 @@ it arrived), fds() (descriptors to wait on), send() (live only) and finished (re
 import time
 
 from gcs.link import Link
+from gcs.model import USED_TYPES
 from gcs.outgoing import Outgoing
 from gcs.tlog import read_tlog
 
@@ -43,7 +44,8 @@ class LiveSource:
 
 
 class ReplaySource:
-    """A tlog played back; times are the log's (s since the epoch).
+    """A tlog played back; times are the log's (s since the epoch). Only the message types the model
+    reads are decoded (gcs.tlog.read_tlog); the others count in the link statistics by their header.
 
     speed > 0 paces the replay against the wall clock (1.0 = as recorded); speed None plays as fast as
     receive() is called.
@@ -52,7 +54,7 @@ class ReplaySource:
     can_send = False
 
     def __init__(self, path: str, speed: float | None = 1.0):
-        self._records = read_tlog(path)
+        self._records = read_tlog(path, decode_types=USED_TYPES)
         self._speed = speed
         self._next = next(self._records, None)
         self.finished = self._next is None

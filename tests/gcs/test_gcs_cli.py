@@ -1,4 +1,5 @@
-"""Command-line checks: a bad flag is one line naming the flag and what is allowed, exit status 2."""
+"""Command-line checks: a bad flag gets argparse's usage and an error naming the flag and what is allowed,
+exit status 2."""
 
 import pytest
 
@@ -6,29 +7,32 @@ from gcs import actions, cli
 
 
 @pytest.mark.parametrize("argv, words", [
-    (["--duration", "0"], "--duration must be > 0"),
-    (["--duration", "x"], "--duration: invalid float value"),
-    (["--goto", "1", "2"], "--goto: goto takes N E D [YAW]"),
-    (["--goto", "1", "2", "5"], "--goto: down (NED: negative is up) must be between -500 and 0 m"),
-    (["--goto", "1", "2", "-1", "720"], "--goto: yaw must be between -360 and 360 deg"),
-    (["--param", "SMC_ETA1"], "--param: expected NAME=VALUE"),
-    (["--param", "SMC ETA=1"], "--param: parameter name must be"),
-    (["--connect", "14550"], "--connect: expected a pymavlink URL"),
-    (["--connect", "udpin:0.0.0.0:99999"], "PORT 1-65535"),
-    (["--forward", "udpout:host"], "--forward: expected HOST:PORT"),
-    (["--target-system", "300"], "--target-system must be 0-255"),
-    (["--refresh-hz", "100"], "--refresh-hz must be 1-30"),
-    (["--replay-speed", "0"], "--replay-speed must be 0.01-100"),
-    (["--schedule", "/nonexistent/plan.txt"], "--schedule: cannot read"),
-    (["--replay", "/nonexistent.tlog"], "--replay: no such file"),
+    (["--duration", "0"], "argument --duration: must be a number of seconds > 0 and <= 1e+06, got 0"),
+    (["--duration", "x"], "argument --duration: expected a number of seconds > 0 and <= 1e+06, got 'x'"),
+    (["--duration", "nan"], "argument --duration: must be a number of seconds > 0"),
+    (["--goto", "1", "2"], "argument --goto: goto takes N E D [YAW]"),
+    (["--goto", "1", "2", "5"], "argument --goto: down (NED: negative is up) must be between -500 and 0 m"),
+    (["--goto", "1", "2", "-1", "720"], "argument --goto: yaw must be between -360 and 360 deg"),
+    (["--param", "SMC_ETA1"], "argument --param: expected NAME=VALUE"),
+    (["--param", "SMC ETA=1"], "argument --param: parameter name must be"),
+    (["--connect", "14550"], "argument --connect: expected a pymavlink URL"),
+    (["--connect", "udpin:0.0.0.0:99999"], "argument --connect: expected HOST:PORT with PORT 1-65535"),
+    (["--forward", "udpout:host"], "argument --forward: expected HOST:PORT"),
+    (["--target-system", "300"], "argument --target-system: must be an integer 0-255, got 300"),
+    (["--target-system", "1.5"], "argument --target-system: expected an integer 0-255, got '1.5'"),
+    (["--refresh-hz", "100"], "argument --refresh-hz: must be a rate 1-30 Hz, got 100"),
+    (["--replay-speed", "0"], "argument --replay-speed: must be a factor 0.01-100, got 0"),
+    (["--schedule", "/nonexistent/plan.txt"], "argument --schedule: cannot read"),
+    (["--replay", "/nonexistent.tlog"], "argument --replay: no such file"),
 ])
-def test_bad_flags_exit_2_with_one_line(argv, words, capsys):
+def test_bad_flags_exit_2_with_usage_and_the_flag_named(argv, words, capsys):
     with pytest.raises(SystemExit) as stop:
         cli.parse_args(argv)
     assert stop.value.code == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("gcs-monitor: error: ")
-    assert words in err
+    lines = err.splitlines()
+    assert lines[0].startswith("usage: gcs-monitor ")
+    assert lines[-1].startswith("gcs-monitor: error: ") and words in lines[-1]
 
 
 def test_replay_refuses_flags_that_send(tmp_path, capsys):
@@ -36,7 +40,7 @@ def test_replay_refuses_flags_that_send(tmp_path, capsys):
     log.write_bytes(b"")
     with pytest.raises(SystemExit):
         cli.parse_args(["--replay", str(log), "--goto", "1", "1", "-1"])
-    assert "cannot be combined with --goto" in capsys.readouterr().err
+    assert "argument --replay: plays a log and sends nothing; it cannot be combined with --goto" in capsys.readouterr().err
 
 
 def test_bad_schedule_line_is_named(tmp_path, capsys):
@@ -44,7 +48,7 @@ def test_bad_schedule_line_is_named(tmp_path, capsys):
     plan.write_text("0 0 0 -1\n2 0 0 +1\n")
     with pytest.raises(SystemExit):
         cli.parse_args(["--schedule", str(plan)])
-    assert f"--schedule: {plan} line 2: down" in capsys.readouterr().err
+    assert f"argument --schedule: {plan} line 2: down" in capsys.readouterr().err
 
 
 def test_good_flags_become_actions(tmp_path):

@@ -48,7 +48,7 @@ def test_the_nearest_waiting_sample_is_chosen_and_older_ones_dropped():
     ])
     assert track.stats[0].samples == 1
     assert track.last_error[0] == pytest.approx(0.5)
-    assert track.groups[0].estimates == ()
+    assert track.groups[0].estimates == []
 
 
 def test_untimed_truth_pairs_with_the_newest_estimate():
