@@ -68,19 +68,39 @@ def _axis_cells(state: GcsState, axis: int) -> dict:
     }
 
 
-def axis_table(state: GcsState, width: int) -> Table:
+LEFT_ALIGNED = ("axis", "|error| trend")
+COLUMN_GAP = 2
+
+
+def axis_table(state: GcsState, width: int) -> Group:
     """Per axis: estimate, truth, error, filter 2-sigma, inside?, running RMS, share inside, trend.
 
-    Narrower terminals get fewer columns (see _columns_for).
+    Narrower terminals get fewer columns (see _columns_for). Laid out here as fixed-width lines (a
+    blank line, the header, a rule, six rows, a blank line) rather than by rich's Table, whose column
+    measuring cost 4 ms a frame, most of the screen's drawing time.
     """
     columns = _columns_for(width)
-    table = Table(box=box.SIMPLE_HEAD, expand=True, pad_edge=False, padding=(0, 1))
-    for title in columns:
-        table.add_column(title, justify="left" if title in ("axis", "|error| trend") else "right", no_wrap=True)
-    for axis in range(len(AXES)):
-        cells = _axis_cells(state, axis)
-        table.add_row(*(cells[title] for title in columns))
-    return table
+    rows = [[_as_text(cells[title]) for title in columns] for cells in map(lambda a: _axis_cells(state, a), range(6))]
+    header = [Text(title, style="bold") for title in columns]
+    natural = [max(len(cell.plain) for cell in column) for column in zip(header, *rows)]
+    spare = max(0, width - sum(natural) - COLUMN_GAP * (len(columns) - 1))
+    widths = [n + spare // len(columns) + (i < spare % len(columns)) for i, n in enumerate(natural)]
+
+    def line(cells: list[Text]) -> Text:
+        parts: list = []
+        for title, cell, column_width in zip(columns, cells, widths):
+            pad = " " * max(0, column_width - len(cell.plain))
+            parts += [cell, pad] if title in LEFT_ALIGNED else [pad, cell]
+            parts.append(" " * COLUMN_GAP)
+        text = Text.assemble(*parts[:-1])
+        text.no_wrap, text.overflow = True, "ellipsis"
+        return text
+
+    return Group(Text(""), line(header), _line("─" * width), *map(line, rows), Text(""))
+
+
+def _as_text(cell) -> Text:
+    return cell if isinstance(cell, Text) else Text(cell)
 
 
 def _estimate_caption(state: GcsState) -> str:
