@@ -67,7 +67,7 @@ def _final(state: GcsState) -> dict:
         "truth_ned_m": [_number(v) for v in state.truth[:3]],
         "estimate_rpy_rad": [_number(v) for v in state.estimate[3:]],
         "truth_rpy_rad": [_number(v) for v in state.truth[3:]],
-        "vehicle_setpoint_ned_m": None if target is None else list(target),
+        "vehicle_setpoint_ned_m": None if target is None else [_number(v) for v in target],
         "truth_distance_to_setpoint_m": None if target is None else _number(distance_m(state.truth, target)),
         "estimate_distance_to_setpoint_m": None if target is None else _number(distance_m(state.estimate, target)),
     }

@@ -151,3 +151,13 @@ def test_summary_is_strict_json_and_names_units():
     assert summary["vehicle"]["autopilot"] == "PX4" and summary["link"]["heartbeats"] == 1
     assert summary["error"]["north"]["unit"] == "m" and summary["error"]["yaw"]["unit"] == "rad"
     assert summary["error"]["north"]["rms"] is None and "truth_distance_to_setpoint_m" in text
+
+
+def test_summary_has_null_for_a_non_finite_vehicle_setpoint():
+    vehicle = Sender()
+    state = apply(GcsState(started_s=0.0), vehicle.heartbeat(), 1.0)
+    state = apply(state, vehicle("position_target_local_ned", 0, 1, 3576, float("-inf"), float("nan"), -1.0,
+                                 0, 0, 0, 0, 0, 0, 0, 0), 1.1)
+    summary = json.loads(json.dumps(build_summary(state, 2.0, 0, "x"), allow_nan=False))
+    assert summary["final"]["vehicle_setpoint_ned_m"] == [None, None, -1.0]
+    assert summary["final"]["truth_distance_to_setpoint_m"] is None
