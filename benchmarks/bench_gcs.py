@@ -1,6 +1,7 @@
 """Ground-station costs, measured side by side (interleaved rounds, medians and spread).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_gcs.py [--rounds 5] [--messages 50000] [--baseline-rev 40510aa]
+                                                          [--from-tlog RECORDED.tlog]
 
 Writes a deterministic PX4-like tlog (sitl-quad's default streams, about 195 vehicle messages/s, plus
 the ground station's heartbeat and 20 Hz setpoints, a STATUSTEXT every 10 s) with pymavlink, then
@@ -16,6 +17,8 @@ and the live screen's cost: the CPU share of one core the monitor takes at 200 m
 parsed by pymavlink as a datagram, turns every 10 ms as gcs.runner's loop, the screen drawn at the
 default 5 Hz through rich Live onto a Console(file=io.StringIO()), 120 x 40) over --screen-s seconds
 of simulated time. Every measurement is a fresh child process; variants run interleaved per round.
+--from-tlog measures a recorded log instead (e.g. `gcs-monitor --sitl --speed 10 --goto 0.8 0.8 -0.8
+--duration 26 --tlog real.tlog`: about 50k messages of the real sitl-quad).
 """
 
 from __future__ import annotations
@@ -304,6 +307,7 @@ def main() -> None:
     ap.add_argument("--messages", type=int, default=50_000)
     ap.add_argument("--screen-s", type=float, default=30.0, help="simulated seconds of the screen measurement")
     ap.add_argument("--baseline-rev", default="40510aa", help="git revision of the 'old' ground station ('' to skip)")
+    ap.add_argument("--from-tlog", metavar="PATH", help="measure this tlog instead of a generated one")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--tlog", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -313,8 +317,11 @@ def main() -> None:
         print(json.dumps(children[args.child](args.tlog)))
         return
     with tempfile.TemporaryDirectory(prefix="bench-gcs-") as tmp:
-        path = str(Path(tmp) / "px4_like.tlog")
-        count = write_px4_like_tlog(path, args.messages)
+        if args.from_tlog:
+            path, count = str(Path(args.from_tlog).resolve()), len(_frames_of(args.from_tlog))
+        else:
+            path = str(Path(tmp) / "px4_like.tlog")
+            count = write_px4_like_tlog(path, args.messages)
         roots = {"new": REPO}
         if args.baseline_rev:
             roots = {"old": _extract(args.baseline_rev, Path(tmp) / "old"), **roots}

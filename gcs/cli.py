@@ -49,10 +49,12 @@ def _url(text: str) -> str:
 
 
 def _build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gcs-monitor", description="Terminal MAVLink ground station: flies the vehicle and shows "
-               "its onboard estimate against the simulator's truth.",
-               epilog="Keys on the screen: a arm, d disarm, t takeoff, l land, h hold, r return, g goto, "
-               "p param, : command line, ? help, q quit. See docs/gcs.md.")
+    p = argparse.ArgumentParser(
+        prog="gcs-monitor",
+        description="Terminal MAVLink ground station: flies the vehicle and shows its onboard estimate against "
+        "the simulator's truth.",
+        epilog="Keys on the screen: a arm, d disarm, t takeoff, l land, h hold, r return, g goto, "
+        "p param, : command line, ? help, q quit. See docs/gcs.md.")
     p.add_argument("--connect", metavar="URL", type=_url,
                    help=f"pymavlink URL of the vehicle link (default {DEFAULT_CONNECT})")
     p.add_argument("--target-system", type=_number(0, 255, "an integer 0-255", kind=int), default=0, metavar="N",
@@ -115,7 +117,8 @@ def parse_args(argv: list[str] | None = None):
         if args.connect is not None:
             used.insert(0, "--connect")
         if used:
-            parser.error(f"argument --replay: plays a log and sends nothing; it cannot be combined with {', '.join(used)}")
+            parser.error("argument --replay: plays a log and sends nothing; it cannot be combined with "
+                         + ", ".join(used))
         if not os.path.isfile(args.replay):
             parser.error(f"argument --replay: no such file {args.replay!r}")
     args.start_actions, args.schedule_entries = _actions(parser, args)

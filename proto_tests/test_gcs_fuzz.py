@@ -21,7 +21,8 @@ from pymavlink import mavutil
 SEED = 20260815
 FUZZ_S = 4.0
 SEND_PERIOD_S = 0.002
-HOSTILE_TEXTS = (b"\x1b[2J\x1b[31mred alert", b"[red]markup[/red] [link=x]y[/link]", b"\x1b]0;title\x07\x1b]52;c;aGk=\x07",
+HOSTILE_TEXTS = (b"\x1b[2J\x1b[31mred alert", b"[red]markup[/red] [link=x]y[/link]",
+                 b"\x1b]0;title\x07\x1b]52;c;aGk=\x07",
                  b"\xff\xfe\x80binary\x01\x02\x7f", b"tab\tnew\nline\rcr \x9b31m", b"\\x1b literal")
 mavlink = mavutil.mavlink
 

@@ -40,7 +40,8 @@ def test_replay_refuses_flags_that_send(tmp_path, capsys):
     log.write_bytes(b"")
     with pytest.raises(SystemExit):
         cli.parse_args(["--replay", str(log), "--goto", "1", "1", "-1"])
-    assert "argument --replay: plays a log and sends nothing; it cannot be combined with --goto" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "argument --replay: plays a log and sends nothing; it cannot be combined with --goto" in err
 
 
 def test_bad_schedule_line_is_named(tmp_path, capsys):
