@@ -80,16 +80,17 @@ def axis_table(state: GcsState, width: int) -> Group:
     measuring cost 4 ms a frame, most of the screen's drawing time.
     """
     columns = _columns_for(width)
-    rows = [[_as_text(cells[title]) for title in columns] for cells in map(lambda a: _axis_cells(state, a), range(6))]
+    rows = [[_as_text(cells[title]) for title in columns]
+            for cells in (_axis_cells(state, axis) for axis in range(len(AXES)))]
     header = [Text(title, style="bold") for title in columns]
-    natural = [max(len(cell.plain) for cell in column) for column in zip(header, *rows)]
+    natural = [max(cell.cell_len for cell in column) for column in zip(header, *rows)]
     spare = max(0, width - sum(natural) - COLUMN_GAP * (len(columns) - 1))
-    widths = [n + spare // len(columns) + (i < spare % len(columns)) for i, n in enumerate(natural)]
+    widths = [n + spare // len(columns) + int(i < spare % len(columns)) for i, n in enumerate(natural)]
 
     def line(cells: list[Text]) -> Text:
         parts: list = []
         for title, cell, column_width in zip(columns, cells, widths):
-            pad = " " * max(0, column_width - len(cell.plain))
+            pad = " " * max(0, column_width - cell.cell_len)
             parts += [cell, pad] if title in LEFT_ALIGNED else [pad, cell]
             parts.append(" " * COLUMN_GAP)
         text = Text.assemble(*parts[:-1])
