@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 from sitl import batch, frames, loop, params, scenarios, smc  # noqa: E402
 from sitl.mav import snapshot  # noqa: E402
 from sitl.mav.handlers import Identity  # noqa: E402
-from sitl.mav.link import Link  # noqa: E402
+from sitl.mav.link import Endpoint, Link  # noqa: E402
 from sitl.mav.mavlink import mavlink  # noqa: E402
 from sitl.mav.server import Server  # noqa: E402
 from sitl.vehicle import Vehicle  # noqa: E402
@@ -41,11 +41,13 @@ import bench_start  # noqa: E402
 SC = scenarios.SCENARIOS["4.2"]
 
 
-class NullEndpoint:
+class NullEndpoint(Endpoint):
+    """Packs and discards: the wire cost without a socket."""
+
     description = "null"
 
     def __init__(self):
-        self.mav = mavlink.MAVLink(self, srcSystem=1, srcComponent=1)
+        super().__init__(1, 1)
 
     def write(self, buf):
         pass
