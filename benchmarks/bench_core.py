@@ -63,10 +63,7 @@ class NullEndpoint(Endpoint):
 
 
 def _eager_numpy_kinematics(x, acc6, home):
-    v = frames.kinematics_ned(x, acc6, home)
-    k = frames.KINEMATICS_LAYOUT
-    return snapshot.Kinematics(*(v[k[name]] for name in snapshot.Kinematics._fields[:6]),
-                               float(v[19]), float(v[20]), float(v[21]))
+    return snapshot.kinematics_from_vector(frames.kinematics_ned(x, acc6, home))
 
 
 class _EagerSnapshot(snapshot.Snapshot):

@@ -119,15 +119,16 @@ class Refused(Exception):
 
 def envelope_breach(x: np.ndarray) -> str | None:
     """Why the plant state x (12,) (paper frame) is outside the flight envelope, or None."""
-    if not np.all(np.isfinite(x)):
+    xs = x.tolist()
+    if not all(map(math.isfinite, xs)):
         return "state not finite"
-    if max(abs(x[0]), abs(x[1]), abs(x[2])) > ENVELOPE_POS_M:
+    if max(abs(xs[0]), abs(xs[1]), abs(xs[2])) > ENVELOPE_POS_M:
         return f"position beyond {ENVELOPE_POS_M:g} m"
-    if np.max(np.abs(x[plant.VEL])) > ENVELOPE_SPEED_M_S:
+    if max(abs(xs[6]), abs(xs[7]), abs(xs[8])) > ENVELOPE_SPEED_M_S:
         return f"speed beyond {ENVELOPE_SPEED_M_S:g} m/s"
-    if max(abs(x[3]), abs(x[4])) >= ENVELOPE_TILT_RAD:
+    if max(abs(xs[3]), abs(xs[4])) >= ENVELOPE_TILT_RAD:
         return "attitude beyond 90 deg (inverted)"
-    if np.max(np.abs(x[plant.RATE])) > ENVELOPE_RATE_RAD_S:
+    if max(abs(xs[9]), abs(xs[10]), abs(xs[11])) > ENVELOPE_RATE_RAD_S:
         return f"angular rate beyond {ENVELOPE_RATE_RAD_S:g} rad/s"
     return None
 
@@ -184,13 +185,13 @@ class Vehicle:
     @property
     def controller_fault(self) -> bool:
         """True once the controller produced a non-finite command (sticky until reboot)."""
-        return bool(np.any(self.state.fault))
+        return bool(self.state.fault.any())
 
     @property
     def on_ground(self) -> bool:
         """The estimate rests on the ground: low and not moving vertically."""
-        est = self.estimate
-        return bool(est[2] < LANDED_ALT_M and abs(est[8]) < LANDED_SPEED_M_S)
+        z_m, vz_m_s = self.state.xh[2].tolist()
+        return z_m < LANDED_ALT_M and abs(vz_m_s) < LANDED_SPEED_M_S
 
     @property
     def landed(self) -> bool:
@@ -203,7 +204,7 @@ class Vehicle:
             return False
         if self.mode == Mode.LAND:
             return self.on_ground
-        return bool(self.ref.pos[2] <= GROUND_REF_M and self.estimate[2] < GROUND_REF_M + ARRIVED_M)
+        return bool(self.ref.pos[2] <= GROUND_REF_M and self.state.xh[2, 0] < GROUND_REF_M + ARRIVED_M)
 
     def truth_accelerations(self) -> np.ndarray:
         """The true accelerations (6,) at the last sample: Eqs. 1-2 on the truth, with the

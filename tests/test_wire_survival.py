@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from sitl import frames, params
-from sitl.mav import streams
+from sitl.mav import fields, streams
 from sitl.mav.link import Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.server import Identity, Server
@@ -33,12 +33,15 @@ def _decoded(ep):
 
 
 def test_integer_fields_are_clamped_to_their_type_and_non_finite_is_the_unknown_sentinel():
-    assert streams._mm(1e12) == 2 ** 31 - 1 and streams._mm(-1e12) == -(2 ** 31)
-    assert streams._cm(1e6) == 32767 and streams._cm(-1e6) == -32768
-    assert streams._mm(math.nan) == 2 ** 31 - 1 and streams._cm(math.inf) == 32767
-    assert streams._hdg_cdeg(math.nan) == 65535 and streams._hdg_cdeg(-0.01) == 35943
-    assert math.isnan(streams._f(math.inf)) and streams._f(1e300) == streams.FLT_MAX
-    assert streams._e7(47.5) == 475000000
+    assert fields.mm(1e12) == 2 ** 31 - 1 and fields.mm(-1e12) == -(2 ** 31)
+    assert fields.cm_s(1e6) == 32767 and fields.cm_s(-1e6) == -32768
+    assert fields.mm(math.nan) == 2 ** 31 - 1 and fields.cm_s(math.inf) == 32767
+    assert fields.hdg_cdeg(math.nan) == 65535 and fields.hdg_cdeg(-0.01) == 35943
+    assert math.isnan(fields.f32(math.inf)) and fields.f32(1e300) == fields.FLT_MAX
+    assert fields.e7(47.5) == 475000000
+    wire = fields.wire_floats(np.array([math.inf, -math.inf, math.nan, 1e300, -1e300, 1.5]))
+    assert all(math.isnan(w) for w in wire[0:3]) and wire[3:] == [fields.FLT_MAX, -fields.FLT_MAX, 1.5]
+    assert wire[3:] == [fields.f32(x) for x in (1e300, -1e300, 1.5)]
 
 
 def test_a_state_beyond_every_field_is_streamed_in_range_and_crashes_the_vehicle():

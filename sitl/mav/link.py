@@ -24,6 +24,7 @@ import time
 from collections import OrderedDict
 from typing import Callable, NamedTuple
 
+from sitl.mav import framing
 from sitl.mav.mavlink import mavlink
 
 log = logging.getLogger(__name__)
@@ -383,9 +384,8 @@ class Link:
             ep.flush()
 
     def send(self, msg) -> None:
-        """Send to every open endpoint, each with its own sequence numbers."""
-        for ep in self.open_endpoints():
-            ep.mav.send(msg)
+        """Send to every open endpoint, each with its own sequence numbers (packed once: framing)."""
+        framing.send_to_all(msg, self.endpoints)
 
     def sockets(self) -> list[socket.socket]:
         """The sockets worth waiting on now (none of a closed endpoint)."""

@@ -7,6 +7,8 @@ has come; after a long gap it resynchronises instead of sending a burst.
 
 from __future__ import annotations
 
+import math
+
 from sitl.mav import protocol
 
 DATA_STREAM_GROUPS = {
@@ -30,9 +32,13 @@ class StreamScheduler:
         self.defaults = dict(protocol.DEFAULT_STREAM_RATES_HZ if rates_hz is None else rates_hz)
         self.rates_hz = dict(self.defaults)
         self.next_due = {name: 0.0 for name in self.rates_hz}
+        self._earliest = 0.0
+        """No message is due before this simulated time (s): most periods end at this test."""
 
     def due(self, t: float) -> list[str]:
         """The messages to send at simulated time t (s), advancing their due times."""
+        if t + 1e-9 < self._earliest:
+            return []
         out = []
         for name, rate in self.rates_hz.items():
             if rate <= 0.0 or t + 1e-9 < self.next_due[name]:
@@ -41,13 +47,15 @@ class StreamScheduler:
             interval = 1.0 / rate
             nxt = self.next_due[name] + interval
             self.next_due[name] = nxt if nxt > t - interval else t + interval
+        self._earliest = min((self.next_due[n] for n, r in self.rates_hz.items() if r > 0.0), default=math.inf)
         return out
 
     def set_rate(self, name: str, rate_hz: float) -> None:
         self.rates_hz[name] = max(0.0, rate_hz)
+        self._earliest = 0.0  # looked at again at the next period
 
     def reset(self, name: str) -> None:
-        self.rates_hz[name] = self.defaults[name]
+        self.set_rate(name, self.defaults[name])
 
     def request_data_stream(self, stream_id: int, rate_hz: int, start: bool) -> None:
         names = ([n for n in self.rates_hz if n != "HEARTBEAT"] if stream_id == 0

@@ -15,6 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from sitl import frames
+from sitl.mav import fields
 from sitl.vehicle import Vehicle
 
 _K = frames.KINEMATICS_LAYOUT
@@ -22,24 +23,29 @@ _K = frames.KINEMATICS_LAYOUT
 
 class Kinematics(NamedTuple):
     """A state in MAVLink terms: local NED (m, m/s, m/s^2), FRD body rates (rad/s), Z-Y-X Euler
-    angles of FRD in NED (rad), quaternion [w, x, y, z], geodetic (deg, deg, m AMSL)."""
+    angles of FRD in NED (rad), quaternion [w, x, y, z], geodetic (deg, deg, m AMSL).
+    Lists of wire-safe Python floats (sitl.mav.fields.wire_floats: NaN where not finite)."""
 
-    pos_ned_m: np.ndarray
-    vel_ned_m_s: np.ndarray
-    acc_ned_m_s2: np.ndarray
-    euler_rad: np.ndarray
-    rates_frd_rad_s: np.ndarray
-    quat: np.ndarray
+    pos_ned_m: list[float]
+    vel_ned_m_s: list[float]
+    acc_ned_m_s2: list[float]
+    euler_rad: list[float]
+    rates_frd_rad_s: list[float]
+    quat: list[float]
     lat_deg: float
     lon_deg: float
     alt_m: float
 
 
+def kinematics_from_vector(v: np.ndarray) -> Kinematics:
+    """The (22,) vector of frames.kinematics_ned(_one), made wire-safe and split."""
+    w = fields.wire_floats(v)
+    return Kinematics(w[_K["pos_ned_m"]], w[_K["vel_ned_m_s"]], w[_K["acc_ned_m_s2"]], w[_K["euler_rad"]],
+                      w[_K["rates_frd_rad_s"]], w[_K["quat"]], w[_K["lat_deg"]], w[_K["lon_deg"]], w[_K["alt_m"]])
+
+
 def _kinematics(x: np.ndarray, acc6: np.ndarray, home: frames.Home) -> Kinematics:
-    v = frames.kinematics_ned_one(x, acc6, home)
-    return Kinematics(v[_K["pos_ned_m"]], v[_K["vel_ned_m_s"]], v[_K["acc_ned_m_s2"]], v[_K["euler_rad"]],
-                      v[_K["rates_frd_rad_s"]], v[_K["quat"]], float(v[_K["lat_deg"]]), float(v[_K["lon_deg"]]),
-                      float(v[_K["alt_m"]]))
+    return kinematics_from_vector(frames.kinematics_ned_one(x, acc6, home))
 
 
 class Snapshot:
@@ -99,13 +105,13 @@ class Snapshot:
         return self._variances[1]
 
     @cached_property
-    def pose_cov_21(self) -> np.ndarray:
-        """diag(pose_var_ned) as MAVLink's 21-element row-major upper triangle (ODOMETRY)."""
-        return frames.upper_triangle_21(self.pose_var_ned)
+    def pose_cov_21(self) -> list[float]:
+        """diag(pose_var_ned) as MAVLink's 21-element row-major upper triangle (ODOMETRY), wire-safe."""
+        return fields.wire_floats(frames.upper_triangle_21(self.pose_var_ned))
 
     @cached_property
-    def vel_cov_21(self) -> np.ndarray:
-        return frames.upper_triangle_21(self.vel_var_ned)
+    def vel_cov_21(self) -> list[float]:
+        return fields.wire_floats(frames.upper_triangle_21(self.vel_var_ned))
 
     @cached_property
     def pos_vel_cov_ned(self) -> np.ndarray:
@@ -120,16 +126,19 @@ class Snapshot:
         return np.nan_to_num(self._nu * self._nu / self._S)
 
     @cached_property
-    def _target(self) -> tuple[np.ndarray, np.ndarray, float]:
-        ref_x = np.concatenate([self._ref.pos, self._ref.vel])
-        return frames.pos_ned_m(ref_x), frames.vel_ned_m_s(ref_x), float(frames.euler_ned_frd_rad(ref_x)[2])
+    def _target(self) -> tuple[list[float], list[float], float]:
+        k = kinematics_from_vector(frames.kinematics_ned_one(np.concatenate([self._ref.pos, self._ref.vel]),
+                                                             np.zeros(6), self.home))
+        return k.pos_ned_m, k.vel_ned_m_s, k.euler_rad[2]
 
     @property
-    def target_pos_ned_m(self) -> np.ndarray:
+    def target_pos_ned_m(self) -> list[float]:
+        """The reference position, local NED (m), wire-safe."""
         return self._target[0]
 
     @property
-    def target_vel_ned_m_s(self) -> np.ndarray:
+    def target_vel_ned_m_s(self) -> list[float]:
+        """The reference velocity, local NED (m/s), wire-safe."""
         return self._target[1]
 
     @property

@@ -4,10 +4,9 @@ beyond unit scaling (m -> mm, rad -> cdeg, ...). Frames were converted in snapsh
 Each function takes (snapshot, status, mav) and returns a message; `mav` is a pymavlink MAVLink
 object used only for its *_encode methods. Units are those of the MAVLink spec (common.xml).
 
-Every field fits its MAVLink type whatever the vehicle does: integers are clamped to their type's
-range, and a value that is not finite goes out as the spec's "unknown": NaN in a float field, the
-type's maximum (INT16_MAX, INT32_MAX, UINT16_MAX: the sentinel common.xml documents for hdg, eph,
-vel, cog) in an integer field. Finite floats beyond float32's range are clamped to +-FLT_MAX.
+Every field fits its MAVLink type whatever the vehicle does (sitl.mav.fields): the snapshot's
+float vectors arrive already made wire-safe (NaN where not finite, clamped to +-FLT_MAX), so they
+are passed as they are; integer fields and floats computed here go through fields' clamps.
 """
 
 from __future__ import annotations
@@ -15,8 +14,7 @@ from __future__ import annotations
 import math
 from typing import Callable, NamedTuple
 
-import numpy as np
-
+from sitl.mav.fields import INT16, UINT16, clamped_int, cm_s, e7, f32, hdg_cdeg, mm
 from sitl.mav.mavlink import mavlink
 from sitl.mav.snapshot import Snapshot
 
@@ -39,12 +37,6 @@ CONTROL_HEALTH = (mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | mavlink.M
                   | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
 """Health bits a controller fault or a crash clears (and with them the pre-arm check)."""
 
-INT16 = (-(2 ** 15), 2 ** 15 - 1)
-INT32 = (-(2 ** 31), 2 ** 31 - 1)
-UINT16 = (0, 2 ** 16 - 1)
-FLT_MAX = 3.4028234663852886e38
-
-
 class Status(NamedTuple):
     """Vehicle status the streams need besides the snapshot."""
 
@@ -57,46 +49,6 @@ class Status(NamedTuple):
     time_boot_ms: int
     crashed: bool = False
     controller_fault: bool = False
-
-
-def _f(x) -> float:
-    """A float32 field: NaN when not finite, clamped to +-FLT_MAX."""
-    x = float(x)
-    if not math.isfinite(x):
-        return math.nan
-    return min(max(x, -FLT_MAX), FLT_MAX)
-
-
-def _fs(values) -> list[float]:
-    return [_f(v) for v in values]
-
-
-def _int(value: float, kind: tuple[int, int]) -> int:
-    """An integer field of range kind = (low, high): rounded and clamped; high when not finite."""
-    value = float(value)
-    if not math.isfinite(value):
-        return kind[1]
-    return int(min(max(round(value), kind[0]), kind[1]))
-
-
-def _mm(m: float) -> int:
-    return _int(m * 1000.0, INT32)
-
-
-def _cm(m: float) -> int:
-    """cm/s in an int16 field."""
-    return _int(m * 100.0, INT16)
-
-
-def _e7(deg: float) -> int:
-    return _int(deg * 1e7, INT32)
-
-
-def _hdg_cdeg(yaw_rad: float) -> int:
-    """Heading 0..35999 cdeg; UINT16_MAX (unknown) when not finite."""
-    if not math.isfinite(yaw_rad):
-        return UINT16[1]
-    return int(round(math.degrees(yaw_rad) * 100.0)) % 36000
 
 
 def heartbeat(s: Snapshot, st: Status, mav) -> object:
@@ -115,35 +67,35 @@ def sys_status(s: Snapshot, st: Status, mav) -> object:
 
 def attitude(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    return mav.attitude_encode(st.time_boot_ms, *_fs(e.euler_rad), *_fs(e.rates_frd_rad_s))
+    return mav.attitude_encode(st.time_boot_ms, *e.euler_rad, *e.rates_frd_rad_s)
 
 
 def attitude_quaternion(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    return mav.attitude_quaternion_encode(st.time_boot_ms, *_fs(e.quat), *_fs(e.rates_frd_rad_s))
+    return mav.attitude_quaternion_encode(st.time_boot_ms, *e.quat, *e.rates_frd_rad_s)
 
 
 def local_position_ned(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    return mav.local_position_ned_encode(st.time_boot_ms, *_fs(e.pos_ned_m), *_fs(e.vel_ned_m_s))
+    return mav.local_position_ned_encode(st.time_boot_ms, *e.pos_ned_m, *e.vel_ned_m_s)
 
 
 def global_position_int(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
     rel_alt_m = -float(e.pos_ned_m[2])
     return mav.global_position_int_encode(
-        st.time_boot_ms, _e7(e.lat_deg), _e7(e.lon_deg), _mm(e.alt_m), _mm(rel_alt_m),
-        *(_cm(float(c)) for c in e.vel_ned_m_s), _hdg_cdeg(float(e.euler_rad[2])))
+        st.time_boot_ms, e7(e.lat_deg), e7(e.lon_deg), mm(e.alt_m), mm(rel_alt_m),
+        *(cm_s(float(c)) for c in e.vel_ned_m_s), hdg_cdeg(float(e.euler_rad[2])))
 
 
 def odometry(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    pose_cov = _fs(s.pose_cov_21)
-    vel_cov = _fs(s.vel_cov_21)
+    pose_cov = s.pose_cov_21
+    vel_cov = s.vel_cov_21
     return mav.odometry_encode(
         s.time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED,
-        *_fs(e.pos_ned_m), _fs(e.quat), *_fs(e.vel_ned_m_s),
-        *_fs(e.rates_frd_rad_s), pose_cov, vel_cov, 0, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+        *e.pos_ned_m, e.quat, *e.vel_ned_m_s,
+        *e.rates_frd_rad_s, pose_cov, vel_cov, 0, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
 
 
 def local_position_ned_cov(s: Snapshot, st: Status, mav) -> object:
@@ -152,12 +104,12 @@ def local_position_ned_cov(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
     cov = [0.0 if j < 6 else float("nan") for i in range(9) for j in range(i, 9)]
     for axis in range(3):
-        cov[_tri9(axis, axis)] = _f(s.pose_var_ned[axis])
-        cov[_tri9(axis + 3, axis + 3)] = _f(s.vel_var_ned[axis])
-        cov[_tri9(axis, axis + 3)] = _f(s.pos_vel_cov_ned[axis])
+        cov[_tri9(axis, axis)] = f32(s.pose_var_ned[axis])
+        cov[_tri9(axis + 3, axis + 3)] = f32(s.vel_var_ned[axis])
+        cov[_tri9(axis, axis + 3)] = f32(s.pos_vel_cov_ned[axis])
     return mav.local_position_ned_cov_encode(
-        s.time_usec, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, *_fs(e.pos_ned_m), *_fs(e.vel_ned_m_s),
-        *_fs(e.acc_ned_m_s2), cov)
+        s.time_usec, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, *e.pos_ned_m, *e.vel_ned_m_s,
+        *e.acc_ned_m_s2, cov)
 
 
 def _tri9(i: int, j: int) -> int:
@@ -172,25 +124,30 @@ def estimator_status(s: Snapshot, st: Status, mav) -> object:
     if st.crashed:
         flags = mavlink.ESTIMATOR_ACCEL_ERROR  # no valid solution until a reboot
     gate_sq = 9.0  # PX4-style test ratio: NIS over a 3-sigma gate
-    horiz_ratio = _f(max(s.nis[0], s.nis[1]) / gate_sq)
+    horiz_ratio = f32(max(s.nis[0], s.nis[1]) / gate_sq)
     return mav.estimator_status_encode(
-        s.time_usec, flags, horiz_ratio, horiz_ratio, _f(s.nis[2] / gate_sq), 0.0, 0.0, 0.0,
-        _f(np.sqrt(max(s.pose_var_ned[0], s.pose_var_ned[1]))), _f(np.sqrt(s.pose_var_ned[2])))
+        s.time_usec, flags, horiz_ratio, horiz_ratio, f32(s.nis[2] / gate_sq), 0.0, 0.0, 0.0,
+        _sigma(max(s.pose_var_ned[0], s.pose_var_ned[1])), _sigma(s.pose_var_ned[2]))
+
+
+def _sigma(variance: float) -> float:
+    """The standard deviation of a variance as a float32 field (a negative variance counts as 0)."""
+    return f32(math.sqrt(max(float(variance), 0.0)))
 
 
 def gps_raw_int(s: Snapshot, st: Status, mav) -> object:
     m = s.measured
     speed_m_s = math.hypot(float(s.estimate.vel_ned_m_s[0]), float(s.estimate.vel_ned_m_s[1]))
-    return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, _e7(m.lat_deg), _e7(m.lon_deg),
-                                  _mm(m.alt_m), 80, 120, _int(speed_m_s * 100.0, UINT16), 65535, 12)
+    return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, e7(m.lat_deg), e7(m.lon_deg),
+                                  mm(m.alt_m), 80, 120, clamped_int(speed_m_s * 100.0, UINT16), 65535, 12)
 
 
 def vfr_hud(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
     speed = math.hypot(float(e.vel_ned_m_s[0]), float(e.vel_ned_m_s[1]))
-    heading = _hdg_cdeg(float(e.euler_rad[2])) // 100
-    throttle = _int(min(max(s.throttle_pct, 0.0), 100.0), UINT16) if math.isfinite(s.throttle_pct) else 0
-    return mav.vfr_hud_encode(_f(speed), _f(speed), heading, throttle, _f(e.alt_m), _f(-e.vel_ned_m_s[2]))
+    heading = hdg_cdeg(float(e.euler_rad[2])) // 100
+    throttle = clamped_int(min(max(s.throttle_pct, 0.0), 100.0), UINT16) if math.isfinite(s.throttle_pct) else 0
+    return mav.vfr_hud_encode(f32(speed), f32(speed), heading, throttle, f32(e.alt_m), f32(-e.vel_ned_m_s[2]))
 
 
 def extended_sys_state(s: Snapshot, st: Status, mav) -> object:
@@ -199,7 +156,7 @@ def extended_sys_state(s: Snapshot, st: Status, mav) -> object:
 
 def home_position(s: Snapshot, st: Status, mav) -> object:
     h = s.home
-    return mav.home_position_encode(_e7(h.lat0_deg), _e7(h.lon0_deg), _mm(h.alt0_m), 0.0, 0.0, 0.0,
+    return mav.home_position_encode(e7(h.lat0_deg), e7(h.lon0_deg), mm(h.alt0_m), 0.0, 0.0, 0.0,
                                     [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, s.time_usec)
 
 
@@ -213,8 +170,8 @@ def position_target_local_ned(s: Snapshot, st: Status, mav) -> object:
     ignore = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
               | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
     return mav.position_target_local_ned_encode(
-        st.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED, ignore, *_fs(s.target_pos_ned_m),
-        *_fs(s.target_vel_ned_m_s), 0.0, 0.0, 0.0, _f(s.target_yaw_rad), 0.0)
+        st.time_boot_ms, mavlink.MAV_FRAME_LOCAL_NED, ignore, *s.target_pos_ned_m,
+        *s.target_vel_ned_m_s, 0.0, 0.0, 0.0, f32(s.target_yaw_rad), 0.0)
 
 
 def sim_state(s: Snapshot, st: Status, mav) -> object:
@@ -223,18 +180,18 @@ def sim_state(s: Snapshot, st: Status, mav) -> object:
     t = s.truth
     std_h = 0.0
     return mav.sim_state_encode(
-        *_fs(t.quat), *_fs(t.euler_rad), *_fs(t.acc_ned_m_s2), *_fs(t.rates_frd_rad_s),
-        _f(t.lat_deg), _f(t.lon_deg), _f(t.alt_m), std_h, std_h, *_fs(t.vel_ned_m_s), _e7(t.lat_deg), _e7(t.lon_deg))
+        *t.quat, *t.euler_rad, *t.acc_ned_m_s2, *t.rates_frd_rad_s,
+        f32(t.lat_deg), f32(t.lon_deg), f32(t.alt_m), std_h, std_h, *t.vel_ned_m_s, e7(t.lat_deg), e7(t.lon_deg))
 
 
 def hil_state_quaternion(s: Snapshot, st: Status, mav) -> object:
     """The truth, as MAVSDK's Telemetry.ground_truth() reads it (accelerations in mG, NED)."""
     t = s.truth
-    speed_cm_s = _int(100.0 * math.hypot(float(t.vel_ned_m_s[0]), float(t.vel_ned_m_s[1])), UINT16)
-    mg = [_int(float(a) / 9.80665 * 1000.0, INT16) for a in t.acc_ned_m_s2]
+    speed_cm_s = clamped_int(100.0 * math.hypot(float(t.vel_ned_m_s[0]), float(t.vel_ned_m_s[1])), UINT16)
+    mg = [clamped_int(float(a) / 9.80665 * 1000.0, INT16) for a in t.acc_ned_m_s2]
     return mav.hil_state_quaternion_encode(
-        s.time_usec, _fs(t.quat), *_fs(t.rates_frd_rad_s), _e7(t.lat_deg), _e7(t.lon_deg),
-        _mm(t.alt_m), *(_cm(float(c)) for c in t.vel_ned_m_s), speed_cm_s, speed_cm_s, *mg)
+        s.time_usec, t.quat, *t.rates_frd_rad_s, e7(t.lat_deg), e7(t.lon_deg),
+        mm(t.alt_m), *(cm_s(float(c)) for c in t.vel_ned_m_s), speed_cm_s, speed_cm_s, *mg)
 
 
 StreamFn = Callable[[Snapshot, Status, object], object]
