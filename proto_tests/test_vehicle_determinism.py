@@ -52,6 +52,12 @@ def _record(start_vehicle, seed: str, script, *args) -> list[tuple[int, bytes]]:
     return v.raw
 
 
+def _frames(datagrams: list[tuple[int, bytes]]) -> int:
+    """How many MAVLink frames the recorded datagrams carry (a datagram carries a period's frames)."""
+    parser = mavlink.MAVLink(None)
+    return sum(len(parser.parse_buffer(d) or []) for _, d in datagrams)
+
+
 def _first_difference(a, b) -> str:
     for i, (x, y) in enumerate(zip(a, b)):
         if x != y:
@@ -62,7 +68,7 @@ def _first_difference(a, b) -> str:
 def test_same_seed_same_bytes_paper_experiment(start_vehicle):
     a = _record(start_vehicle, "7", _paper_script, "--paper", "4.2")
     b = _record(start_vehicle, "7", _paper_script, "--paper", "4.2")
-    assert len(a) > 1000
+    assert _frames(a) > 1000
     assert a == b, f"two runs with --seed 7 differ: {_first_difference(a, b)}"
     c = _record(start_vehicle, "8", _paper_script, "--paper", "4.2")
     assert a != c, "--seed 7 and --seed 8 give the same bytes: the noise is not seeded"
@@ -74,5 +80,5 @@ def test_same_seed_same_bytes_paper_experiment(start_vehicle):
 def test_same_seed_same_bytes_flight(start_vehicle):
     a = _record(start_vehicle, "5", _flight_script, "--home", "47.0,8.0,488.0")
     b = _record(start_vehicle, "5", _flight_script, "--home", "47.0,8.0,488.0")
-    assert len(a) > 1000
+    assert _frames(a) > 1000
     assert a == b, f"two runs with --seed 5 differ: {_first_difference(a, b)}"

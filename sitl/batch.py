@@ -87,8 +87,20 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
     else:
         state, ref, rng = loop.initial_state(p, (n,)), smc.hold(ref_pos), SeededBatch(seeds)
     K = scenarios.steps(scenario, p)
-    t = np.empty(K)
     fields = ("truth", "y", "est", "P", "nu", "S", "u", "s")
+    if n == 1:  # keep the samples as they come and stack them once: no per-period copies
+        samples = []
+        for k in range(K):
+            state, sample = loop.step(state, ref, p, scenario.noise, rng)
+            samples.append(sample)
+            if progress is not None:
+                progress(k)
+        columns = list(zip(*samples)) if samples else [[] for _ in loop.Sample._fields]
+        by_name = dict(zip(loop.Sample._fields, columns))
+        return Trace(np.array(by_name["t"], dtype=float),
+                     *(np.stack(by_name[name])[None] if K else np.empty((1, 0)) for name in fields),
+                     ref_pos, np.reshape(state.fault, (n,)))
+    t = np.empty(K)
     shapes = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,)}
     out = {name: np.empty((K, n) + shape) for name, shape in shapes.items()}  # time-major: contiguous writes
     for k in range(K):

@@ -73,6 +73,7 @@ def test_frame_equals_pymavlinks_pack_for_every_stream_message():
 
     v = Vehicle(params.defaults(), np.random.default_rng(1), paper="4.1")
     server = Server(v, Link([]), Identity(3, 1, M.MAV_AUTOPILOT_PX4, frames.Home(47, 8, 500)))
+    packing = framing.PackingEncoder()
     for k in range(60):
         server.period()
         snap, st = server.snapshot(), server.status()
@@ -80,8 +81,50 @@ def test_frame_equals_pymavlinks_pack_for_every_stream_message():
             msg = fn(snap, st, server.mav)
             ref = M.MAVLink(None, srcSystem=3, srcComponent=1)
             ref.seq = k % 256
-            assert framing.frame(msg, k % 256, 3, 1) == msg.pack(ref), name
+            want = msg.pack(ref)
+            assert framing.frame(msg, k % 256, 3, 1) == want, name
+            assert framing.frame(fn(snap, st, packing), k % 256, 3, 1) == want, name
     zero = M.MAVLink(None).attitude_encode(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)  # a one-byte payload on the wire
     ref = M.MAVLink(None, srcSystem=1, srcComponent=1)
     ref.seq = 9
     assert framing.frame(zero, 9, 1, 1) == zero.pack(ref) and len(framing.frame(zero, 9, 1, 1)) == 10 + 1 + 2
+
+
+def _random_args(cls, rng):
+    """Encode arguments for cls in declaration order: in-range values of each field's type."""
+    ranges = {"b": (-128, 127), "B": (0, 255), "h": (-2 ** 15, 2 ** 15 - 1), "H": (0, 2 ** 16 - 1),
+              "i": (-2 ** 31, 2 ** 31 - 1), "I": (0, 2 ** 32 - 1), "q": (-2 ** 63, 2 ** 63 - 1), "Q": (0, 2 ** 64 - 1)}
+    native = dict(zip(cls.ordered_fieldnames, zip(cls.native_format[1:].decode(), cls.array_lengths)))
+
+    def one(kind):
+        if kind in "fd":
+            return float(np.float32(rng.normal() * 100.0))
+        lo, hi = ranges[kind]
+        return int(rng.integers(lo, hi, endpoint=True, dtype=np.uint64 if kind == "Q" else np.int64))
+
+    args = []
+    for name in cls.fieldnames:
+        kind, length = native[name]
+        if kind == "c":
+            args.append(bytes(rng.integers(33, 126, int(rng.integers(0, max(length, 1) + 1))).tolist()))
+        elif length:
+            args.append([one(kind) for _ in range(length)])
+        else:
+            args.append(one(kind))
+    return args
+
+
+def test_the_packing_encoder_serialises_every_common_message_as_pymavlink_does():
+    """Every message of the common dialect with random in-range fields (arrays, strings and
+    extension fields included): the same frame as pymavlink's own pack."""
+    rng = np.random.default_rng(11)
+    packing, enc = framing.PackingEncoder(), M.MAVLink(None, srcSystem=9, srcComponent=190)
+    for cls in M.mavlink_map.values():
+        name = cls.msgname.lower() + "_encode"
+        for _ in range(3):
+            args = _random_args(cls, rng)
+            enc.seq = int(rng.integers(0, 256))
+            want = getattr(enc, name)(*args).pack(enc)
+            got = framing.frame(getattr(packing, name)(*args), enc.seq, 9, 190)
+            assert got == want, cls.msgname
+            assert framing.as_message(getattr(packing, name)(*args)).get_type() == cls.msgname

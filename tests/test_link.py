@@ -35,6 +35,12 @@ class FakeClock:
         return self.t
 
 
+def send_now(link: Link, msg) -> None:
+    """Send and put it on the wire at once (the server does send_pending at the end of a period)."""
+    link.send(msg)
+    link.send_pending()
+
+
 def wait_for(cond, timeout: float = TIMEOUT_S, sockets=(), what: str = "") -> None:
     """Call cond() until it is true, waiting on `sockets` (or 10 ms) between calls; fail after `timeout`."""
     deadline = time.monotonic() + timeout
@@ -152,7 +158,7 @@ def test_tcp_client_that_does_not_read_is_dropped_after_the_backlog_bound_and_th
     frame_bytes = len(statustext(ep.mav, 0).pack(ep.mav))
     for i in range(20_000):  # ~1.4 MB: far more than the stalled client's buffers plus the bound
         msg = statustext(ep.mav, i)
-        link.send(msg)
+        send_now(link, msg)
         sent.append(msg.text)
         max_backlog = max(max_backlog, len(stalled_server_side.backlog))
         if i % 50 == 0:
@@ -186,7 +192,7 @@ def test_tcp_partial_writes_are_completed_in_order_for_a_slow_reader():
     waited = 0
     for i in range(5000):  # a burst (a parameter list, say) much bigger than the socket buffers
         msg = statustext(ep.mav, i)
-        link.send(msg)
+        send_now(link, msg)
         sent.append(msg.text)
         waited = max(waited, len(client.backlog))
     assert waited > 0, "the burst never filled the socket: nothing was left to complete"
@@ -225,7 +231,7 @@ def test_tcp_frames_cut_by_short_sends_reach_the_client_whole_and_in_order():
     sent = []
     for i in range(40):
         msg = statustext(ep.mav, i)
-        link.send(msg)
+        send_now(link, msg)
         sent.append(msg.text)
         link.flush()
     for _ in range(2000):
@@ -258,12 +264,12 @@ def test_udp_peer_that_falls_silent_expires_but_the_remote_never_does(caplog):
     assert any("silent" in r.getMessage() for r in caplog.records if r.name == LOGGER)
 
     gone = statustext(ep.mav, 1)
-    link.send(gone)
+    send_now(link, gone)
     wait_for(lambda: bool(datagrams(remote)), sockets=[remote], what="the remote gets frames after 10 s")
     peer.sendto(gcs_heartbeat(), vehicle)
     wait_for(lambda: bool(link.poll()), sockets=link.sockets, what="the peer's second heartbeat")
     back = statustext(ep.mav, 2)
-    link.send(back)
+    send_now(link, back)
     wait_for(lambda: select.select([peer], [], [], 0)[0] != [], sockets=[peer])
     first = datagrams(peer)[0]
     assert first.text == back.text, "the expired peer was still sent to"
@@ -271,7 +277,7 @@ def test_udp_peer_that_falls_silent_expires_but_the_remote_never_does(caplog):
     clock.t += 1000.0  # the configured remote never expires
     link.poll()
     assert ep.peers[0] == ep.remote
-    link.send(statustext(ep.mav, 3))
+    send_now(link, statustext(ep.mav, 3))
     wait_for(lambda: bool(datagrams(remote)), sockets=[remote], what="the remote after 1000 s")
     link.close()
     remote.close()
@@ -313,7 +319,7 @@ def test_300_peers_do_not_starve_a_new_one():
         newcomer.sendto(gcs_heartbeat(), vehicle)
         wait_for(lambda: bool(link.poll()), sockets=link.sockets, what="the newcomer's heartbeat")
         msg = statustext(ep.mav, 7)
-        link.send(msg)
+        send_now(link, msg)
         wait_for(lambda: select.select([newcomer], [], [], 0)[0] != [], sockets=[newcomer],
                  what="a frame for the newcomer")
         assert [m.text for m in datagrams(newcomer)] == [msg.text]
@@ -336,7 +342,7 @@ def test_icmp_refused_from_a_port_nobody_listens_on_is_not_fatal(caplog):
     ep.sock.setsockopt(socket.IPPROTO_IP, IP_RECVERR, 1)
     link = Link([ep])
     for i in range(50):
-        link.send(statustext(ep.mav, i))
+        send_now(link, statustext(ep.mav, i))
         link.poll()
     assert ep.recv_errors + ep.send_errors >= 25, "few ICMP errors seen: the test did not test them"
     assert not ep.closed and not link_warnings(caplog)
@@ -380,7 +386,7 @@ def test_a_closed_socket_closes_its_endpoint_once_and_the_other_keeps_working(ca
     tcp.listener.close()
     for i in range(20):
         link.poll()
-        link.send(statustext(b.mav, i))
+        send_now(link, statustext(b.mav, i))
     assert a.closed and tcp.closed and not b.closed
     assert len(link_warnings(caplog, a.description)) == 1, link_warnings(caplog)
     assert len(link_warnings(caplog, tcp.description)) == 1, link_warnings(caplog)
@@ -401,7 +407,7 @@ def test_sending_on_a_closed_socket_closes_the_endpoint_once(caplog):
     link = Link([ep])
     ep.sock.close()
     for i in range(5):
-        link.send(statustext(ep.mav, i))
+        send_now(link, statustext(ep.mav, i))
     assert ep.closed and link.sockets() == [] and len(link_warnings(caplog, "sendto")) == 1
 
 
@@ -413,7 +419,7 @@ def test_an_address_that_refuses_every_send_is_reported_once_and_the_rest_carry_
     peer.sendto(gcs_heartbeat(), ("127.0.0.1", ep.local[1]))
     wait_for(lambda: bool(link.poll()), sockets=link.sockets, what="the peer's heartbeat")
     for i in range(5):
-        link.send(statustext(ep.mav, i))
+        send_now(link, statustext(ep.mav, i))
     assert not ep.closed and ep.send_errors == 5
     assert len(link_warnings(caplog)) <= 1
     wait_for(lambda: len(datagrams(peer)) > 0, sockets=[peer], what="the peer still gets frames")

@@ -15,7 +15,9 @@ installed). Signing covers the sequence number too, so an encoder that signs pac
 
 from __future__ import annotations
 
+import inspect
 import struct
+from typing import NamedTuple
 
 from sitl.mav.mavlink import mavlink
 
@@ -33,6 +35,61 @@ _CRC = struct.Struct("<H")
 MAGIC_V2 = 253
 
 
+class Packed(NamedTuple):
+    """A message already serialised: what `PackingEncoder` returns instead of a pymavlink object."""
+
+    msg_id: int
+    crc_extra: int
+    payload: bytes
+    name: str
+
+    def get_type(self) -> str:
+        return self.name
+
+    def get_msgId(self) -> int:
+        return self.msg_id
+
+
+def _packer(cls, encode_name: str):
+    """A function of cls's encode arguments (declaration order and defaults, as pymavlink's
+    `x_encode` takes them) that returns the payload in wire order, arrays expanded, as cls.pack
+    serialises it."""
+    names, wire = list(cls.fieldnames), list(cls.ordered_fieldnames)
+    args = []
+    for name, length, native in zip(wire, cls.array_lengths, cls.native_format[1:].decode()):
+        i = names.index(name)
+        args.append(f"*a{i}" if length and native != "c" else f"a{i}")
+    defaults = {name: p.default for name, p in inspect.signature(getattr(mavlink.MAVLink, encode_name)).parameters.items()
+                if p.default is not inspect.Parameter.empty}
+    env = {"pack": cls.unpacker.pack}
+    params = []
+    for i, name in enumerate(names):
+        if name in defaults:
+            env[f"d{i}"] = defaults[name]
+            params.append(f"a{i}=d{i}")
+        else:
+            params.append(f"a{i}")
+    code = f"lambda {', '.join(params)}: pack({', '.join(args)})"
+    return eval(code, env)  # noqa: S307 - built from pymavlink's own field tables
+
+
+class PackingEncoder:
+    """Stands in for pymavlink's MAVLink object where only its `x_encode` methods are used (the
+    stream functions): each returns a Packed payload, serialised by one struct call, with no
+    message object. tests/test_framing.py pins every stream's bytes to pymavlink's."""
+
+    def __getattr__(self, name: str):
+        if not name.endswith("_encode"):
+            raise AttributeError(name)
+        cls = getattr(mavlink, f"MAVLink_{name[:-len('_encode')]}_message")
+        pack, msg_id, crc_extra, msg_name = _packer(cls, name), cls.id, cls.crc_extra, cls.msgname
+
+        def encode(*args):
+            return Packed(msg_id, crc_extra, pack(*args), msg_name)
+        setattr(self, name, encode)
+        return encode
+
+
 def _payload_only(mav, crc_extra, payload, force_mavlink1=False) -> bytes:
     """Stands in for MAVLink_message._pack while `frame` takes the generated pack's payload."""
     return payload
@@ -42,13 +99,16 @@ def frame(msg, seq: int, sysid: int, compid: int) -> bytes:
     """The unsigned MAVLink 2 frame of msg: what pymavlink's msg.pack(mav) gives for an encoder
     with this seq, srcSystem and srcComponent (trailing zero bytes of the payload cut, as
     MAVLink 2 does, keeping at least one)."""
-    msg._pack = _payload_only  # the instance attribute shadows the class's _pack for this call
-    try:
-        payload = msg.pack(None)
-    finally:
-        del msg._pack
+    if type(msg) is Packed:
+        payload, msg_id = msg.payload, msg.msg_id
+    else:
+        msg._pack = _payload_only  # the instance attribute shadows the class's _pack for this call
+        try:
+            payload = msg.pack(None)
+        finally:
+            del msg._pack
+        msg_id = msg.get_msgId()  # not msg.id: STATUSTEXT has a field named id
     body = payload.rstrip(b"\0") or payload[:1]
-    msg_id = msg.get_msgId()  # not msg.id: STATUSTEXT has a field named id
     buf = _HEADER.pack(MAGIC_V2, len(body), 0, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16) + body
     return buf + _CRC.pack(checksum(buf, msg.crc_extra))
 
@@ -79,7 +139,7 @@ def send_to_all(msg, endpoints) -> None:
             continue
         mav = ep.mav
         if mav.signing.sign_outgoing or mav.send_callback is not None:
-            mav.send(msg)
+            mav.send(as_message(msg))
             continue
         if first is None:
             first, first_seq = frame(msg, mav.seq, mav.srcSystem, mav.srcComponent), mav.seq
@@ -92,3 +152,14 @@ def send_to_all(msg, endpoints) -> None:
         mav.seq = (mav.seq + 1) % 256
         mav.total_packets_sent += 1
         mav.total_bytes_sent += len(out)
+
+
+def as_message(msg):
+    """A pymavlink message object for msg (a Packed payload is decoded: the rare path of an
+    encoder that signs, or that has a send callback)."""
+    if type(msg) is not Packed:
+        return msg
+    return _DECODER.decode(bytearray(frame(msg, 0, 0, 0)))
+
+
+_DECODER = mavlink.MAVLink(None)

@@ -31,6 +31,10 @@ log = logging.getLogger(__name__)
 
 PEER_TIMEOUT_S = 10.0
 """A UDP sender not heard from for this long (s, on the endpoint's clock) is no longer sent to."""
+DATAGRAM_BYTES = 1400
+"""A UDP datagram carries whole MAVLink frames up to this many bytes (one Ethernet MTU less the
+IP and UDP headers): a period's telemetry leaves in one datagram per peer, as ArduPilot's UDP
+packetiser sends it, instead of one datagram per message as PX4 does (docs/protocol.md)."""
 MAX_PEERS = 256
 """At most this many UDP senders per endpoint (besides the remote); a new one evicts the stalest."""
 MAX_BACKLOG_BYTES = 256 * 1024
@@ -117,6 +121,9 @@ class Endpoint:
     def flush(self) -> None:
         """Periodic housekeeping (send backlogs, forget silent peers); must not block."""
 
+    def send_pending(self) -> None:
+        """Send what write() queued (UDP: one datagram of whole frames); nothing by default."""
+
     def close(self) -> None:
         raise NotImplementedError
 
@@ -154,6 +161,9 @@ class UdpEndpoint(Endpoint):
         self._error_calls = 0
         self.recv_errors = 0
         self._refused: set[tuple[str, int]] = set()
+        self._pending: list[bytes] = []
+        """Whole frames written since the last datagram went out."""
+        self._pending_bytes = 0
         self.local = self.sock.getsockname()
         self.description = f"udp {bind_host}:{self.local[1]} -> {remote[0]}:{remote[1]}"
 
@@ -166,6 +176,19 @@ class UdpEndpoint(Endpoint):
         return [] if self.closed else [self.sock]
 
     def write(self, buf: bytes) -> None:
+        """Queue one frame; the queue goes out as one datagram per peer at send_pending(), or
+        sooner when the next frame would make it longer than DATAGRAM_BYTES."""
+        if self._pending_bytes + len(buf) > DATAGRAM_BYTES:
+            self.send_pending()
+        self._pending.append(buf)
+        self._pending_bytes += len(buf)
+
+    def send_pending(self) -> None:
+        if not self._pending:
+            return
+        buf = b"".join(self._pending)
+        self._pending.clear()
+        self._pending_bytes = 0
         for addr in self.peers:
             if self.closed:
                 return
@@ -386,6 +409,13 @@ class Link:
     def send(self, msg) -> None:
         """Send to every open endpoint, each with its own sequence numbers (packed once: framing)."""
         framing.send_to_all(msg, self.endpoints)
+
+    def send_pending(self) -> None:
+        """Put what the endpoints queued on the wire (the server calls it at the end of each
+        period and after handling input)."""
+        for ep in self.endpoints:
+            if not ep.closed:
+                ep.send_pending()
 
     def sockets(self) -> list[socket.socket]:
         """The sockets worth waiting on now (none of a closed endpoint)."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 
 from sitl import frames
-from sitl.mav import modes, snapshot, streams
+from sitl.mav import framing, modes, snapshot, streams
 from sitl.mav.handlers import Context, Handlers, Identity
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
@@ -31,6 +31,8 @@ class Server:
         self.ident = ident
         self.schedule = StreamScheduler()
         self.mav = M.MAVLink(None, srcSystem=ident.sysid, srcComponent=ident.compid)
+        self.packing = framing.PackingEncoder()
+        """The streams' encoder: payloads serialised once, no pymavlink message objects."""
         self.handlers = Handlers(Context(vehicle, ident, self.reply, link.send, self.schedule, self.send_stream,
                                          self.mav, self.params_changed))
         self._snap: snapshot.Snapshot | None = None
@@ -47,7 +49,7 @@ class Server:
         if endpoint is None:
             self.link.send(msg)
         else:
-            endpoint.mav.send(msg)
+            framing.send_to_all(msg, [endpoint])
 
     def status(self) -> streams.Status:
         v = self.v
@@ -88,7 +90,7 @@ class Server:
         """The stream message, or None when encoding it failed: logged once per stream and cause,
         and the period goes on (one broken stream must not stop the vehicle)."""
         try:
-            return streams.STREAMS[name](snap, st, self.mav)
+            return streams.STREAMS[name](snap, st, self.packing)
         except Exception as exc:  # noqa: BLE001 - any failure of one stream is contained here
             key = (name, type(exc).__name__)
             if key not in self._stream_errors:
@@ -119,6 +121,7 @@ class Server:
         for r in received:
             self.handlers.handle(r.endpoint, r.msg)
         self.flush_statustext()
+        self.link.send_pending()
         return len(received)
 
     def period(self) -> None:
@@ -134,6 +137,7 @@ class Server:
                 if msg is not None:
                     self.link.send(msg)
         self.flush_statustext()
+        self.link.send_pending()
 
     def describe(self) -> list[str]:
         return [f"link {ep.description}" for ep in self.link.endpoints]
