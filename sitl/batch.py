@@ -70,10 +70,11 @@ class Trace(NamedTuple):
 
 
 def scenario_params(base: Mapping[str, float], scenario: scenarios.Scenario) -> dict[str, float]:
-    """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise."""
+    """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise
+    (and Q's floor from OKF_Q_FLOOR)."""
     p = dict(base)
     if p["filter"]:
-        p.update(scenarios.tuned_filter(scenario.noise))
+        p.update(scenarios.tuned_filter(scenario.noise, p["q_floor"]))
     return p
 
 

@@ -20,9 +20,18 @@ def _window(t: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return (t >= lo - 1e-9) & (t <= hi + 1e-9)
 
 
+def per_run_mean(a: np.ndarray) -> np.ndarray:
+    """The mean of a (runs, ...) over everything but the run axis, one run at a time.
+
+    Each run's numbers are summed as one contiguous row, so run i's mean does not depend on
+    the other runs in the batch (numpy picks its summation order from the array's shape and
+    layout: a (1, K, c) and an (n, K, c) mean differ in the last bits)."""
+    return np.array([np.mean(np.ascontiguousarray(row)) for row in a], dtype=float)
+
+
 def _rms(err: np.ndarray) -> np.ndarray:
     """RMS over time and components of err (runs, K, c), NaN where a run is non-finite."""
-    return np.sqrt(np.mean(err ** 2, axis=(1, 2)))
+    return np.sqrt(per_run_mean(err ** 2))
 
 
 def settle_time(t: np.ndarray, pos_err: np.ndarray, before_s: float = 10.0) -> list[float | None]:
@@ -38,7 +47,8 @@ def settle_time(t: np.ndarray, pos_err: np.ndarray, before_s: float = 10.0) -> l
 
 
 def compute(tr: Trace) -> dict[str, list]:
-    """Every metric as a list over runs (JSON-ready; None where undefined)."""
+    """Every metric as a list over runs (JSON-ready; None where undefined); run i's values are
+    the same whatever other runs share the trace."""
     with np.errstate(all="ignore"):
         pos_err = tr.truth[..., 0:3] - tr.ref[:, None, 0:3]
         tilt = np.arccos(np.clip(np.cos(tr.truth[..., 3]) * np.cos(tr.truth[..., 4]), -1, 1))
@@ -62,8 +72,8 @@ def compute(tr: Trace) -> dict[str, list]:
             "rms_est_ang_rad": _rms(tr.est[:, noisy, 3:6] - tr.truth[:, noisy, 3:6]).tolist(),
             "rms_meas_ang_rad": _rms(tr.y[:, noisy, 3:6] - tr.truth[:, noisy, 3:6]).tolist(),
             "track_rms_m": _rms(pos_err[:, track]).tolist(),
-            "nees_mean": np.mean(nees, axis=(1, 2)).tolist(),
-            "nis_mean": np.mean(nis, axis=(1, 2)).tolist(),
+            "nees_mean": per_run_mean(nees).tolist(),
+            "nis_mean": per_run_mean(nis).tolist(),
         }
     return {k: [_json_number(v) for v in vals] for k, vals in metrics.items()}
 

@@ -138,6 +138,8 @@ OKF = (
     _p("r_ang", "OKF_R_ANG", 0.01 ** 2 / 3, "rad^2", 1e-12, 1e3, "Eq. 10",
        "tuned: angle measurement variance"),
     _p("p0", "OKF_P0", 1.0, "m^2 | rad^2", 1e-9, 1e6, "Sec. 4.1", "initial covariance P_i(0) = p0 I"),
+    _p("q_floor", "OKF_Q_FLOOR", 3e-3, "(m/s^2)^2 | (rad/s^2)^2", 1e-9, 1e3, "docs/paper.md",
+       "tuned preset in sitl-batch and --paper: Q = process noise variance + this floor", live=False),
 )
 
 OPTIONS = (

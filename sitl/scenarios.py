@@ -31,19 +31,17 @@ SCENARIOS = {
     "4.2": Scenario("4.2", PAPER_REF, NoiseModel(0.1, 0.01, 0.5, NOISE_START_S)),
 }
 
-Q_FLOOR = 3e-3
-"""(m/s^2)^2 and (rad/s^2)^2: the tuned filter's process variance when a scenario has no process
-noise, for what the per-DOF model leaves out (coupling, drag, the continuous plant)."""
-
-
-def tuned_filter(noise: NoiseModel) -> dict[str, float]:
+def tuned_filter(noise: NoiseModel, q_floor: float) -> dict[str, float]:
     """The tuned filter's Q and R for a noise model: uniform +-a has variance a^2 / 3.
 
-    Without measurement noise R keeps the declared default (a filter needs R > 0).
+    q_floor ((m/s^2)^2 and (rad/s^2)^2, the parameter OKF_Q_FLOOR) is added to Q for what the
+    per-DOF model leaves out (coupling, drag, the continuous plant): it is the whole Q when a
+    scenario has no process noise. Without measurement noise R keeps the declared default
+    (a filter needs R > 0).
     """
     out: dict[str, float] = {
-        "q_pos": noise.proc_acc ** 2 / 3.0 + Q_FLOOR,
-        "q_ang": noise.proc_acc ** 2 / 3.0 + Q_FLOOR,
+        "q_pos": noise.proc_acc ** 2 / 3.0 + q_floor,
+        "q_ang": noise.proc_acc ** 2 / 3.0 + q_floor,
     }
     if noise.meas_pos_m > 0:
         out["r_pos"] = noise.meas_pos_m ** 2 / 3.0
