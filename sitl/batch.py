@@ -69,6 +69,12 @@ class Trace(NamedTuple):
     fault: np.ndarray
 
 
+SAMPLE_SHAPES = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,)}
+"""The per-period, per-run fields `run` records, and their shapes."""
+TRACE_BYTES_PER_PERIOD_RUN = 8 * sum(int(np.prod(shape)) for shape in SAMPLE_SHAPES.values())
+"""Bytes of trace one run holds per period (float64)."""
+
+
 def scenario_params(base: Mapping[str, float], scenario: scenarios.Scenario) -> dict[str, float]:
     """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise
     (and Q's floor from OKF_Q_FLOOR)."""
@@ -89,9 +95,8 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
         state, ref, rng = loop.initial_state(p, (n,)), smc.hold(ref_pos), SeededBatch(seeds)
     K = scenarios.steps(scenario, p)
     t = np.empty(K)
-    fields = ("truth", "y", "est", "P", "nu", "S", "u", "s")
-    shapes = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,)}
-    out = {name: np.empty((K, n) + shape) for name, shape in shapes.items()}  # time-major: contiguous writes
+    fields = tuple(SAMPLE_SHAPES)
+    out = {name: np.empty((K, n) + shape) for name, shape in SAMPLE_SHAPES.items()}  # time-major: contiguous writes
     for k in range(K):
         state, sample = loop.step(state, ref, p, scenario.noise, rng)
         t[k] = sample.t

@@ -2,6 +2,11 @@
 
     sitl-batch paper --scenario 4.1 --controller fixed --filter tuned --out out/4.1
     sitl-batch montecarlo --runs 20 --scenario 4.2 --out out/mc-4.2
+    sitl-batch montecarlo --runs 100000 --scenario 4.2 --workers 2 --out out/mc-4.2
+    sitl-batch sweep --param OKF_Q_FLOOR=1e-3,3e-3,1e-2 --runs 200 --scenario 4.2 --out out/sweep
+
+montecarlo and sweep run their seeds in chunks (--chunk runs each), in this process, on a local
+dask cluster (--workers W) or on a running one (--scheduler tcp://host:8786): docs/campaigns.md.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from rich.console import Console  # noqa: E402
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn  # noqa: E402
 
-from sitl import batch, metrics, params, scenarios  # noqa: E402
+from sitl import batch, campaign, metrics, params, scenarios, sweep  # noqa: E402
 
 log = logging.getLogger("sitl.batch")
 
@@ -81,18 +86,45 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("--config", type=Path, help="TOML file of parameter overrides")
     common.add_argument("--out", type=Path, required=True, help="output directory")
     sub.add_parser("paper", parents=[common], help="one run: figures like Figs. 2-9 and metrics.json")
-    mc = sub.add_parser("montecarlo", parents=[common], help="N seeds in one vectorised batch")
-    mc.add_argument("--runs", type=_positive_int("--runs", 100000), default=20)
+    many = argparse.ArgumentParser(add_help=False)
+    many.add_argument("--runs", type=_positive_int("--runs", MAX_RUNS), default=20, help="seeds per campaign")
+    many.add_argument("--chunk", type=_positive_int("--chunk", MAX_RUNS),
+                      help="runs per task (one vectorised batch); default from the measured batch cost")
+    where = many.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_positive_int("--workers", 1024),
+                       help="start a local dask cluster of W worker processes (needs the cluster extra)")
+    where.add_argument("--scheduler", metavar="ADDRESS",
+                       help="use the running dask scheduler at ADDRESS, e.g. tcp://host:8786")
+    sub.add_parser("montecarlo", parents=[common, many],
+                   help="N seeds in vectorised chunks: metrics.json and montecarlo.png")
+    sw = sub.add_parser("sweep", parents=[common, many],
+                        help="a grid of parameters, a Monte Carlo per cell: table.csv/json/md, sweep_*.png")
+    sw.add_argument("--param", type=_axis, action="append", required=True, metavar="NAME=v1,v2,...",
+                    help="a swept parameter (MAVLink name or symbol, docs/params.md); repeatable")
     return parser
 
 
-def _params(args) -> dict[str, float]:
+MAX_RUNS = 10 ** 7
+
+
+def _axis(text: str) -> sweep.Axis:
+    try:
+        return sweep.parse_axis(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--param {exc}") from None
+
+
+def _base_params(args) -> dict[str, float]:
+    """The flags' and --config's parameters, before the scenario derives the tuned filter's."""
     p = params.defaults()
     if args.config is not None:
         p = params.with_overrides(p, params.load_overrides(args.config))
-    p = params.with_overrides(p, {"dt": args.dt, "filter": args.filter, "controller": args.controller,
-                                  "rotor_clip": args.rotors, "okf_b": args.okf_b})
-    return batch.scenario_params(p, scenarios.SCENARIOS[args.scenario])
+    return params.with_overrides(p, {"dt": args.dt, "filter": args.filter, "controller": args.controller,
+                                     "rotor_clip": args.rotors, "okf_b": args.okf_b})
+
+
+def _params(args) -> dict[str, float]:
+    return batch.scenario_params(_base_params(args), scenarios.SCENARIOS[args.scenario])
 
 
 def _run_with_progress(p, scenario, seeds, label: str) -> batch.Trace:
@@ -102,34 +134,91 @@ def _run_with_progress(p, scenario, seeds, label: str) -> batch.Trace:
         return batch.run(p, scenario, seeds, progress=lambda k: bar.update(task, completed=k + 1))
 
 
+def _config(args, scenario, seeds: range) -> dict[str, object]:
+    return {"scenario": scenario.name, "dt": args.dt, "seeds": [seeds[0], seeds[-1]],
+            "filter": args.filter, "controller": args.controller, "rotors": args.rotors, "okf_b": args.okf_b}
+
+
+def _run_campaign(args, cells: list[dict[str, float]], seeds: range, spread: bool) -> list[campaign.CellResult]:
+    """Every cell on `seeds`, in chunks, here or on the cluster the flags name, with a bar of runs."""
+    periods = max(scenarios.steps(scenarios.SCENARIOS[args.scenario], p) for p in cells)
+    client = None
+    if args.workers is not None or args.scheduler is not None:
+        client = campaign.connect(args.workers, args.scheduler)
+    try:
+        workers = None if client is None else max(1, sum(client.nthreads().values()))
+        size = args.chunk or campaign.default_chunk(len(seeds), periods, workers)
+        where = "in process" if client is None else f"on {workers} dask worker threads"
+        cells_x = "" if len(cells) == 1 else f"{len(cells)} cells x "
+        log.info("%s%d runs in chunks of %d, %s", cells_x, len(seeds), size, where)
+        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+        with Progress(*columns, console=Console(stderr=True), transient=False) as bar:
+            task = bar.add_task(f"{args.command} {args.scenario} runs", total=len(cells) * len(seeds))
+            return campaign.run_cells(cells, args.scenario, seeds, size, client=client, spread=spread,
+                                      on_runs=lambda n: bar.advance(task, n))
+    finally:
+        if client is not None:
+            campaign.close(client)
+
+
+def _montecarlo(args, scenario, seeds: range, title: str) -> None:
+    (cell,) = _run_campaign(args, [_params(args)], seeds, spread=True)
+    result = metrics.summarise(cell.per_run)
+    from sitl import figures
+
+    figures.write_spread_figure(cell.spread, args.out, title, runs=len(seeds))
+    result["config"] = _config(args, scenario, seeds)
+    (args.out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    log.info("wrote %s", args.out / "metrics.json")
+
+
+def _sweep(args, scenario, seeds: range, title: str) -> None:
+    base = _base_params(args)
+    grid = sweep.cells(args.param)
+    cells = [batch.scenario_params(params.with_overrides(base, cell), scenario) for cell in grid]
+    results = _run_campaign(args, cells, seeds, spread=False)
+    rows = sweep.summary_rows(args.param, grid, [r.per_run for r in results])
+    config = _config(args, scenario, seeds)
+    written = [sweep.write_csv(args.out / "table.csv", args.param, rows),
+               sweep.write_json(args.out / "table.json", args.param, rows, config)]
+    (args.out / "table.md").write_text(sweep.markdown(args.param, rows))
+    from sitl import figures
+
+    written += figures.write_sweep_figures(args.param, rows, args.out, title, sweep.TABLE_METRICS)
+    log.info("wrote %s", ", ".join(str(p) for p in written + [args.out / "table.md"]))
+
+
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     args = build_parser().parse_args(argv)
     try:
         p = _params(args)
+        if args.command == "sweep":
+            sweep.check_axes(args.param, tuned=bool(p["filter"]))
     except (ValueError, OSError) as exc:
         print(f"sitl-batch: error: {exc}", file=sys.stderr)
         return 2
     scenario = scenarios.SCENARIOS[args.scenario]
-    runs = 1 if args.command == "paper" else args.runs
-    seeds = list(range(args.seed, args.seed + runs))
     title = f"scenario {scenario.name}, T = {args.dt:g} s, {args.controller} SMC, {args.filter} OKF"
-    trace = _run_with_progress(p, scenario, seeds, f"{args.command} {scenario.name} x{runs}")
-    per_run = metrics.compute(trace)
     args.out.mkdir(parents=True, exist_ok=True)
-    from sitl import figures
-
     if args.command == "paper":
-        result = {k: v[0] for k, v in per_run.items()}
+        seeds = range(args.seed, args.seed + 1)
+        trace = _run_with_progress(p, scenario, list(seeds), f"paper {scenario.name}")
+        from sitl import figures
+
+        result = {k: v[0] for k, v in metrics.compute(trace).items()}
         figures.write_run_figures(trace, args.out, title)
-    else:
-        result = metrics.summarise(per_run)
-        figures.write_spread_figure(trace, args.out, title)
-    result["config"] = {"scenario": scenario.name, "dt": args.dt, "seeds": [seeds[0], seeds[-1]],
-                        "filter": args.filter, "controller": args.controller, "rotors": args.rotors,
-                        "okf_b": args.okf_b}
-    (args.out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
-    log.info("wrote %s", args.out / "metrics.json")
+        result["config"] = _config(args, scenario, seeds)
+        (args.out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+        log.info("wrote %s", args.out / "metrics.json")
+        return 0
+    seeds = range(args.seed, args.seed + args.runs)
+    try:
+        (_montecarlo if args.command == "montecarlo" else _sweep)(args, scenario, seeds, title)
+    except campaign.MissingExtra as exc:
+        flag = "--workers" if args.workers is not None else "--scheduler"
+        print(f"sitl-batch: error: {flag} needs {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -6,6 +6,7 @@ Needs matplotlib (the `plots` extra). Paper frame (z up), SI units.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -94,25 +95,93 @@ def write_run_figures(tr: Trace, out: Path, title: str, run: int = 0) -> list[Pa
     return paths
 
 
-def write_spread_figure(tr: Trace, out: Path, title: str) -> Path:
-    """montecarlo.png: position error of every run against time, with the median."""
+class Spread(NamedTuple):
+    """What montecarlo.png draws: t (K,) in s, and per shown run (n, K) the position error
+    |truth - reference| and the estimate's error |estimate - truth| in m."""
+
+    t: np.ndarray
+    err: np.ndarray
+    est_err: np.ndarray
+
+
+def spread(tr: Trace, runs: int | None = None) -> Spread:
+    """The spread of the first `runs` runs of the trace (all of them by default)."""
+    n = tr.truth.shape[0] if runs is None else min(runs, tr.truth.shape[0])
+    truth = tr.truth[:n, :, 0:3]
+    return Spread(tr.t.copy(), np.linalg.norm(truth - tr.ref[:n, None, 0:3], axis=-1),
+                  np.linalg.norm(tr.est[:n, :, 0:3] - truth, axis=-1))
+
+
+def write_spread_figure(sp: Spread, out: Path, title: str, runs: int | None = None) -> Path:
+    """montecarlo.png: position error of every shown run against time, with their median;
+    `runs` is the campaign's size when only its first runs are shown."""
     plt = _pyplot()
     out.mkdir(parents=True, exist_ok=True)
-    err = np.linalg.norm(tr.truth[..., 0:3] - tr.ref[:, None, 0:3], axis=-1)
-    est_err = np.linalg.norm(tr.est[..., 0:3] - tr.truth[..., 0:3], axis=-1)
     fig, axes = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
-    for ax, data, label in ((axes[0], err, "|truth - reference| (m)"),
-                            (axes[1], est_err, "|estimate - truth| (m)")):
-        ax.plot(tr.t, data.T, color="C0", alpha=0.15, lw=0.8)
-        ax.plot(tr.t, np.nanmedian(data, axis=0), color="k", lw=1.5, label="median")
+    for ax, data, label in ((axes[0], sp.err, "|truth - reference| (m)"),
+                            (axes[1], sp.est_err, "|estimate - truth| (m)")):
+        ax.plot(sp.t, data.T, color="C0", alpha=0.15, lw=0.8)
+        ax.plot(sp.t, np.nanmedian(data, axis=0), color="k", lw=1.5, label="median")
         ax.set_ylabel(label)
         ax.set_yscale("log")
         ax.grid(alpha=0.3)
     axes[0].legend()
-    axes[0].set_title(f"{title}: {tr.truth.shape[0]} runs")
+    shown = sp.err.shape[0]
+    count = f"{shown} runs" if runs is None or runs == shown else f"first {shown} of {runs} runs"
+    axes[0].set_title(f"{title}: {count}")
     axes[-1].set_xlabel("t (s)")
     fig.tight_layout()
     path = out / "montecarlo.png"
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def write_sweep_figures(axes, rows, out: Path, title: str, shown: tuple[str, ...]) -> list[Path]:
+    """sweep_NAME.png per swept parameter: each metric of `shown` (median and the 5-95 %
+    band over the runs) against that parameter, one line per value of the other swept ones.
+
+    axes: sweep.Axis of each swept parameter; rows: sweep.summary_rows (one per cell)."""
+    plt = _pyplot()
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for axis in axes:
+        name = axis.param.mav_name
+        others = [a for a in axes if a is not axis]
+        groups: dict[tuple, list] = {}
+        for row in rows:
+            groups.setdefault(tuple(row[a.param.mav_name] for a in others), []).append(row)
+        ncols = 2
+        nrows = (len(shown) + ncols - 1) // ncols
+        fig, grid = plt.subplots(nrows, ncols, sharex=True, figsize=(10, 2.4 * nrows), squeeze=False)
+        numeric = not axis.param.choices
+        log_x = numeric and min(axis.values) > 0 and max(axis.values) >= 10 * min(axis.values)
+        for ax, metric in zip(grid.flat, shown):
+            for i, (key, members) in enumerate(groups.items()):
+                members = sorted(members, key=lambda r: r[name])
+                x = [r[name] if numeric else axis.values.index(r[name]) for r in members]
+                stat = [r[metric] for r in members]
+                med = [np.nan if s["median"] is None else s["median"] for s in stat]
+                lo = [np.nan if s["q05"] is None else s["q05"] for s in stat]
+                hi = [np.nan if s["q95"] is None else s["q95"] for s in stat]
+                label = ", ".join(f"{a.param.mav_name}={a.label(v)}" for a, v in zip(others, key)) or "median"
+                ax.plot(x, med, "o-", color=f"C{i % 10}", lw=1.4, ms=3, label=label)
+                ax.fill_between(x, lo, hi, color=f"C{i % 10}", alpha=0.2, lw=0)
+            ax.set_ylabel(metric, fontsize=8)
+            ax.grid(alpha=0.3)
+            if log_x:
+                ax.set_xscale("log")
+            if not numeric:
+                ax.set_xticks(range(len(axis.values)), [axis.label(v) for v in axis.values])
+        for ax in list(grid.flat)[len(shown):]:
+            ax.set_visible(False)
+        grid[0, 0].legend(fontsize=7)
+        for ax in grid[-1]:
+            ax.set_xlabel(f"{name} ({axis.param.unit})" if axis.param.unit else name)
+        fig.suptitle(f"{title}: median and 5-95 % of the runs against {name}", fontsize=10)
+        fig.tight_layout()
+        path = out / f"sweep_{name}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        paths.append(path)
+    return paths

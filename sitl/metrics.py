@@ -6,6 +6,8 @@ t in [20, 40] s, settling judged on t < 10 s (before the noise). Positions in m,
 
 from __future__ import annotations
 
+from typing import Callable, Mapping, Sequence
+
 import numpy as np
 
 from sitl import okf
@@ -85,16 +87,31 @@ def _json_number(v):
     return float(v) if np.isfinite(v) else None
 
 
-def summarise(per_run: dict[str, list]) -> dict[str, object]:
-    """Monte Carlo summary: {"median", "min", "max"} of each metric, n_stable, runs."""
+def _summary(per_run: Mapping[str, Sequence], stats: Mapping[str, Callable[[np.ndarray], float]]) -> dict[str, object]:
+    """{name: stat(defined values)} and n_undefined for each metric (None when no run defines
+    it), n_stable, runs. The metrics are lists (None where undefined) or arrays (NaN there)."""
     out: dict[str, object] = {}
     for key, vals in per_run.items():
         if key == "stable":
             continue
-        nums = [v for v in vals if v is not None]
-        out[key] = ({"median": float(np.median(nums)), "min": float(np.min(nums)),
-                     "max": float(np.max(nums)), "n_undefined": len(vals) - len(nums)}
-                    if nums else {"median": None, "min": None, "max": None, "n_undefined": len(vals)})
-    out["n_stable"] = int(sum(per_run["stable"]))
+        a = np.asarray(vals, dtype=float)
+        nums = a[~np.isnan(a)]
+        row: dict[str, object] = {name: float(stat(nums)) if len(nums) else None for name, stat in stats.items()}
+        row["n_undefined"] = len(vals) - len(nums)
+        out[key] = row
+    out["n_stable"] = int(np.sum(per_run["stable"]))
     out["runs"] = len(per_run["stable"])
     return out
+
+
+def summarise(per_run: Mapping[str, Sequence]) -> dict[str, object]:
+    """Monte Carlo summary: {"median", "min", "max", "n_undefined"} of each metric, n_stable, runs."""
+    return _summary(per_run, {"median": np.median, "min": np.min, "max": np.max})
+
+
+def quantiles(per_run: Mapping[str, Sequence], levels: Sequence[float] = (0.05, 0.95)) -> dict[str, object]:
+    """Sweep summary: {"median", "q05", "q95", "n_undefined"} of each metric, n_stable, runs."""
+    stats: dict[str, Callable[[np.ndarray], float]] = {"median": np.median}
+    for level in levels:
+        stats[f"q{round(100 * level):02d}"] = lambda a, level=level: np.quantile(a, level)
+    return _summary(per_run, stats)
