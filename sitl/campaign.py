@@ -194,7 +194,7 @@ def connect(workers: int | None = None, scheduler: str | None = None):
     logging.getLogger("distributed").setLevel(logging.WARNING)
     if scheduler is not None:
         return Client(scheduler)
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
     return Client(cluster)
 
 
