@@ -78,14 +78,19 @@ class CellResult(NamedTuple):
 
 
 def default_chunk(runs: int, periods: int, workers: int | None = None) -> int:
-    """Runs per chunk from the measured batch cost: large enough that the per-period overhead
-    is under OVERHEAD_SHARE of the work, small enough that one chunk's trace fits in
-    TRACE_BUDGET_BYTES and (with `workers`) that every worker gets CHUNKS_PER_WORKER chunks."""
+    """Runs per chunk from the measured batch cost.
+
+    Large enough that the per-period overhead is under OVERHEAD_SHARE of the work, small enough
+    that one chunk's trace fits in TRACE_BUDGET_BYTES. With `workers`, small enough that every
+    worker gets CHUNKS_PER_WORKER chunks, as long as a chunk keeps a quarter of the amortised
+    size; a small campaign is at least cut in one chunk per worker."""
     amortised = math.ceil(PERIOD_OVERHEAD_S / (OVERHEAD_SHARE * VEHICLE_PERIOD_S))
     fits = max(1, TRACE_BUDGET_BYTES // (periods * batch.TRACE_BYTES_PER_PERIOD_RUN))
     size = min(amortised, fits, runs)
     if workers:
-        size = min(size, max(1, math.ceil(runs / (CHUNKS_PER_WORKER * workers))))
+        balanced = math.ceil(runs / (CHUNKS_PER_WORKER * workers))
+        one_each = math.ceil(runs / workers)
+        size = min(size, max(balanced, min(one_each, amortised // CHUNKS_PER_WORKER)))
     return max(1, size)
 
 

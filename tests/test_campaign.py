@@ -123,8 +123,11 @@ def test_default_chunk_fits_the_trace_budget_and_feeds_every_worker():
     periods = scenarios.steps(scenarios.SCENARIOS["4.2"], {"dt": 0.01})
     size = campaign.default_chunk(10 ** 6, periods)
     assert size * periods * batch.TRACE_BYTES_PER_PERIOD_RUN <= campaign.TRACE_BUDGET_BYTES
-    assert campaign.default_chunk(1000, 200, workers=4) * campaign.CHUNKS_PER_WORKER * 4 >= 1000 > \
-        (campaign.default_chunk(1000, 200, workers=4) - 1) * campaign.CHUNKS_PER_WORKER * 4
+    for runs, workers in ((40, 2), (1000, 2), (10 ** 5, 8), (7, 4)):
+        chunks = -(-runs // campaign.default_chunk(runs, 200, workers))
+        assert chunks >= min(runs, workers), (runs, workers)
+        if runs >= 1000:
+            assert chunks >= campaign.CHUNKS_PER_WORKER * workers, (runs, workers)
     assert campaign.default_chunk(3, 200) == 3
 
 
