@@ -1,4 +1,5 @@
-"""PNG figures of one run, laid out like the paper's Figs. 2-5 (4.1) and 6-9 (4.2).
+"""PNG figures of one run, laid out like the paper's Figs. 2-5 (4.1) and 6-9 (4.2), of a Monte
+Carlo's spread and of a sweep.
 
 Needs matplotlib (the `plots` extra). Paper frame (z up), SI units.
 """
