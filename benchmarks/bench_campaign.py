@@ -8,8 +8,8 @@ paths alternate within a round (machine load hits them alike); every figure is t
 the rounds with its spread [min..max]; the ratios are against the in-process path of the same
 round set. Also printed:
 
-- the overhead per chunk of going through dask: the same runs in the same (small) chunks on one
-  worker against in process, the difference divided by the number of chunks;
+- the overhead per chunk of going through dask: on one worker, the wall time of a set of small
+  chunks minus the time they computed on the worker, divided by the number of chunks;
 - the batch cost behind campaign.default_chunk: a batch's time per period against its size,
   as a fixed part per period and a part per vehicle-period (least squares over the sizes).
 
@@ -67,16 +67,30 @@ def throughput(paths: dict[str, object], dts_runs: list[tuple[float, int]], roun
         print(f"{dt:6g} {runs:6d} {cells}   {ratios}")
 
 
+def _timed_chunk(*args) -> float:
+    """The chunk task, returning how long it computed on the worker (s)."""
+    t0 = time.perf_counter()
+    campaign.run_chunk(*args)
+    return time.perf_counter() - t0
+
+
 def chunk_overhead(client, rounds: int, chunks: int = 20, size: int = 10) -> None:
+    """Wall time on one worker minus the time the tasks computed there, per chunk: scheduling,
+    serialisation and the round trip (at most `client` threads' worth of chunks at a time)."""
+    from distributed import wait
+
     p = _params(0.2)
-    runs = chunks * size
     extra = []
     for _ in range(rounds):
-        here = _timed(p, runs, size, None)
-        there = _timed(p, runs, size, client)
-        extra.append((there - here) / chunks)
-    print(f"\noverhead per chunk through dask (1 worker, {chunks} chunks of {size} runs at T = 0.2 s, "
-          f"against in process): {_spread([e * 1e3 for e in extra], '{:.2f}')} ms")
+        t0 = time.perf_counter()
+        futures = [client.submit(_timed_chunk, p, SCENARIO, campaign.Chunk(0, i * size, range(i * size, (i + 1) * size)),
+                                 pure=False) for i in range(chunks)]
+        wait(futures)
+        wall = time.perf_counter() - t0
+        extra.append((wall - sum(client.gather(futures))) / chunks)
+        client.cancel(futures)
+    print(f"\noverhead per chunk through dask (1 worker, {chunks} chunks of {size} runs at T = 0.2 s: "
+          f"wall time minus compute time on the worker): {_spread([e * 1e3 for e in extra], '{:.2f}')} ms")
 
 
 def batch_cost(rounds: int, sizes=(8, 32, 128, 512)) -> None:
