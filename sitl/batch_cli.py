@@ -219,6 +219,9 @@ def main(argv: list[str] | None = None) -> int:
         flag = "--workers" if args.workers is not None else "--scheduler"
         print(f"sitl-batch: error: {flag} needs {exc}", file=sys.stderr)
         return 2
+    except campaign.ClusterUnreachable as exc:
+        print(f"sitl-batch: error: --scheduler: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -47,8 +47,16 @@ SPREAD_RUNS = 50
 CLUSTER_EXTRA_HINT = "install the cluster extra: pip install -e '.[cluster]' (dask[distributed])"
 
 
+CONNECT_TIMEOUT_S = 30.0
+"""How long --scheduler waits for the scheduler to answer."""
+
+
 class MissingExtra(RuntimeError):
     """dask.distributed is not installed; the message names the extra to install."""
+
+
+class ClusterUnreachable(RuntimeError):
+    """The scheduler at the given address did not answer (or the address is malformed)."""
 
 
 class Chunk(NamedTuple):
@@ -191,14 +199,18 @@ def _run_on_cluster(client, chunks, submit_args, collect, on_runs, in_flight, ta
 
 def connect(workers: int | None = None, scheduler: str | None = None):
     """A dask Client: on a new LocalCluster of `workers` processes (one thread each), or on the
-    running scheduler at `scheduler` (tcp://host:8786). MissingExtra names the extra to install."""
+    running scheduler at `scheduler` (tcp://host:8786). MissingExtra names the extra to install;
+    ClusterUnreachable says which address did not answer."""
     try:
         from distributed import Client, LocalCluster
     except ImportError:
         raise MissingExtra(f"dask.distributed, which is not installed: {CLUSTER_EXTRA_HINT}") from None
     logging.getLogger("distributed").setLevel(logging.WARNING)
     if scheduler is not None:
-        return Client(scheduler)
+        try:
+            return Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, ValueError) as exc:
+            raise ClusterUnreachable(f"cannot reach a dask scheduler at {scheduler!r}: {exc}") from None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0")
     return Client(cluster)
 

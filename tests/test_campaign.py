@@ -172,6 +172,18 @@ def test_a_cluster_flag_without_dask_names_the_extra(tmp_path, capsys, monkeypat
     assert rc == 2 and "--workers" in err and ".[cluster]" in err
 
 
+def test_an_unreachable_scheduler_is_named(tmp_path, capsys, monkeypatch):
+    import socket
+
+    monkeypatch.setattr(campaign, "CONNECT_TIMEOUT_S", 2.0)
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    rc = batch_cli.main(["montecarlo", "--runs", "2", "--scheduler", f"tcp://127.0.0.1:{port}", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--scheduler" in err and f"127.0.0.1:{port}" in err
+
+
 def test_montecarlo_on_workers_writes_the_same_metrics_json_as_in_process(tmp_path):
     args = ["montecarlo", "--scenario", SCENARIO, "--runs", "9", "--chunk", "4"]
     assert batch_cli.main(args + ["--out", str(tmp_path / "here")]) == 0
