@@ -116,7 +116,7 @@ def main() -> None:
     ap.add_argument("--runs-coarse", type=int, default=2000, help="runs at T = 0.2 s")
     ap.add_argument("--runs-fine", type=int, default=200, help="runs at T = 0.01 s")
     args = ap.parse_args()
-    print(f"{os.cpu_count()} CPUs seen by this process")
+    print(f"{os.cpu_count()} CPUs seen by this process; load average {os.getloadavg()[0]:.2f} at the start")
     one, two = campaign.connect(workers=1), campaign.connect(workers=2)
     try:
         paths = {"in process": None, "1 worker": one, "2 workers": two}
@@ -126,6 +126,7 @@ def main() -> None:
         batch_cost(args.rounds)
         chunk_overhead(one, args.rounds)
         throughput(paths, [(0.2, args.runs_coarse), (0.01, args.runs_fine)], args.rounds)
+        print(f"load average {os.getloadavg()[0]:.2f} at the end (other processes share the cores)")
     finally:
         campaign.close(one)
         campaign.close(two)

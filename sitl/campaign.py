@@ -91,14 +91,17 @@ def default_chunk(runs: int, periods: int, workers: int | None = None) -> int:
     Large enough that the per-period overhead is under OVERHEAD_SHARE of the work, small enough
     that one chunk's trace fits in TRACE_BUDGET_BYTES. With `workers`, small enough that every
     worker gets CHUNKS_PER_WORKER chunks, as long as a chunk keeps a quarter of the amortised
-    size; a small campaign is at least cut in one chunk per worker."""
+    size; a small campaign is at least cut in one chunk per worker, and the chunks come in
+    whole rounds of `workers` (about) so that none idles at the end."""
     amortised = math.ceil(PERIOD_OVERHEAD_S / (OVERHEAD_SHARE * VEHICLE_PERIOD_S))
     fits = max(1, TRACE_BUDGET_BYTES // (periods * batch.TRACE_BYTES_PER_PERIOD_RUN))
     size = min(amortised, fits, runs)
     if workers:
         balanced = math.ceil(runs / (CHUNKS_PER_WORKER * workers))
         one_each = math.ceil(runs / workers)
-        size = min(size, max(balanced, min(one_each, amortised // CHUNKS_PER_WORKER)))
+        size = max(1, min(size, max(balanced, min(one_each, amortised // CHUNKS_PER_WORKER))))
+        rounds = math.ceil(math.ceil(runs / size) / workers)  # whole rounds of chunks: no worker idles at the end
+        size = math.ceil(runs / (rounds * workers))
     return max(1, size)
 
 
