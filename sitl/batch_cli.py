@@ -12,6 +12,7 @@ dask cluster (--workers W) or on a running one (--scheduler tcp://host:8786): do
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import logging
 import os
@@ -197,6 +198,10 @@ def main(argv: list[str] | None = None) -> int:
             sweep.check_axes(args.param, tuned=bool(p["filter"]))
     except (ValueError, OSError) as exc:
         print(f"sitl-batch: error: {exc}", file=sys.stderr)
+        return 2
+    if importlib.util.find_spec("matplotlib") is None:
+        print("sitl-batch: error: the figures need matplotlib: install the plots extra: pip install -e '.[plots]'",
+              file=sys.stderr)
         return 2
     scenario = scenarios.SCENARIOS[args.scenario]
     title = f"scenario {scenario.name}, T = {args.dt:g} s, {args.controller} SMC, {args.filter} OKF"
