@@ -69,11 +69,18 @@ class Trace(NamedTuple):
     fault: np.ndarray
 
 
+SAMPLE_SHAPES = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,)}
+"""The per-period, per-run fields `run` records, and their shapes."""
+TRACE_BYTES_PER_PERIOD_RUN = 8 * sum(int(np.prod(shape)) for shape in SAMPLE_SHAPES.values())
+"""Bytes of trace one run holds per period (float64)."""
+
+
 def scenario_params(base: Mapping[str, float], scenario: scenarios.Scenario) -> dict[str, float]:
-    """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise."""
+    """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise
+    (and Q's floor from OKF_Q_FLOOR)."""
     p = dict(base)
     if p["filter"]:
-        p.update(scenarios.tuned_filter(scenario.noise))
+        p.update(scenarios.tuned_filter(scenario.noise, p["q_floor"]))
     return p
 
 
@@ -87,7 +94,7 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
     else:
         state, ref, rng = loop.initial_state(p, (n,)), smc.hold(ref_pos), SeededBatch(seeds)
     K = scenarios.steps(scenario, p)
-    fields = ("truth", "y", "est", "P", "nu", "S", "u", "s")
+    fields = tuple(SAMPLE_SHAPES)
     if n == 1:  # keep the samples as they come and stack them once: no per-period copies
         samples = []
         for k in range(K):
@@ -95,14 +102,13 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
             samples.append(sample)
             if progress is not None:
                 progress(k)
-        columns = list(zip(*samples)) if samples else [[] for _ in loop.Sample._fields]
-        by_name = dict(zip(loop.Sample._fields, columns))
-        return Trace(np.array(by_name["t"], dtype=float),
-                     *(np.stack(by_name[name])[None] if K else np.empty((1, 0)) for name in fields),
+        by_name = dict(zip(loop.Sample._fields, zip(*samples))) if samples else {}
+        return Trace(np.array(by_name.get("t", ()), dtype=float),
+                     *(np.stack(by_name[name])[None] if K else np.empty((1, 0) + SAMPLE_SHAPES[name])
+                       for name in fields),
                      ref_pos, np.reshape(state.fault, (n,)))
     t = np.empty(K)
-    shapes = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,)}
-    out = {name: np.empty((K, n) + shape) for name, shape in shapes.items()}  # time-major: contiguous writes
+    out = {name: np.empty((K, n) + shape) for name, shape in SAMPLE_SHAPES.items()}  # time-major: contiguous writes
     for k in range(K):
         state, sample = loop.step(state, ref, p, scenario.noise, rng)
         t[k] = sample.t

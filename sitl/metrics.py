@@ -6,6 +6,8 @@ t in [20, 40] s, settling judged on t < 10 s (before the noise). Positions in m,
 
 from __future__ import annotations
 
+from typing import Callable, Mapping, Sequence
+
 import numpy as np
 
 from sitl import okf
@@ -20,9 +22,18 @@ def _window(t: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return (t >= lo - 1e-9) & (t <= hi + 1e-9)
 
 
+def per_run_mean(a: np.ndarray) -> np.ndarray:
+    """The mean of a (runs, ...) over everything but the run axis, one run at a time.
+
+    Each run's numbers are summed as one contiguous row, so run i's mean does not depend on
+    the other runs in the batch (numpy picks its summation order from the array's shape and
+    layout: a (1, K, c) and an (n, K, c) mean differ in the last bits)."""
+    return np.array([np.mean(np.ascontiguousarray(row)) for row in a], dtype=float)
+
+
 def _rms(err: np.ndarray) -> np.ndarray:
     """RMS over time and components of err (runs, K, c), NaN where a run is non-finite."""
-    return np.sqrt(np.mean(err ** 2, axis=(1, 2)))
+    return np.sqrt(per_run_mean(err ** 2))
 
 
 def settle_time(t: np.ndarray, pos_err: np.ndarray, before_s: float = 10.0) -> list[float | None]:
@@ -38,7 +49,8 @@ def settle_time(t: np.ndarray, pos_err: np.ndarray, before_s: float = 10.0) -> l
 
 
 def compute(tr: Trace) -> dict[str, list]:
-    """Every metric as a list over runs (JSON-ready; None where undefined)."""
+    """Every metric as a list over runs (JSON-ready; None where undefined); run i's values are
+    the same whatever other runs share the trace."""
     with np.errstate(all="ignore"):
         pos_err = tr.truth[..., 0:3] - tr.ref[:, None, 0:3]
         tilt = np.arccos(np.clip(np.cos(tr.truth[..., 3]) * np.cos(tr.truth[..., 4]), -1, 1))
@@ -62,8 +74,8 @@ def compute(tr: Trace) -> dict[str, list]:
             "rms_est_ang_rad": _rms(tr.est[:, noisy, 3:6] - tr.truth[:, noisy, 3:6]).tolist(),
             "rms_meas_ang_rad": _rms(tr.y[:, noisy, 3:6] - tr.truth[:, noisy, 3:6]).tolist(),
             "track_rms_m": _rms(pos_err[:, track]).tolist(),
-            "nees_mean": np.mean(nees, axis=(1, 2)).tolist(),
-            "nis_mean": np.mean(nis, axis=(1, 2)).tolist(),
+            "nees_mean": per_run_mean(nees).tolist(),
+            "nis_mean": per_run_mean(nis).tolist(),
         }
     return {k: [_json_number(v) for v in vals] for k, vals in metrics.items()}
 
@@ -75,16 +87,31 @@ def _json_number(v):
     return float(v) if np.isfinite(v) else None
 
 
-def summarise(per_run: dict[str, list]) -> dict[str, object]:
-    """Monte Carlo summary: {"median", "min", "max"} of each metric, n_stable, runs."""
+def _summary(per_run: Mapping[str, Sequence], stats: Mapping[str, Callable[[np.ndarray], float]]) -> dict[str, object]:
+    """{name: stat(defined values)} and n_undefined for each metric (None when no run defines
+    it), n_stable, runs. The metrics are lists (None where undefined) or arrays (NaN there)."""
     out: dict[str, object] = {}
     for key, vals in per_run.items():
         if key == "stable":
             continue
-        nums = [v for v in vals if v is not None]
-        out[key] = ({"median": float(np.median(nums)), "min": float(np.min(nums)),
-                     "max": float(np.max(nums)), "n_undefined": len(vals) - len(nums)}
-                    if nums else {"median": None, "min": None, "max": None, "n_undefined": len(vals)})
-    out["n_stable"] = int(sum(per_run["stable"]))
+        a = np.asarray(vals, dtype=float)
+        nums = a[~np.isnan(a)]
+        row: dict[str, object] = {name: float(stat(nums)) if len(nums) else None for name, stat in stats.items()}
+        row["n_undefined"] = len(vals) - len(nums)
+        out[key] = row
+    out["n_stable"] = int(np.sum(per_run["stable"]))
     out["runs"] = len(per_run["stable"])
     return out
+
+
+def summarise(per_run: Mapping[str, Sequence]) -> dict[str, object]:
+    """Monte Carlo summary: {"median", "min", "max", "n_undefined"} of each metric, n_stable, runs."""
+    return _summary(per_run, {"median": np.median, "min": np.min, "max": np.max})
+
+
+def quantiles(per_run: Mapping[str, Sequence], levels: Sequence[float] = (0.05, 0.95)) -> dict[str, object]:
+    """Sweep summary: {"median", "q05", "q95", "n_undefined"} of each metric, n_stable, runs."""
+    stats: dict[str, Callable[[np.ndarray], float]] = {"median": np.median}
+    for level in levels:
+        stats[f"q{round(100 * level):02d}"] = lambda a, level=level: np.quantile(a, level)
+    return _summary(per_run, stats)
