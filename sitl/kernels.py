@@ -355,3 +355,16 @@ def step_batch(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, draws
                                 armed[i], draws[i], on, amp_pos, amp_ang, amp_acc, c, x_out[i], xh_out[i],
                                 P_out[i], acc_out[i], omega_out[i], y[i], est[i], nu[i], S[i], u[i], s[i],
                                 truth_acc[i], work, xp, Pp)
+
+
+@njit(**JIT)
+def step_fleet(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang, amp_acc,
+               c, x_out, xh_out, P_out, acc_out, omega_out, y, est, nu, S, u, s, truth_acc, bad):
+    """vehicle_period for every row of a fleet: as step_batch, but every vehicle has its own noise
+    (on, amp_pos, amp_ang, amp_acc: (n,)) and its own packed parameters (c: (n, N_PACKED))."""
+    work, xp, Pp = np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2))
+    for i in range(x.shape[0]):
+        bad[i] = vehicle_period(x[i], xh[i], P[i], acc_cmd[i], omega[i], ref_pos[i], ref_vel[i], ref_acc[i],
+                                armed[i], draws[i], on[i], amp_pos[i], amp_ang[i], amp_acc[i], c[i], x_out[i],
+                                xh_out[i], P_out[i], acc_out[i], omega_out[i], y[i], est[i], nu[i], S[i], u[i],
+                                s[i], truth_acc[i], work, xp, Pp)

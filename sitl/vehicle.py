@@ -336,6 +336,10 @@ class Vehicle:
         self.mode = Mode.PAPER
         self.ref = smc.hold(np.array(scenario.ref_pos))
 
+    def params_changed(self) -> None:
+        """The parameters changed (PARAM_SET, reboot). Nothing to do for a single vehicle: its packed
+        parameters are keyed on their values (sitl.packing); a fleet vehicle rebuilds its row."""
+
     # ----- one control period ---------------------------------------------------------------------
     def noise(self) -> sensors.NoiseModel:
         if self.paper is not None:
@@ -343,17 +347,30 @@ class Vehicle:
         return sensors.NoiseModel(self.p["noise_pos"], self.p["noise_ang"], self.p["noise_acc"], 0.0)
 
     def advance(self) -> loop.Sample:
-        """Mode logic, then one period of the onboard loop, then the envelope check."""
+        """One control period: prepare(), one period of the onboard loop, finish()."""
+        self.prepare()
+        self.state, sample = loop.step(self.state, self.ref, self.p, self.noise(), self.rng, self.armed)
+        self.finish(sample)
+        return sample
+
+    def prepare(self) -> None:
+        """The mode logic before a period's step: failsafes, mode progress, this period's reference
+        (self.ref). A fleet (sitl.fleet) prepares every vehicle, then steps them all at once."""
         if self.mode != Mode.PAPER:
             self._failsafes()
             self._progress()
             self.ref = self._reference()
-        self.state, sample = loop.step(self.state, self.ref, self.p, self.noise(), self.rng, self.armed)
+
+    def finish(self, sample: loop.Sample) -> None:
+        """After the step (self.state is the next state): keep the record, check the envelope."""
         self.last_sample = sample
+        self.check_envelope()
+
+    def check_envelope(self) -> None:
+        """Crash (see _crash) when the state has left the flight envelope."""
         breach = envelope_breach(self.state.x)
         if breach is not None:
-            self._crash(breach, sample.truth)
-        return sample
+            self._crash(breach, self.last_sample.truth)
 
     def _crash(self, cause: str, last_x: np.ndarray) -> None:
         """Motors off, disarmed, the wreck at rest on the ground below the last finite position

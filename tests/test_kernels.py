@@ -220,3 +220,31 @@ def test_kernels_are_pure_and_compiled_with_a_disk_cache():
     imported |= {node.module.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module}
     assert imported <= {"__future__", "math", "numpy", "numba"}
     assert kernels.JIT["cache"] is True
+
+
+def test_fleet_rows_are_the_single_vehicle_period_with_their_own_parameters_and_noise():
+    """kernels.step_fleet is vehicle_period per row, each row with its own packed parameters and
+    noise amplitudes: row i equals step_one with row i's inputs, bit for bit."""
+    rng = np.random.default_rng(SEED)
+    n = 5
+    ps = [_params(K1=0.01 * (i + 1), noise_pos=0.05 * i) for i in range(n)]
+    c = np.stack([packing.pack(p) for p in ps])
+    x = _random_states(rng, n)
+    xh, P = np.stack([okf.initial((), p["p0"])[0] for p in ps]), np.stack([okf.initial((), p["p0"])[1] for p in ps])
+    acc, omega = rng.normal(size=(n, 6)), rng.uniform(300, 500, (n, 4))
+    ref = rng.normal(size=(3, n, 6))
+    armed = np.array([True, False, True, True, False])
+    draws, on = rng.random((n, 12)), np.array([1.0, 0.0, 1.0, 1.0, 1.0])
+    amp = rng.uniform(0.0, 0.2, (3, n))
+    shapes = ((12,), (6, 2), (6, 2, 2), (6,), (4,), (6,), (12,), (6,), (6,), (4,), (4,), (6,))
+    outs = [np.empty((n,) + s) for s in shapes]
+    bad = np.empty(n, dtype=bool)
+    kernels.step_fleet(x, xh, P, acc, omega, *ref, armed, draws, on, *amp, c, *outs, bad)
+    for i in range(n):
+        one = [np.empty(s) for s in shapes]
+        bad_i = kernels.step_one(x[i], xh[i], P[i], acc[i], omega[i], ref[0, i], ref[1, i], ref[2, i], armed[i],
+                                 draws[i], on[i], amp[0, i], amp[1, i], amp[2, i], c[i], *one)
+        assert bad_i == bad[i]
+        for got, want in zip(outs, one):
+            np.testing.assert_array_equal(got[i], want)
+    assert not np.array_equal(outs[0][0], outs[0][2])

@@ -42,6 +42,7 @@ class Server:
     def params_changed(self) -> None:
         """A parameter changed (PARAM_SET) or the vehicle rebooted: what was derived from them is stale."""
         self._snap = None
+        self.v.params_changed()
 
     # ----- sending ---------------------------------------------------------------------------------
     def reply(self, endpoint, msg) -> None:

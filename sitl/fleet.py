@@ -1,0 +1,241 @@
+"""Many vehicles in one process, advanced by one compiled call per control period.
+
+`Fleet` holds the onboard loop state of n vehicles as arrays with a leading axis (n, ...): it is
+authoritative, and each `FleetVehicle` (a `sitl.vehicle.Vehicle`: its own modes, failsafes,
+parameters, setpoints and random generator) reads and writes its row through views, so no state
+is stacked or unstacked per period. A period is: every vehicle `prepare()`s (mode logic, its
+reference), one `kernels.step_fleet` call advances all rows, and the few vehicles outside the
+flight envelope crash (`check_envelope`). The kernel runs the same `kernels.vehicle_period` as a
+single vehicle, and vehicle i draws its twelve uniforms per period from its own generator in the
+order `loop.step` does, so vehicle i of a fleet is bit-identical to a single vehicle with its
+seed (tests/test_fleet.py).
+
+Per-vehicle parameters: each row has its own packed parameters and noise amplitudes, rebuilt
+only for a vehicle whose parameters changed (`FleetVehicle.params_changed`, which the wire's
+PARAM_SET and reboot call) or whose noise model changed (a paper scenario started or ended).
+
+Paper frame, simulated time, no I/O and no clock, as sitl.vehicle.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Sequence
+
+import numpy as np
+
+from sitl import kernels, loop, packing
+from sitl import vehicle as vehicle_mod
+from sitl.vehicle import Vehicle
+
+log = logging.getLogger(__name__)
+
+DRAW_BLOCK = 64
+"""Periods of uniform draws taken from each generator at once: rng.random((64, 12)) gives the
+numbers 64 calls of rng.random(12) give, in the same order, for 1/64 of the Python calls."""
+
+_STATE_SHAPES = {"x": (12,), "xh": (6, 2), "P": (6, 2, 2), "acc_cmd": (6,), "omega": (4,)}
+_RECORD_SHAPES = {"y": (6,), "est": (12,), "nu": (6,), "S": (6,), "u": (4,), "s": (4,), "truth_acc": (6,)}
+
+
+class _Buffer:
+    """One copy of the fleet's loop state: arrays (n, ...) named as loop.VehicleState's fields."""
+
+    def __init__(self, n: int):
+        for name, shape in _STATE_SHAPES.items():
+            setattr(self, name, np.zeros((n,) + shape))
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        return tuple(getattr(self, name) for name in _STATE_SHAPES)
+
+
+class Fleet:
+    """n vehicles' onboard loops as one batch. ps: each vehicle's live parameter mapping (all with
+    the same control period dt, s); rngs: each vehicle's generator; papers: the paper scenario
+    each starts (None: none)."""
+
+    def __init__(self, ps: Sequence[dict], rngs: Sequence[np.random.Generator],
+                 papers: Sequence[str | None] | None = None):
+        n = len(ps)
+        if n < 1 or len(rngs) != n:
+            raise ValueError(f"a fleet needs one parameter mapping and one generator per vehicle, "
+                             f"got {n} and {len(rngs)}")
+        dts = {float(p["dt"]) for p in ps}
+        if len(dts) != 1:
+            raise ValueError(f"every vehicle of a fleet runs the same control period, got {sorted(dts)}")
+        self.n = n
+        self.dt = dts.pop()
+        self.k = 0
+        """Index of the next sample of every vehicle (t = k dt)."""
+        self._buffers = (_Buffer(n), _Buffer(n))
+        self._parity = 0
+        """Which buffer holds the current state; the other one receives the next step."""
+        self.fault = np.zeros(n, dtype=bool)
+        self.ref_pos, self.ref_vel, self.ref_acc = np.zeros((n, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+        self.armed = np.zeros(n, dtype=bool)
+        self.noise_start_s = np.zeros(n)
+        self.amp = np.zeros((3, n))
+        """Rows: measurement half-widths of position (m) and angle (rad), process noise (m/s^2, rad/s^2)."""
+        self.c = np.zeros((n, kernels.N_PACKED))
+        self.record = {name: np.zeros((n,) + shape) for name, shape in _RECORD_SHAPES.items()}
+        self._bad = np.zeros(n, dtype=bool)
+        self._blocks = np.zeros((n, DRAW_BLOCK, 12))
+        self._draws = np.zeros((n, 12))
+        self._drawn = DRAW_BLOCK
+        """Periods of the current block already used (DRAW_BLOCK: draw the next block first)."""
+        self._refs: list = [None] * n
+        self._noise: list = [None] * n
+        self._stale: set[int] = set(range(n))
+        self.vehicles: list[FleetVehicle] = []
+        for i, (p, rng) in enumerate(zip(ps, rngs)):
+            self.vehicles.append(FleetVehicle(self, i, p, rng, None if papers is None else papers[i]))
+
+    # ----- the rows the vehicles see --------------------------------------------------------------
+    @property
+    def current(self) -> _Buffer:
+        return self._buffers[self._parity]
+
+    @property
+    def previous(self) -> _Buffer:
+        """The state before the last step (the truth of the last sample)."""
+        return self._buffers[1 - self._parity]
+
+    # ----- one period -----------------------------------------------------------------------------
+    def step(self) -> None:
+        """One control period for every vehicle: prepare all, one compiled step, the envelope."""
+        refs, noises, vehicles = self._refs, self._noise, self.vehicles
+        ref_pos, ref_vel, ref_acc, armed = self.ref_pos, self.ref_vel, self.ref_acc, self.armed
+        for i, v in enumerate(vehicles):
+            v.prepare()
+            ref = v.ref
+            if ref is not refs[i]:
+                refs[i] = ref
+                ref_pos[i], ref_vel[i], ref_acc[i] = ref.pos, ref.vel, ref.acc
+            armed[i] = v.armed
+            if v.paper is not noises[i]:
+                noises[i] = v.paper
+                self._stale.add(i)
+        if self._stale:
+            self._refresh(self._stale)
+            self._stale.clear()
+        self._draw()
+        t = self.k * self.dt
+        on = (t >= self.noise_start_s).astype(np.float64)
+        cur, nxt = self._buffers[self._parity], self._buffers[1 - self._parity]
+        rec = self.record
+        kernels.step_fleet(*cur.arrays(), ref_pos, ref_vel, ref_acc, armed, self._draws, on, self.amp[0],
+                           self.amp[1], self.amp[2], self.c, *nxt.arrays(), rec["y"], rec["est"], rec["nu"],
+                           rec["S"], rec["u"], rec["s"], rec["truth_acc"], self._bad)
+        self.fault |= self._bad
+        self._parity = 1 - self._parity
+        self.k += 1
+        for i in np.flatnonzero(outside_envelope(nxt.x)).tolist():
+            vehicles[i].check_envelope()
+
+    def _draw(self) -> None:
+        """This period's twelve uniforms per vehicle, from each vehicle's own generator."""
+        j = self._drawn
+        if j == DRAW_BLOCK:
+            for i, v in enumerate(self.vehicles):
+                self._blocks[i] = v.rng.random((DRAW_BLOCK, 12))
+            j = 0
+        np.copyto(self._draws, self._blocks[:, j])
+        self._drawn = j + 1
+
+    def _refresh(self, rows) -> None:
+        for i in rows:
+            v = self.vehicles[i]
+            self.c[i] = packing.packed(v.p)
+            noise = v.noise()
+            self.noise_start_s[i] = noise.start_s
+            self.amp[:, i] = noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc
+            self._noise[i] = v.paper
+
+    def params_changed(self, i: int) -> None:
+        """Vehicle i's parameters changed: its packed row and noise are rebuilt before the next step."""
+        self._stale.add(i)
+
+
+def outside_envelope(x: np.ndarray) -> np.ndarray:
+    """(n,) bool: the rows of x (n, 12) that vehicle.envelope_breach would report (vectorised;
+    tests/test_fleet.py pins the two together)."""
+    with np.errstate(invalid="ignore"):
+        a = np.abs(x)
+        return ~np.isfinite(x).all(axis=1) | (a[:, 0:3].max(axis=1) > vehicle_mod.ENVELOPE_POS_M) \
+            | (a[:, 6:9].max(axis=1) > vehicle_mod.ENVELOPE_SPEED_M_S) \
+            | (a[:, 3:5].max(axis=1) >= vehicle_mod.ENVELOPE_TILT_RAD) \
+            | (a[:, 9:12].max(axis=1) > vehicle_mod.ENVELOPE_RATE_RAD_S)
+
+
+class FleetVehicle(Vehicle):
+    """A Vehicle whose loop state and last sample are row `index` of a Fleet's arrays.
+
+    `state` reads the row as a loop.VehicleState of views (built once per period) and writing it
+    (a reboot, a crash) copies into the row; `last_sample` is built from the fleet's record when
+    first read in a period. Everything else is Vehicle's.
+    """
+
+    def __init__(self, fleet: Fleet, index: int, p: dict, rng: np.random.Generator, paper: str | None = None):
+        self.fleet = fleet
+        self.index = index
+        self._views = tuple(tuple(a[index] for a in buf.arrays()) for buf in fleet._buffers)
+        self._state_at = -1
+        self._state = None
+        self._sample_at = -1
+        self._sample = None
+        self._no_sample_at = 0
+        """The fleet's k at which last_sample was set to None (a reset): None until the next step."""
+        super().__init__(p, rng, paper)
+
+    @property
+    def state(self) -> loop.VehicleState:
+        f = self.fleet
+        if self._state_at != f.k:
+            self._state = loop.VehicleState(f.k, *self._views[f._parity], f.fault[self.index])
+            self._state_at = f.k
+        return self._state
+
+    @state.setter
+    def state(self, s: loop.VehicleState) -> None:
+        f, i = self.fleet, self.index
+        for row, value in zip(self._views[f._parity], (s.x, s.xh, s.P, s.acc_cmd, s.omega)):
+            row[...] = value
+        f.fault[i] = bool(np.any(s.fault))
+        self._state_at = -1
+
+    @property
+    def last_sample(self) -> loop.Sample | None:
+        f = self.fleet
+        if self._no_sample_at == f.k:
+            return None
+        if self._sample_at != f.k:
+            i, rec = self.index, f.record
+            self._sample = loop.Sample((f.k - 1) * f.dt, f.previous.x[i], rec["y"][i], rec["est"][i],
+                                       f.current.P[i], rec["nu"][i], rec["S"][i], rec["u"][i], rec["s"][i],
+                                       rec["truth_acc"][i])
+            self._sample_at = f.k
+        return self._sample
+
+    @last_sample.setter
+    def last_sample(self, sample: loop.Sample | None) -> None:
+        if sample is not None:
+            raise ValueError("a fleet vehicle's sample is the fleet's record")
+        self._no_sample_at = self.fleet.k
+
+    @property
+    def t(self) -> float:
+        return self.fleet.k * self.p["dt"]
+
+    def advance(self) -> loop.Sample:
+        raise RuntimeError("a fleet vehicle advances with its fleet (Fleet.step)")
+
+    def params_changed(self) -> None:
+        self.fleet.params_changed(self.index)
+
+
+def grid_offsets_m(n: int, spacing_m: float) -> list[tuple[float, float]]:
+    """(north_m, east_m) of n homes on a square grid, spacing_m apart, row by row from the first."""
+    side = max(1, math.ceil(math.sqrt(n)))
+    return [((i // side) * spacing_m, (i % side) * spacing_m) for i in range(n)]
+
