@@ -4,6 +4,7 @@
     sitl-quad --udp 14550 --tcp 5760 --speed 2
     sitl-quad --paper 4.1          # Section 4.1 live: armed, reference (0.8, 0.8, 0.8) m z-up
     sitl-quad --lockstep --seed 3  # advance on 'step N' lines from stdin (deterministic)
+    sitl-quad --count 100 --api-port-base 15000 --streams fleet   # a fleet (docs/fleet.md)
 """
 
 from __future__ import annotations
@@ -24,6 +25,10 @@ SPEED_RANGE = (0.01, 1000.0)
 INSTANCE_RANGE = (0, 254 - protocol.VEHICLE_SYSID)
 """System id = VEHICLE_SYSID + instance stays within [1, 254]: 0 is broadcast, 255 the ground station's."""
 PORT_MAX = 65535
+COUNT_RANGE = (1, 10_000)
+SYSID_RANGE = (1, 254)
+"""MAVLink system ids of vehicles: 0 is broadcast, 255 the ground station's."""
+SPACING_RANGE = (0.0, 1000.0)
 
 
 def _udp(text: str) -> tuple[int, int]:
@@ -82,6 +87,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--instance", type=_ranged(*INSTANCE_RANGE, int), default=0,
                         help=f"instance N in [{INSTANCE_RANGE[0]}, {INSTANCE_RANGE[1]}]: system id N + "
                              f"{protocol.VEHICLE_SYSID}, every port + N")
+    parser.add_argument("--count", type=_ranged(*COUNT_RANGE, int), default=1,
+                        help=f"run N vehicles in this process, N in [{COUNT_RANGE[0]}, {COUNT_RANGE[1]}] "
+                             "(one batched step per period; docs/fleet.md)")
+    parser.add_argument("--sysid", type=_ranged(*SYSID_RANGE, int), default=None,
+                        help=f"system id of the first vehicle, in [{SYSID_RANGE[0]}, {SYSID_RANGE[1]}] "
+                             f"(default {protocol.VEHICLE_SYSID} + --instance); vehicle i has --sysid + i")
+    parser.add_argument("--spacing", type=_ranged(*SPACING_RANGE), default=5.0, metavar="M",
+                        help="a fleet's homes: a square grid this many metres apart, north and east of --home")
+    parser.add_argument("--api-port-base", type=_port, default=None, metavar="PORT",
+                        help=f"a fleet's vehicle i sends its API traffic to PORT + i "
+                             f"(default {protocol.API_PORT} + --instance)")
+    parser.add_argument("--streams", choices=tuple(protocol.STREAM_PROFILES), default="default",
+                        help="stream rates at start: today's full set, or the lean fleet profile")
     parser.add_argument("--autopilot", choices=("px4", "generic"), default="px4")
     parser.add_argument("--dt", type=_ranged(dt.low, dt.high), default=dt.value,
                         help=f"control period T in s (default {dt.value:g}: {1 / dt.value:g} Hz)")
@@ -146,6 +164,36 @@ def instance_ports(args) -> tuple[list[tuple[int, int]], list[int]]:
             [port + shift for port in (args.tcp or [])])
 
 
+def first_sysid(args) -> int:
+    """The first vehicle's system id; ValueError naming the limit when the fleet would need 255."""
+    first = protocol.VEHICLE_SYSID + args.instance if args.sysid is None else args.sysid
+    last = first + args.count - 1
+    if last > SYSID_RANGE[1]:
+        raise ValueError(f"argument --count: {args.count} vehicles from system id {first} need ids up to {last}, "
+                         f"but MAVLink system ids stop at {SYSID_RANGE[1]} (0 is broadcast, 255 the ground "
+                         f"station's): --count at most {SYSID_RANGE[1] - first + 1} with --sysid {first}")
+    return first
+
+
+def fleet_ports(args) -> tuple[list[tuple[int, int]], int]:
+    """A fleet's shared ground-station UDP ports (remote, local) and its first API port;
+    ValueError naming the flag when the API ports would pass 65535 or take a ground-station port."""
+    if args.tcp:
+        raise ValueError("argument --tcp: not with --count > 1 (a fleet shares UDP ports; docs/fleet.md)")
+    shared = args.udp or [(protocol.GCS_PORT, 0)]
+    base = protocol.API_PORT + args.instance if args.api_port_base is None else args.api_port_base
+    last = base + (args.count - 1) * protocol.FLEET_API_PORT_STEP
+    if last > PORT_MAX:
+        raise ValueError(f"argument --api-port-base: {base} + {args.count - 1} passes {PORT_MAX}: "
+                         f"--api-port-base must be within [1, {PORT_MAX - args.count + 1}] for --count {args.count}")
+    taken = [port for pair in shared for port in pair if base <= port <= last]
+    if taken:
+        raise ValueError(f"argument --api-port-base: the API ports {base}..{last} of --count {args.count} include "
+                         f"the ground-station port {taken[0]}; choose --api-port-base above {max(taken)} "
+                         f"or at most {min(taken) - args.count}")
+    return shared, base
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -154,26 +202,31 @@ def main(argv: list[str] | None = None) -> int:
     from sitl.mav.server import home_from_text
 
     try:
-        ports = instance_ports(args)
+        sysid = first_sysid(args)
+        ports = fleet_ports(args) if args.count > 1 else instance_ports(args)
         home = home_from_text(args.home)
         p = _parameters(args)
         _resolve(args.target_host)
     except ValueError as exc:
         parser.error(str(exc))  # usage and the message, exit 2, as for any other bad flag
-    return _serve(args, p, home, *ports)
+    if args.count > 1:
+        from sitl import fleetcli
+
+        return fleetcli.serve(args, p, home, sysid, *ports)
+    return _serve(args, p, home, sysid, *ports)
 
 
-def _serve(args, p: dict[str, float], home, udp: list[tuple[int, int]], tcp: list[int]) -> int:
+def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int]], tcp: list[int]) -> int:
     import numpy as np
 
     from sitl import realtime
     from sitl.mav.handlers import Identity
     from sitl.mav.link import LinkError, open_link
     from sitl.mav.mavlink import mavlink
+    from sitl.mav.scheduler import StreamScheduler
     from sitl.mav.server import Server
     from sitl.vehicle import Vehicle
 
-    sysid = protocol.VEHICLE_SYSID + args.instance
     try:
         link = open_link(udp, args.target_host, tcp, sysid, protocol.VEHICLE_COMPID)
     except LinkError as exc:
@@ -181,7 +234,8 @@ def _serve(args, p: dict[str, float], home, udp: list[tuple[int, int]], tcp: lis
         return 2
     autopilot = mavlink.MAV_AUTOPILOT_PX4 if args.autopilot == "px4" else mavlink.MAV_AUTOPILOT_GENERIC
     vehicle = Vehicle(p, np.random.default_rng(args.seed), paper=args.paper)
-    server = Server(vehicle, link, Identity(sysid, protocol.VEHICLE_COMPID, autopilot, home))
+    server = Server(vehicle, link, Identity(sysid, protocol.VEHICLE_COMPID, autopilot, home),
+                    StreamScheduler(protocol.STREAM_PROFILES[args.streams]))
     log.info("system %d, component %d, %s, T = %g s, home %.7f,%.7f,%g", sysid, protocol.VEHICLE_COMPID,
              args.autopilot, p["dt"], home.lat0_deg, home.lon0_deg, home.alt0_m)
     for line in server.describe():

@@ -227,6 +227,11 @@ class FleetVehicle(Vehicle):
     def t(self) -> float:
         return self.fleet.k * self.p["dt"]
 
+    @property
+    def last_sample_t(self) -> float:
+        f = self.fleet
+        return 0.0 if self._no_sample_at == f.k else (f.k - 1) * f.dt
+
     def advance(self) -> loop.Sample:
         raise RuntimeError("a fleet vehicle advances with its fleet (Fleet.step)")
 

@@ -34,6 +34,7 @@ class WallClock:
     def __init__(self):
         self._selector = selectors.DefaultSelector()
         self._unwatchable: set = set()
+        self._watched: tuple | None = None
 
     def now(self) -> float:
         return time.monotonic()
@@ -46,8 +47,11 @@ class WallClock:
             return True  # a socket that cannot be watched: reading it tells its endpoint what is wrong
         return bool(self._selector.select(timeout))
 
-    def _watch(self, sockets: list) -> bool:
-        """Watch exactly `sockets` for reading; False when one of them newly cannot be (a bad descriptor)."""
+    def _watch(self, sockets) -> bool:
+        """Watch exactly `sockets` for reading; False when one of them newly cannot be (a bad descriptor).
+        The same tuple object as last time (a fleet's thousand sockets) is taken as unchanged."""
+        if type(sockets) is tuple and sockets is self._watched:
+            return True
         want = set(sockets)
         self._unwatchable &= want
         for key in list(self._selector.get_map().values()):
@@ -65,6 +69,7 @@ class WallClock:
                 log.debug("cannot watch socket %r: %s", sock, exc)
                 self._unwatchable.add(sock)
                 ok = False
+        self._watched = sockets if ok and type(sockets) is tuple and not self._unwatchable else None
         return ok
 
     def close(self) -> None:

@@ -57,6 +57,9 @@ ENVELOPE_RATE_RAD_S = 60.0
 """Any Euler-angle rate beyond this (rad/s) is a crash."""
 
 
+_ZEROS6 = [0.0] * 6
+
+
 class Mode(enum.Enum):
     READY = "READY"
     TAKEOFF = "TAKEOFF"
@@ -159,6 +162,8 @@ class Vehicle:
         self.last_sample: loop.Sample | None = None
         self.target = Target(np.zeros(3), 0.0)
         self.ref = smc.hold(np.zeros(6))
+        self._built_ref: tuple[list[float], list[float], smc.Reference] | None = None
+        """(pos, vel, the reference) that _reference_from built last."""
         self.last_setpoint: Setpoint | None = None
         self.last_setpoint_t: float | None = None
         """Simulated time (s) of the last valid offboard setpoint, None before the first."""
@@ -176,6 +181,11 @@ class Vehicle:
     def t(self) -> float:
         """Simulated time of the next sample (s)."""
         return self.state.k * self.p["dt"]
+
+    @property
+    def last_sample_t(self) -> float:
+        """Simulated time of the last sample (s; 0 before the first)."""
+        return 0.0 if self.last_sample is None else self.last_sample.t
 
     @property
     def estimate(self) -> np.ndarray:
@@ -440,16 +450,19 @@ class Vehicle:
         self.say(6, text)
 
     def _progress(self) -> None:
+        mode = self.mode
+        if mode not in (Mode.TAKEOFF, Mode.LAND, Mode.RETURN):
+            return
         est = self.estimate
-        if self.mode == Mode.TAKEOFF and self.armed and abs(est[2] - self.target.pos_m[2]) < ARRIVED_M:
+        if mode == Mode.TAKEOFF and self.armed and abs(est[2] - self.target.pos_m[2]) < ARRIVED_M:
             self.mode = Mode.HOLD
             self.say(6, "Takeoff complete, holding")
-        elif self.mode == Mode.LAND:
+        elif mode == Mode.LAND:
             resting = est[2] < LANDED_ALT_M and abs(est[8]) < LANDED_SPEED_M_S
             self.touchdown_s = self.touchdown_s + self.p["dt"] if resting else 0.0
             if self.touchdown_s >= TOUCHDOWN_HOLD_S:
                 self._disarm_now("Landed, disarmed")
-        elif self.mode == Mode.RETURN:
+        elif mode == Mode.RETURN:
             if self.return_leg is ReturnLeg.CLIMB and abs(est[2] - self.target.pos_m[2]) < ARRIVED_M:
                 self.target = Target(np.array([0.0, 0.0, self.target.pos_m[2]]), self.target.psi_rad)
                 self.return_leg = ReturnLeg.HOME
@@ -459,26 +472,36 @@ class Vehicle:
     def _reference(self) -> smc.Reference:
         """The reference for this period: the previous one moved toward the target, at most at
         the climb and cruise speeds; in OFFBOARD each axis follows the setpoint, at most at
-        MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / MPC_Z_VEL_MAX_DN (as PX4's position controller)."""
+        MPC_XY_VEL_MAX / MPC_Z_VEL_MAX_UP / MPC_Z_VEL_MAX_DN (as PX4's position controller).
+        On Python floats (the same IEEE operations as numpy's, a fraction of the overhead: a fleet
+        runs this for every vehicle every period); an unchanged reference is returned as it is."""
         if not self.armed:
-            est = self.estimate
-            return smc.hold(np.array([est[0], est[1], est[2], 0.0, 0.0, est[5]]))
+            (x, _), (y, _), (z, _), _, _, (psi, _) = self.state.xh.tolist()
+            return self._reference_from([x, y, z, 0.0, 0.0, psi], _ZEROS6)
         if self.mode == Mode.OFFBOARD and self.last_setpoint is not None:
             return self._offboard_reference(self.last_setpoint)
         T = self.p["dt"]
-        prev = self.ref.pos
-        step = self.target.pos_m - prev[0:3]
-        horiz = math.hypot(step[0], step[1])
+        px, py, pz = self.ref.pos[0:3].tolist()
+        tx, ty, tz = self.target.pos_m.tolist()
+        sx, sy, sz = tx - px, ty - py, tz - pz
+        horiz = math.hypot(sx, sy)
         limit = CRUISE_SPEED_M_S * T
         if horiz > limit:
-            step[0:2] *= limit / horiz
-        step[2] = np.clip(step[2], -max(CLIMB_SPEED_M_S, self.p["land_speed"]) * T, CLIMB_SPEED_M_S * T)
+            sx, sy = sx * (limit / horiz), sy * (limit / horiz)
+        sz = min(max(sz, -max(CLIMB_SPEED_M_S, self.p["land_speed"]) * T), CLIMB_SPEED_M_S * T)
         if self.mode == Mode.LAND:
-            step[2] = max(step[2], -self.p["land_speed"] * T)
-        goal = np.array([prev[0] + step[0], prev[1] + step[1], prev[2] + step[2], 0.0, 0.0, self.target.psi_rad])
-        vel = np.zeros(6)
-        vel[0:3] = step / T
-        return smc.Reference(goal, vel, np.zeros(6))
+            sz = max(sz, -self.p["land_speed"] * T)
+        return self._reference_from([px + sx, py + sy, pz + sz, 0.0, 0.0, self.target.psi_rad],
+                                    [sx / T, sy / T, sz / T, 0.0, 0.0, 0.0])
+
+    def _reference_from(self, pos: list[float], vel: list[float]) -> smc.Reference:
+        """smc.Reference(pos, vel, 0), or the current reference when it already is that."""
+        built = self._built_ref
+        if built is not None and built[2] is self.ref and built[0] == pos and built[1] == vel:
+            return self.ref
+        ref = smc.Reference(np.array(pos), np.array(vel), np.zeros(6))
+        self._built_ref = (pos, vel, ref)
+        return ref
 
     def _offboard_reference(self, sp: Setpoint) -> smc.Reference:
         T = self.p["dt"]

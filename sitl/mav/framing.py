@@ -33,6 +33,8 @@ _CRC_EXTRA = struct.Struct("B")
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 MAGIC_V2 = 253
+HEARTBEAT_ID = 0
+"""What a quiet endpoint (link.Endpoint.quiet) sends before anyone has spoken to it."""
 
 
 class Packed(NamedTuple):
@@ -132,10 +134,11 @@ def resequenced(frame: bytes, seq: int, crc_extra: int) -> bytes:
 
 def send_to_all(msg, endpoints) -> None:
     """Send msg on every open endpoint, each with its own sequence numbers (what pymavlink's
-    MAVLink.send does: write, next seq, counters), framing it once."""
+    MAVLink.send does: write, next seq, counters), framing it once. A quiet endpoint nobody has
+    spoken to takes only HEARTBEAT."""
     first, first_seq = None, -1
     for ep in endpoints:
-        if ep.closed:
+        if ep.closed or (ep.quiet and not ep.spoken and msg.get_msgId() != HEARTBEAT_ID):
             continue
         mav = ep.mav
         if mav.signing.sign_outgoing or mav.send_callback is not None:

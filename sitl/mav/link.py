@@ -103,6 +103,10 @@ class Endpoint:
 
     description = ""
     closed = False
+    quiet = False
+    """A quiet endpoint sends only HEARTBEAT until `spoken` (a fleet's API ports, docs/fleet.md)."""
+    spoken = False
+    """Someone has sent to this endpoint within the last PEER_TIMEOUT_S (UDP) or is connected."""
 
     def __init__(self, sysid: int, compid: int):
         self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
@@ -164,6 +168,8 @@ class UdpEndpoint(Endpoint):
         self._pending: list[bytes] = []
         """Whole frames written since the last datagram went out."""
         self._pending_bytes = 0
+        self.spoken_at = 0.0
+        """When anyone (the remote too) last sent to this endpoint (clock s)."""
         self.local = self.sock.getsockname()
         self.description = f"udp {bind_host}:{self.local[1]} -> {remote[0]}:{remote[1]}"
 
@@ -209,6 +215,8 @@ class UdpEndpoint(Endpoint):
         self._expire(self.clock())
 
     def _expire(self, now: float) -> None:
+        if self.spoken and now - self.spoken_at >= self.peer_timeout_s:
+            self.spoken = False
         while self.heard:
             addr, last = next(iter(self.heard.items()))
             if now - last < self.peer_timeout_s:
@@ -218,6 +226,7 @@ class UdpEndpoint(Endpoint):
                      self.peer_timeout_s)
 
     def _heard_from(self, addr: tuple[str, int]) -> None:
+        self.spoken, self.spoken_at = True, self.clock()
         if addr == self.remote:
             return
         if addr in self.heard:

@@ -14,6 +14,8 @@ API_PORT = 14540
 """Where offboard APIs (MAVSDK) listen."""
 TCP_PORT = 5760
 """ArduPilot-style TCP server port for MAVProxy / Mission Planner."""
+FLEET_API_PORT_STEP = 1
+"""Vehicle i of a fleet sends its API traffic to --api-port-base + i (PX4: 14540 + instance)."""
 INSTANCE_PORT_STEP = 1
 """Instance N shifts every remote port by N * INSTANCE_PORT_STEP, as PX4 SITL does."""
 
@@ -90,6 +92,19 @@ DEFAULT_STREAM_RATES_HZ = {
     "HIL_STATE_QUATERNION": 25.0,
 }
 """What sitl-quad streams unprompted, and how often (changeable with SET_MESSAGE_INTERVAL)."""
+
+FLEET_STREAM_RATES_HZ = {name: 0.0 for name in DEFAULT_STREAM_RATES_HZ} | {
+    "HEARTBEAT": 1.0,
+    "GLOBAL_POSITION_INT": 10.0,
+    "ATTITUDE": 10.0,
+    "LOCAL_POSITION_NED": 10.0,
+    "SIM_STATE": 2.0,
+    "HIL_STATE_QUATERNION": 2.0,
+}
+"""`--streams fleet`: what a ground station needs to show a fleet, and the truth at 2 Hz; every
+other message off until SET_MESSAGE_INTERVAL asks for it."""
+STREAM_PROFILES = {"default": DEFAULT_STREAM_RATES_HZ, "fleet": FLEET_STREAM_RATES_HZ}
+"""--streams NAME -> the rates at start."""
 
 HEARTBEAT_TIMEOUT_S = 3.5
 """A link is lost after this long without a heartbeat (QGroundControl's value)."""

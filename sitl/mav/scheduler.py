@@ -28,10 +28,12 @@ HEARTBEAT, whose rate a data-stream request never changes)."""
 class StreamScheduler:
     """Per message: a rate in Hz (0 = off) and the next simulated time it is due."""
 
-    def __init__(self, rates_hz: dict[str, float] | None = None):
+    def __init__(self, rates_hz: dict[str, float] | None = None, phase_s: float = 0.0):
+        """phase_s: simulated time (s) at which every message is first due (a fleet spreads its
+        vehicles' streams over the periods so that not all are due in the same one)."""
         self.defaults = dict(protocol.DEFAULT_STREAM_RATES_HZ if rates_hz is None else rates_hz)
         self.rates_hz = dict(self.defaults)
-        self.next_due = {name: 0.0 for name in self.rates_hz}
+        self.next_due = {name: phase_s for name in self.rates_hz}
         self._earliest = 0.0
         """No message is due before this simulated time (s): most periods end at this test."""
 

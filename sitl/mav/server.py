@@ -25,11 +25,11 @@ STATUSTEXT_BYTES = 50
 class Server:
     """The vehicle, its link, its streams and its message handlers."""
 
-    def __init__(self, vehicle: Vehicle, link, ident: Identity):
+    def __init__(self, vehicle: Vehicle, link, ident: Identity, schedule: StreamScheduler | None = None):
         self.v = vehicle
         self.link = link
         self.ident = ident
-        self.schedule = StreamScheduler()
+        self.schedule = StreamScheduler() if schedule is None else schedule
         self.mav = M.MAVLink(None, srcSystem=ident.sysid, srcComponent=ident.compid)
         self.packing = framing.PackingEncoder()
         """The streams' encoder: payloads serialised once, no pymavlink message objects."""
@@ -129,16 +129,22 @@ class Server:
         """Handle input, advance the vehicle one control period, send what is due."""
         self.handle_incoming()
         self.v.advance()
+        self.emit()
+        self.link.send_pending()
+
+    def emit(self) -> None:
+        """After the vehicle advanced: queue the streams due and the texts waiting (a fleet calls
+        this for each of its vehicles after its one step, then sends the datagrams)."""
         self._snap = None
-        due = self.schedule.due(self.v.last_sample.t)
+        due = self.schedule.due(self.v.last_sample_t)
         if due:
             snap, st = self.snapshot(), self.status()
             for name in due:
                 msg = self._encode(name, snap, st)
                 if msg is not None:
                     self.link.send(msg)
-        self.flush_statustext()
-        self.link.send_pending()
+        if self.v.messages:
+            self.flush_statustext()
 
     def describe(self) -> list[str]:
         return [f"link {ep.description}" for ep in self.link.endpoints]

@@ -1,0 +1,205 @@
+"""A fleet on the wire: every vehicle's streams on one shared ground-station socket, each
+vehicle's own API socket, incoming frames routed by target system, one batched step per period.
+
+As PX4's multi-vehicle SITL: all vehicles stream to the ground-station port (14550), so one
+QGroundControl link sees the whole fleet; vehicle i also has its own UDP endpoint sending to
+api_port_base + i, for a MAVSDK or MAVROS script that flies that vehicle alone. On the shared
+socket each vehicle's frames carry its own system id and its own sequence numbers; a frame that
+arrives there goes to the vehicle it names (target_system), to all of them when it names none
+(0, or a message without a target such as HEARTBEAT). An API endpoint nobody has spoken to sends
+only HEARTBEAT (see docs/fleet.md). Sockets are waited on with `selectors` (epoll), so a fleet
+is not limited to select()'s 1024 descriptors, and only the readable ones are read.
+
+Each vehicle keeps its own sitl.mav.server.Server (handlers, parameters, stream scheduler,
+STATUSTEXT queue): one vehicle's code is the single vehicle's code.
+"""
+
+from __future__ import annotations
+
+import logging
+import selectors
+import time
+
+from sitl import frames
+from sitl.fleet import Fleet, grid_offsets_m
+from sitl.mav import protocol
+from sitl.mav.handlers import Identity
+from sitl.mav.link import Endpoint, Link, LinkError, UdpEndpoint
+from sitl.mav.scheduler import StreamScheduler
+from sitl.mav.server import Server
+
+log = logging.getLogger(__name__)
+
+PEER_CHECK_PERIODS = 50
+"""Every this many periods the endpoints forget silent peers (and a quiet API port goes quiet again)."""
+PHASE_PERIODS = 50
+"""Vehicle i's streams are first due at period i mod PHASE_PERIODS: a fleet's telemetry is spread
+over the periods instead of all vehicles sending in the same one."""
+
+
+class SharedChannel(Endpoint):
+    """One vehicle's side of a socket the fleet shares: its own encoder (system id, sequence
+    numbers); the frames go into the shared endpoint's datagrams. Receiving is the fleet's job."""
+
+    def __init__(self, shared: UdpEndpoint, sysid: int, compid: int):
+        super().__init__(sysid, compid)
+        self.shared = shared
+        self.description = shared.description
+
+    @property
+    def closed(self) -> bool:
+        return self.shared.closed
+
+    def fileno_list(self) -> list:
+        return []
+
+    def receive(self) -> list[object]:
+        return []
+
+    def write(self, buf: bytes) -> None:
+        self.shared.write(buf)
+
+    def close(self) -> None:
+        """The shared socket stays open for the other vehicles (FleetServer.close closes it)."""
+
+
+class FleetServer:
+    """The fleet's period (sitl.realtime.Periodic): route what arrived, step every vehicle at once,
+    queue every vehicle's due streams, send one datagram per peer per endpoint."""
+
+    def __init__(self, fleet: Fleet, servers: list[Server], shared: list[UdpEndpoint], apis: list[Endpoint]):
+        self.fleet = fleet
+        self.servers = servers
+        self.shared = shared
+        self.apis = apis
+        self.by_sysid = {s.ident.sysid: s for s in servers}
+        self._channels = {id(s): {ep.shared: ep for ep in s.link.endpoints if isinstance(ep, SharedChannel)}
+                          for s in servers}
+        """Per vehicle (id of its Server): shared endpoint -> that vehicle's channel on it."""
+        self._selector = selectors.DefaultSelector()
+        for ep in shared:
+            self._selector.register(ep.sock, selectors.EVENT_READ, (ep, None))
+        for server, ep in zip(servers, apis):
+            for sock in ep.fileno_list():
+                self._selector.register(sock, selectors.EVENT_READ, (ep, server))
+        self._sockets = tuple(key.fileobj for key in self._selector.get_map().values())
+        self._periods = 0
+
+    def sockets(self) -> tuple:
+        """The sockets to wait on (the same tuple object while none has closed)."""
+        return self._sockets
+
+    def handle_incoming(self) -> int:
+        """Read the readable sockets and hand each message to its vehicle(s); returns how many."""
+        count = 0
+        touched: dict[int, Server] = {}
+        for key, _ in self._selector.select(0):
+            ep, server = key.data
+            received = ep.receive()
+            if ep.closed:
+                self._forget(key.fileobj)
+            count += len(received)
+            for msg in received:
+                if server is not None:
+                    server.handlers.handle(ep, msg)
+                    touched[id(server)] = server
+                    continue
+                for target in self._targets(msg):
+                    target.handlers.handle(self._channels[id(target)][ep], msg)
+                    touched[id(target)] = target
+        for server in touched.values():
+            if server.v.messages:
+                server.flush_statustext()
+        if count:
+            self.send_pending()
+        return count
+
+    def _targets(self, msg) -> list[Server]:
+        """The vehicles a message on a shared socket is for: the one it names, or all."""
+        target = getattr(msg, "target_system", 0)
+        if not target:
+            return self.servers
+        server = self.by_sysid.get(target)
+        return [] if server is None else [server]
+
+    def _forget(self, sock) -> None:
+        try:
+            self._selector.unregister(sock)
+        except (KeyError, ValueError):
+            return
+        self._sockets = tuple(key.fileobj for key in self._selector.get_map().values())
+
+    def period(self) -> None:
+        self.handle_incoming()
+        self.fleet.step()
+        for server in self.servers:
+            server.emit()
+        self._periods += 1
+        if self._periods % PEER_CHECK_PERIODS == 0:
+            for ep in self.shared:
+                ep.flush()
+            for ep in self.apis:
+                ep.flush()
+        self.send_pending()
+
+    def send_pending(self) -> None:
+        for ep in self.shared:
+            ep.send_pending()
+        for ep in self.apis:
+            if ep._pending:
+                ep.send_pending()
+
+    def describe(self) -> list[str]:
+        lines = [f"link {ep.description}" for ep in self.shared]
+        for server, ep in zip(self.servers, self.apis):
+            lines.append(f"vehicle {server.ident.sysid} {ep.description}")
+        return lines
+
+    def close(self) -> None:
+        for ep in self.apis + self.shared:
+            ep.close()
+        self._selector.close()
+
+
+def vehicle_link(shared: list[UdpEndpoint], api: Endpoint, sysid: int, compid: int) -> Link:
+    """One vehicle's link: its channel on every shared socket, then its own API endpoint."""
+    return Link([SharedChannel(ep, sysid, compid) for ep in shared] + [api])
+
+
+def open_fleet(fleet: Fleet, idents: list[Identity], shared_ports: list[tuple[int, int]], api_base: int,
+               target_host: str, rates_hz: dict[str, float], clock=time.monotonic) -> FleetServer:
+    """Open the fleet's sockets (LinkError naming what failed; nothing stays open then): one shared
+    UDP endpoint per (remote, local) ground-station port, and vehicle i's API endpoint sending to
+    api_base + i from an ephemeral local port. Vehicle i's streams start at rates_hz, their first
+    period spread over PHASE_PERIODS."""
+    opened: list[Endpoint] = []
+    try:
+        shared = []
+        for remote, local in shared_ports:
+            shared.append(UdpEndpoint((target_host, remote), local, idents[0].sysid, idents[0].compid, clock=clock))
+            opened.append(shared[-1])
+        apis = []
+        for i, ident in enumerate(idents):
+            api = UdpEndpoint((target_host, api_base + i * protocol.FLEET_API_PORT_STEP), 0, ident.sysid,
+                              ident.compid, clock=clock)
+            api.quiet = True
+            apis.append(api)
+            opened.append(api)
+    except LinkError:
+        for ep in opened:
+            ep.close()
+        raise
+    servers = []
+    for i, (v, ident, api) in enumerate(zip(fleet.vehicles, idents, apis)):
+        schedule = StreamScheduler(rates_hz, phase_s=(i % PHASE_PERIODS) * fleet.dt)
+        servers.append(Server(v, vehicle_link(shared, api, ident.sysid, ident.compid), ident, schedule))
+    return FleetServer(fleet, servers, shared, apis)
+
+
+def grid_homes(home: frames.Home, n: int, spacing_m: float) -> list[frames.Home]:
+    """n homes on a square grid spacing_m apart, north and east of `home` (sitl.fleet.grid_offsets_m)."""
+    out = []
+    for north_m, east_m in grid_offsets_m(n, spacing_m):
+        lat, lon, alt = frames.geodetic_from_ned(north_m, east_m, 0.0, home)
+        out.append(frames.Home(float(lat), float(lon), float(alt)))
+    return out
