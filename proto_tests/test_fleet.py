@@ -1,0 +1,140 @@
+"""sitl-quad --count N end to end: one process, N vehicles, one shared ground-station socket and
+an API port per vehicle (raw pymavlink over loopback, lock-step)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+import vehicle_client
+from fleet_client import Fleet
+from vehicle_client import MODE_OFFBOARD, mavlink, ned_from_geodetic, run_cli
+
+TARGETS = {0: (2.0, 0.0, -1.5), 1: (0.0, 3.0, -2.0), 2: (-1.0, -1.0, -1.0), 3: (1.5, 1.5, -2.5)}
+"""Vehicle index -> its own NED setpoint (m); vehicle 4 is given nothing."""
+
+
+@pytest.fixture
+def start_fleet():
+    started: list[Fleet] = []
+
+    def start(n: int, *args: str, **kw) -> Fleet:
+        f = Fleet(n, list(args), **kw)
+        started.append(f)
+        return f
+
+    yield start
+    for f in started:
+        f.close()
+
+
+def _last_position(f: Fleet, sysid: int) -> tuple[float, float, float]:
+    lp = f.from_system(sysid, "LOCAL_POSITION_NED")[-1]
+    return lp.x, lp.y, lp.z
+
+
+def test_each_vehicle_flies_to_its_own_setpoint_over_its_own_api_port(start_fleet):
+    f = start_fleet(5)
+    f.step(5)
+    for api in f.api:  # before anyone spoke to it, an API port carries only HEARTBEAT
+        assert api.log and {r.type for r in api.log} == {"HEARTBEAT"}
+        assert {r.msg.get_srcSystem() for r in api.log} == {api.sysid}
+
+    def stream():
+        for i, (n, e, d) in TARGETS.items():
+            f.api[i].setpoint(n, e, d)
+    f.every(5, stream)
+    f.step(50)
+    for i in TARGETS:
+        f.api[i].command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        f.api[i].command_long(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                              vehicle_client.protocol.PX4_MAIN_MODE_OFFBOARD)
+    f.step(10)
+    for i in TARGETS:
+        api = f.api[i]
+        assert [a.result for a in api.acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)] == [mavlink.MAV_RESULT_ACCEPTED]
+        assert [a.result for a in api.acks(mavlink.MAV_CMD_DO_SET_MODE)] == [mavlink.MAV_RESULT_ACCEPTED]
+        assert {r.msg.get_srcSystem() for r in api.log} == {api.sysid}
+    assert not f.api[4].acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
+    f.advance(12.0)
+    for i, target in TARGETS.items():
+        sysid = f.api[i].sysid
+        assert f.from_system(sysid, "HEARTBEAT")[-1].custom_mode == MODE_OFFBOARD
+        pos = _last_position(f, sysid)
+        assert vehicle_client.dist(pos, target) < 0.3, f"vehicle {sysid} at {pos}, its setpoint {target}"
+    untouched = f.api[4].sysid
+    assert all(not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED for hb in f.from_system(untouched, "HEARTBEAT"))
+    assert max(abs(lp.z) for lp in f.from_system(untouched, "LOCAL_POSITION_NED")) < 0.3
+    assert all(v < 0.3 for v in _last_position(f, untouched)[0:2])
+
+
+def test_shared_socket_routes_by_target_system_and_broadcasts_to_all(start_fleet):
+    f = start_fleet(3, "--sysid", "7", "--spacing", "10")
+    f.step(2)
+    f.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION, target_system=0)
+    f.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, target_system=8)
+    f.step(3)
+    homes = {sysid: f.from_system(sysid, "HOME_POSITION") for sysid in (7, 8, 9)}
+    assert all(homes.values()), homes
+    acks = [r.msg for r in f.log if r.type == "COMMAND_ACK" and r.msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM]
+    assert [a.get_srcSystem() for a in acks] == [8]
+    f.advance(1.5)
+    armed = {s: bool(f.from_system(s, "HEARTBEAT")[-1].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+             for s in (7, 8, 9)}
+    assert armed == {7: False, 8: True, 9: False}
+    h7 = homes[7][-1]
+    for sysid, east in ((8, 10.0), (9, 0.0)):
+        h = homes[sysid][-1]
+        n, e, _ = ned_from_geodetic(h.latitude / 1e7, h.longitude / 1e7, h.altitude / 1e3,
+                                    (h7.latitude / 1e7, h7.longitude / 1e7, h7.altitude / 1e3))
+        assert math.hypot(n - (10.0 if sysid == 9 else 0.0), e - east) < 0.05, (sysid, n, e)
+
+
+def _telemetry(f: Fleet, periods: int) -> dict[int, list[bytes]]:
+    f.step(periods)
+    out: dict[int, list[bytes]] = {}
+    for r in f.log:
+        out.setdefault(r.msg.get_srcSystem(), []).append(r.msg.get_msgbuf())
+    return out
+
+
+def test_lockstep_fleet_is_bit_identical_for_the_same_seed(start_fleet):
+    runs = [_telemetry(start_fleet(3, "--seed", str(seed), "--param", "SIM_NOISE_ACC=0.5"), 120)
+            for seed in (4, 4, 5)]
+    assert set(runs[0]) == {1, 2, 3}
+    assert runs[0] == runs[1]
+    assert runs[0] != runs[2]
+
+
+def test_fleet_vehicle_equals_the_single_vehicle_with_its_seed(start_fleet, start_vehicle):
+    """Vehicle 3 of a fleet with --seed 10 is the single vehicle with --seed 12: same estimate and
+    truth at the same times (the fleet spreads its vehicles' streams, so times are matched)."""
+    f = start_fleet(3, "--seed", "10")
+    single = start_vehicle("--seed", "12")
+    f.step(150)
+    single.step(150)
+
+    def by_time(msgs, *fields):
+        return {m.time_boot_ms: tuple(getattr(m, x) for x in fields) for m in msgs}
+    fleet_lp = by_time(f.from_system(3, "LOCAL_POSITION_NED"), "x", "y", "z", "vx", "vy", "vz")
+    single_lp = by_time([r.msg for r in single.of_type("LOCAL_POSITION_NED")], "x", "y", "z", "vx", "vy", "vz")
+    common = sorted(set(fleet_lp) & set(single_lp))
+    assert len(common) > 30
+    assert [fleet_lp[t] for t in common] == [single_lp[t] for t in common]
+    other = by_time(f.from_system(1, "LOCAL_POSITION_NED"), "x", "y", "z")
+    assert any(other[t] != fleet_lp[t][0:3] for t in set(other) & set(fleet_lp))
+
+
+@pytest.mark.parametrize("args, flag", [
+    (["--count", "300"], "--count"),
+    (["--count", "5", "--sysid", "251"], "--count"),
+    (["--count", "20", "--api-port-base", "14540"], "--api-port-base"),
+    (["--count", "3", "--tcp", "5760"], "--tcp"),
+    (["--count", "0"], "--count"),
+    (["--sysid", "255"], "--sysid"),
+])
+def test_a_fleet_that_cannot_be_numbered_is_a_cli_error_naming_the_flag(args, flag):
+    r = run_cli(args)
+    assert r.returncode == 2
+    assert flag in r.stderr and "error" in r.stderr
