@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SITL = ROOT / "sitl"
 NUMERICS = ["params", "plant", "sensors", "okf", "smc", "loop", "scenarios", "batch", "metrics", "frames",
             "vehicle"]
-DRIVERS = {"cli.py", "realtime.py", "batch_cli.py", "figures.py", "campaign.py"}
+DRIVERS = {"cli.py", "fleetcli.py", "realtime.py", "batch_cli.py", "figures.py", "campaign.py"}
 PACKAGE_FILES = {"__init__.py", "__main__.py"}
 FORBIDDEN_IN_NUMERICS = {"pymavlink", "socket", "time", "rich", "asyncio", "select"}
 

@@ -10,6 +10,7 @@ M = mavlink
 
 class _Capture:
     closed = False
+    quiet = False
 
     def __init__(self, sysid=7, compid=1):
         self.mav = M.MAVLink(self, srcSystem=sysid, srcComponent=compid)
