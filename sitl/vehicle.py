@@ -164,6 +164,8 @@ class Vehicle:
         self.ref = smc.hold(np.zeros(6))
         self._built_ref: tuple[list[float], list[float], smc.Reference] | None = None
         """(pos, vel, the reference) that _reference_from built last."""
+        self._settled: tuple[Target, smc.Reference, Mode] | None = None
+        """(target, reference, mode) where the reference stopped changing: nothing to compute."""
         self.last_setpoint: Setpoint | None = None
         self.last_setpoint_t: float | None = None
         """Simulated time (s) of the last valid offboard setpoint, None before the first."""
@@ -480,6 +482,9 @@ class Vehicle:
             return self._reference_from([x, y, z, 0.0, 0.0, psi], _ZEROS6)
         if self.mode == Mode.OFFBOARD and self.last_setpoint is not None:
             return self._offboard_reference(self.last_setpoint)
+        settled = self._settled
+        if settled is not None and settled[0] is self.target and settled[1] is self.ref and settled[2] is self.mode:
+            return self.ref  # at the target: the same target and reference give the same reference
         T = self.p["dt"]
         px, py, pz = self.ref.pos[0:3].tolist()
         tx, ty, tz = self.target.pos_m.tolist()
@@ -491,8 +496,10 @@ class Vehicle:
         sz = min(max(sz, -max(CLIMB_SPEED_M_S, self.p["land_speed"]) * T), CLIMB_SPEED_M_S * T)
         if self.mode == Mode.LAND:
             sz = max(sz, -self.p["land_speed"] * T)
-        return self._reference_from([px + sx, py + sy, pz + sz, 0.0, 0.0, self.target.psi_rad],
-                                    [sx / T, sy / T, sz / T, 0.0, 0.0, 0.0])
+        ref = self._reference_from([px + sx, py + sy, pz + sz, 0.0, 0.0, self.target.psi_rad],
+                                   [sx / T, sy / T, sz / T, 0.0, 0.0, 0.0])
+        self._settled = (self.target, ref, self.mode) if ref is self.ref else None
+        return ref
 
     def _reference_from(self, pos: list[float], vel: list[float]) -> smc.Reference:
         """smc.Reference(pos, vel, 0), or the current reference when it already is that."""

@@ -46,9 +46,11 @@ def wire_floats(values) -> list[float]:
 def clamped_int(value: float, kind: tuple[int, int]) -> int:
     """An integer field of range kind = (low, high): rounded and clamped; high when not finite."""
     value = float(value)
-    if not math.isfinite(value):
-        return kind[1]
-    return int(min(max(round(value), kind[0]), kind[1]))
+    low, high = kind
+    if not -math.inf < value < math.inf:  # NaN or infinite
+        return high
+    r = round(value)
+    return low if r < low else (high if r > high else r)
 
 
 def mm(m: float) -> int:

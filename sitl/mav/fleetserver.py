@@ -132,8 +132,10 @@ class FleetServer:
     def period(self) -> None:
         self.handle_incoming()
         self.fleet.step()
-        for server in self.servers:
-            server.emit()
+        t = (self.fleet.k - 1) * self.fleet.dt + 1e-9
+        for server in self.servers:  # most vehicles have nothing due in a given period
+            if t >= server.schedule.next_due_s or server.v.messages:
+                server.emit()
         self._periods += 1
         if self._periods % PEER_CHECK_PERIODS == 0:
             for ep in self.shared:

@@ -37,6 +37,11 @@ class StreamScheduler:
         self._earliest = 0.0
         """No message is due before this simulated time (s): most periods end at this test."""
 
+    @property
+    def next_due_s(self) -> float:
+        """No message is due before this simulated time (s) unless a rate changes."""
+        return self._earliest
+
     def due(self, t: float) -> list[str]:
         """The messages to send at simulated time t (s), advancing their due times."""
         if t + 1e-9 < self._earliest:

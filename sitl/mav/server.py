@@ -36,6 +36,7 @@ class Server:
         self.handlers = Handlers(Context(vehicle, ident, self.reply, link.send, self.schedule, self.send_stream,
                                          self.mav, self.params_changed))
         self._snap: snapshot.Snapshot | None = None
+        self._snap_t = 0.0
         self._text_id = 0
         self._stream_errors: set[tuple[str, str]] = set()
 
@@ -77,8 +78,11 @@ class Server:
         return M.MAV_LANDED_STATE_IN_AIR
 
     def snapshot(self) -> snapshot.Snapshot:
-        if self._snap is None:
+        """This period's snapshot (taken again once the vehicle has advanced)."""
+        t = self.v.t
+        if self._snap is None or self._snap_t != t:
             self._snap = snapshot.take(self.v, self.ident.home)
+            self._snap_t = t
         return self._snap
 
     def send_stream(self, endpoint, name: str) -> None:
