@@ -266,3 +266,60 @@ def test_mavsdk_offboard_example_as_the_docs_write_it(vehicle_port, drone_factor
     in_air_before, mode = run(go(), 240.0)
     assert in_air_before is False
     assert mode == FlightMode.HOLD
+
+
+def test_mavsdk_flies_the_offboard_example_on_vehicle_3_of_a_fleet(drone_factory):
+    """`sitl-quad --count 5`: MAVSDK connects to vehicle 3's API port (as to PX4 instance 2) and flies
+    the offboard example (arm, takeoff, offboard position, land); the other four never move."""
+    import os
+
+    os.environ["MAVLINK20"] = "1"
+    from fleet_client import free_port_run
+    from pymavlink import mavutil
+
+    base, socks = free_port_run(5)
+    for s in socks:
+        s.close()  # MAVSDK binds vehicle 3's; nobody listens on the others (HEARTBEAT only)
+    gcs_port = ih.free_port()
+    sitl = ih.Sitl("--count", "5", "--api-port-base", str(base), udp=[gcs_port])
+    target = (1.5, -1.0, -2.5)
+
+    async def go():
+        drone = drone_factory()
+        await connect(drone, base + 2)
+        await first(drone.telemetry.health(), lambda h: h.is_global_position_ok and h.is_home_position_ok,
+                    what="health ok")
+        await asyncio.wait_for(drone.action.set_takeoff_altitude(2.5), STEP_TIMEOUT_S)
+        await asyncio.wait_for(drone.action.arm(), STEP_TIMEOUT_S)
+        await asyncio.wait_for(drone.action.takeoff(), STEP_TIMEOUT_S)
+        await first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 2.3, 30.0, "climb")
+        await drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, -2.5, 0.0))
+        await asyncio.wait_for(drone.offboard.start(), STEP_TIMEOUT_S)
+        await first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.OFFBOARD, what="mode OFFBOARD")
+        await drone.offboard.set_position_ned(PositionNedYaw(*target, 0.0))
+        pv = await first(drone.telemetry.position_velocity_ned(), lambda p: settled_at(p, target, 0.15), 40.0,
+                         "offboard position reached")
+        await asyncio.wait_for(drone.offboard.stop(), STEP_TIMEOUT_S)
+        await asyncio.wait_for(drone.action.land(), STEP_TIMEOUT_S)
+        await first(drone.telemetry.armed(), lambda a: not a, 40.0, "auto-disarm after landing")
+        return pv
+
+    try:
+        pv = run(go(), 180.0)
+        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255)
+        seen: dict[int, object] = {}
+        deadline = time.monotonic() + 10.0
+        while len(seen) < 5 and time.monotonic() < deadline:
+            m = gcs.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1.0)
+            if m is not None:
+                seen[m.get_srcSystem()] = m
+        gcs.close()
+    finally:
+        sitl.stop()
+    print(f"\nMAVSDK on vehicle 3 of 5: at target {pv}")
+    assert sorted(seen) == [1, 2, 3, 4, 5]
+    lp3 = seen[3]
+    assert math.hypot(lp3.x - target[0], lp3.y - target[1]) < 0.3 and abs(lp3.z) < 0.3  # landed below the target
+    for sysid in (1, 2, 4, 5):
+        lp = seen[sysid]
+        assert math.hypot(lp.x, lp.y) < 0.3 and abs(lp.z) < 0.3, f"vehicle {sysid} moved: {lp}"
