@@ -82,7 +82,15 @@ class Quit:
     label = "QUIT"
 
 
-Action = Arm | Disarm | Takeoff | Land | Hold | Return | Goto | SetParam | Quit
+@dataclass(frozen=True, slots=True)
+class Focus:
+    """Show (and command) the fleet table's row `index` (0 = lowest system id)."""
+
+    index: int
+    label = "FOCUS"
+
+
+Action = Arm | Disarm | Takeoff | Land | Hold | Return | Goto | SetParam | Quit | Focus
 
 
 def _number(word: str, what: str) -> float:
@@ -186,3 +194,31 @@ def parse_command(text: str) -> Action:
 
 SINGLE_KEYS = {"a": Arm, "d": Disarm, "t": Takeoff, "l": Land, "h": Hold, "r": Return, "q": Quit}
 """Keys that act at once, without the ':' command line."""
+
+
+def parse_fleet_goto(text: str, source: str) -> list[tuple[int, Goto]]:
+    """--fleet-goto FILE: one 'SYSID N E D [YAW_DEG]' per line ('#' starts a comment); InputError
+    naming the line."""
+    out: list[tuple[int, Goto]] = []
+    seen: set[int] = set()
+    for number, line in enumerate(text.splitlines(), 1):
+        words = line.split("#", 1)[0].split()
+        if not words:
+            continue
+        where = f"{source} line {number}"
+        try:
+            sysid = int(words[0])
+        except ValueError:
+            raise InputError(f"{where}: system id must be an integer 1-254, got {words[0]!r}") from None
+        if not 1 <= sysid <= 254:
+            raise InputError(f"{where}: system id must be within 1-254, got {sysid}")
+        if sysid in seen:
+            raise InputError(f"{where}: system id {sysid} given twice")
+        seen.add(sysid)
+        try:
+            out.append((sysid, goto_from_words(words[1:])))
+        except InputError as error:
+            raise InputError(f"{where}: {error}") from None
+    if not out:
+        raise InputError(f"{source}: no 'SYSID N E D [YAW_DEG]' line")
+    return out

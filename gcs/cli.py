@@ -20,7 +20,7 @@ log = logging.getLogger("gcs")
 
 URL_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:", "/dev/", "COM")
 MAX_DURATION_S = 1e6
-SEND_FLAGS = ("goto", "schedule", "param", "sitl", "forward", "tlog")
+SEND_FLAGS = ("goto", "schedule", "fleet_goto", "param", "sitl", "forward", "tlog")
 
 
 def _number(low: float, high: float, what: str, kind=float, low_open: bool = False):
@@ -62,6 +62,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goto", nargs="+", metavar="N E D [YAW]",
                    help="fly to local NED N E D (m) [yaw deg]: stream setpoints, switch to OFFBOARD, arm if needed")
     p.add_argument("--schedule", metavar="FILE", help="timed setpoints, lines 'T_S N E D [YAW_DEG]'")
+    p.add_argument("--fleet-goto", metavar="FILE",
+                   help="fly each vehicle of a fleet to its own point: lines 'SYSID N E D [YAW_DEG]'")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
     p.add_argument("--duration", type=_number(0, MAX_DURATION_S, f"a number of seconds > 0 and <= {MAX_DURATION_S:g}",
                                               low_open=True), metavar="S", help="run headless for S seconds, then exit")
@@ -108,6 +110,18 @@ def _actions(parser: argparse.ArgumentParser, args) -> tuple[list, list]:
     return start, schedule
 
 
+def _fleet_goto(parser: argparse.ArgumentParser, args) -> list:
+    if not args.fleet_goto:
+        return []
+    try:
+        with open(args.fleet_goto, encoding="utf-8") as goto_file:
+            return actions.parse_fleet_goto(goto_file.read(), args.fleet_goto)
+    except OSError as error:
+        parser.error(f"argument --fleet-goto: cannot read {args.fleet_goto}: {error.strerror}")
+    except actions.InputError as error:
+        parser.error(f"argument --fleet-goto: {error}")
+
+
 def parse_args(argv: list[str] | None = None):
     """Checked arguments plus derived .start_actions, .schedule_entries, .headless."""
     parser = _build_parser()
@@ -122,6 +136,7 @@ def parse_args(argv: list[str] | None = None):
         if not os.path.isfile(args.replay):
             parser.error(f"argument --replay: no such file {args.replay!r}")
     args.start_actions, args.schedule_entries = _actions(parser, args)
+    args.fleet_goto_entries = _fleet_goto(parser, args)
     args.headless = args.headless or args.duration is not None or args.summary_json is not None
     return args
 
@@ -155,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
                                  duration_s=args.duration, summary_path=args.summary_json,
                                  refresh_hz=args.refresh_hz, target_system=args.target_system,
                                  actions=args.start_actions, schedule=args.schedule_entries,
-                                 replay=bool(args.replay))
+                                 replay=bool(args.replay), fleet_goto=args.fleet_goto_entries)
             monitor = Monitor(session.source, options, on_turn=session.on_turn)
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, monitor.stop)

@@ -20,6 +20,11 @@ KEY_HELP = (
     ("a", "arm"), ("d", "disarm"), ("t", "takeoff"), ("l", "land"), ("h", "hold"), ("r", "return"),
     ("g", "goto N E D [YAW_DEG]"), ("p", "param NAME VALUE"), (":", "command line"), ("?", "help"), ("q", "quit"),
 )
+FLEET_KEY_HELP = (("Tab", "fleet table / focused vehicle"), ("j k ↑ ↓", "select"), ("Enter", "focus"))
+"""The fleet table's keys (when several vehicles share the link)."""
+TAB = "\t"
+UP = ("k", ESC + "[A")
+DOWN = ("j", ESC + "[B")
 """(key, what it does), in the order the footer shows them."""
 PREFILL = {"g": "goto ", "p": "param ", ":": ""}
 
@@ -38,12 +43,24 @@ class UiState:
     notice: str = ""
     help: bool = False
     streaming: tuple | None = None
+    fleet_table: bool = True
+    """Several vehicles on the link: show the fleet table (else the focused vehicle's view)."""
+    selected: int = 0
+    """The fleet table's selected row (clamped to the rows by the view and the monitor)."""
 
 
 def on_key(ui: UiState, key: str) -> tuple[UiState, actions.Action | None]:
     """The UI after a key, and the action it asks for (None if none). Errors land in ui.notice."""
     if ui.editing:
         return _edit(ui, key)
+    if key == TAB:
+        return replace(ui, fleet_table=not ui.fleet_table), None
+    if ui.fleet_table and key in UP:
+        return replace(ui, selected=max(0, ui.selected - 1)), None
+    if ui.fleet_table and key in DOWN:
+        return replace(ui, selected=ui.selected + 1), None
+    if ui.fleet_table and key in ENTER:
+        return replace(ui, fleet_table=False), actions.Focus(ui.selected)
     if key in PREFILL:
         return replace(ui, editing=True, text=PREFILL[key]), None
     if key == "?":

@@ -42,6 +42,8 @@ def _drain(connection, name: str) -> list:
             break
         if msg is None:
             break
+        msg.gcs_source = getattr(connection, "last_address", None)
+        """Where the datagram came from (gcs.fleet tells two vehicles with one system id apart)."""
         messages.append(msg)
     return messages
 

@@ -11,10 +11,10 @@ import math
 import select
 import sys
 
-from gcs import actions, commandlog, events, keys, model
+from gcs import actions, commandlog, events, fleet, keys, model
 from gcs.keys import UiState
 from gcs.pilot import Pilot
-from gcs.summary import build_summary
+from gcs.summary import build_summary, fleet_summary
 
 log = logging.getLogger(__name__)
 
@@ -38,6 +38,8 @@ class RunOptions:
     actions: list = field(default_factory=list)
     schedule: list = field(default_factory=list)
     replay: bool = False
+    fleet_goto: list = field(default_factory=list)
+    """(system id, actions.Goto): each vehicle of a fleet flown to its own point (--fleet-goto)."""
 
 
 def _stream_for_ui(stream) -> tuple | None:
@@ -60,8 +62,14 @@ class Monitor:
         self.options = options
         started_s = source.clock()
         self.state = model.GcsState(started_s=started_s, target_system=options.target_system)
+        self.fleet = fleet.FleetView(started_s)
+        """Every vehicle on the link, by system id (the fleet table, the summary's sections)."""
+        self.focused_in_fleet = False
+        """self.state is one of self.fleet's states (focused from the fleet table)."""
+        self.fleet_pilots: dict[int, Pilot] = {}
+        """--fleet-goto: one pilot per system id, started when that vehicle appears."""
         self.pilot = Pilot(started_s) if source.can_send else None
-        self.ui = UiState()
+        self.ui = UiState(fleet_table=options.target_system == 0)
         self.quit = False
         self.stop_requested = False
         self.on_turn = on_turn or (lambda monitor: None)
@@ -73,6 +81,9 @@ class Monitor:
     def submit(self, action: actions.Action) -> None:
         if isinstance(action, actions.Quit):
             self.quit = True
+            return
+        if isinstance(action, actions.Focus):
+            self.focus(action.index)
             return
         if self.pilot is None:
             self.ui = replace(self.ui, notice="replay: commands are not sent")
@@ -88,15 +99,32 @@ class Monitor:
         if action is not None:
             self.submit(action)
 
+    def focus(self, index: int) -> None:
+        """Show and command the fleet table's row `index` (clamped); nothing with one vehicle."""
+        ids = fleet.system_ids(self.fleet)
+        if len(ids) < 2:
+            self.ui = replace(self.ui, fleet_table=True, notice="one vehicle on the link: nothing to focus")
+            return
+        sysid = ids[min(max(index, 0), len(ids) - 1)]
+        self.state = self.fleet.states[sysid]
+        self.focused_in_fleet = True
+        self.ui = replace(self.ui, fleet_table=False, selected=ids.index(sysid), notice=f"focused on system {sysid}")
+
     def step(self) -> None:
         before = events.mark(self.state)
-        state, apply = self.state, model.apply
+        state, apply, view = self.state, model.apply, self.fleet
+        separate = not self.focused_in_fleet
         for time_s, msg in self.source.receive():
-            apply(state, msg, time_s)
+            if separate:
+                apply(state, msg, time_s)
+            fleet.apply(view, msg, time_s, getattr(msg, "gcs_source", None))
         now_s = self.source.clock()
-        model.tick(state, now_s)
+        if separate:
+            model.tick(state, now_s)
+        fleet.tick(view, now_s)
         if self.pilot:
             self._fly(now_s)
+            self._fly_fleet(now_s)
         for line in events.events(before, self.state):
             log.info("%s", line)
         self.on_turn(self)
@@ -113,6 +141,22 @@ class Monitor:
         streaming = _stream_for_ui(self.pilot.stream)
         if streaming != self.ui.streaming:
             self.ui = replace(self.ui, streaming=streaming)
+
+    def _fly_fleet(self, now_s: float) -> None:
+        """--fleet-goto: each listed vehicle's own pilot, addressed to that vehicle only."""
+        for sysid, goto in self.options.fleet_goto:
+            state = self.fleet.states.get(sysid)
+            if state is None or state.vehicle is None:
+                continue
+            pilot = self.fleet_pilots.get(sysid)
+            if pilot is None:
+                pilot = self.fleet_pilots[sysid] = Pilot(now_s)
+                pilot.submit(state, goto, now_s)
+                log.info("system %d: goto %g %g %g", sysid, goto.north_m, goto.east_m, goto.down_m)
+            state, out = pilot.step(state, now_s)
+            self.fleet.states[sysid] = state
+            for message in out:
+                self.source.send(message, sysid, state.vehicle.component_id)
 
     def elapsed_s(self) -> float:
         return self.source.clock() - self.state.started_s
@@ -134,13 +178,21 @@ class Monitor:
 
     def summary(self) -> dict:
         setpoints = self.pilot.setpoints_sent if self.pilot else 0
-        return build_summary(self.state, self.source.clock(), setpoints, self.options.connect)
+        summary = build_summary(self.state, self.source.clock(), setpoints, self.options.connect)
+        summary["fleet"] = fleet_summary(self.fleet, self.source.clock(),
+                                         {s: p.setpoints_sent for s, p in self.fleet_pilots.items()})
+        summary["fleet_conflicts"] = sorted(self.fleet.conflicts)
+        return summary
 
     def exit_code(self) -> int:
-        """0: a vehicle was seen and every command was accepted; 1 otherwise."""
+        """0: a vehicle was seen and every command was accepted (--fleet-goto: of every listed vehicle,
+        each seen); 1 otherwise."""
         if self.state.vehicle is None:
             return 1
-        failed = [r for r in self.state.commands if r.result not in (commandlog.ACCEPTED, None)]
+        states = [self.state] + [self.fleet.states.get(s) for s, _ in self.options.fleet_goto]
+        if any(s is None for s in states):
+            return 1
+        failed = [r for s in states for r in s.commands if r.result not in (commandlog.ACCEPTED, None)]
         return 1 if failed else 0
 
 
@@ -177,6 +229,7 @@ def run_screen(monitor: Monitor) -> int:
     from rich.console import Console
     from rich.live import Live
 
+    from gcs.fleetview import render_fleet
     from gcs.terminal import cbreak, read_keys
     from gcs.view import render
 
@@ -186,6 +239,9 @@ def run_screen(monitor: Monitor) -> int:
 
     def draw():
         width, height = console.size
+        if monitor.ui.fleet_table and len(monitor.fleet.states) > 1:
+            return render_fleet(monitor.fleet, monitor.ui, monitor.source.clock(), width, height,
+                                monitor.options.title)
         return render(monitor.state, monitor.ui, monitor.source.clock(), width, height,
                       monitor.options.title, replay=monitor.options.replay)
 

@@ -8,6 +8,7 @@ import math
 
 from gcs import linkstats
 from gcs.estimation import AXES, AXIS_UNITS
+from gcs.fleet import FleetView
 from gcs.model import GcsState
 from gcs.names import enum_name
 from gcs.viewparts import distance_m
@@ -96,3 +97,23 @@ def build_summary(state: GcsState, now_s: float, setpoints_sent: int, connect: s
         "statustext": [{"severity": enum_name("MAV_SEVERITY", t.severity), "text": t.text,
                         "received_s": t.received_s - state.started_s} for t in state.statustext],
     }
+
+
+def fleet_summary(fleet: FleetView, now_s: float, setpoints_sent: dict[int, int]) -> list[dict]:
+    """A section per vehicle on the link (by system id): identity, error statistics, link, final."""
+    out = []
+    for system_id in sorted(fleet.states):
+        state = fleet.states[system_id]
+        out.append({
+            "system_id": system_id,
+            "conflict": system_id in fleet.conflicts,
+            "vehicle": _vehicle(state),
+            "estimate_source": state.estimate_source or None,
+            "truth_source": state.truth_source or None,
+            "error": {AXES[axis]: _axis(state, axis) for axis in range(len(AXES))},
+            "link": _link(state, now_s),
+            "final": _final(state),
+            "setpoints_sent": setpoints_sent.get(system_id, 0),
+            "commands": _commands(state),
+        })
+    return out

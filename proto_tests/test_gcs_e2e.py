@@ -257,3 +257,34 @@ def test_schedule_flies_timed_setpoints(processes):
     sent = [m for m in read_tlog_messages(tlog_path) if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
     assert {(round(m.x, 3), round(m.z, 3), m.type_mask) for m in sent} == {(0.0, -0.6, 3576), (0.5, -0.6, 2552)}
     assert math.degrees(sent[-1].yaw) == pytest.approx(30.0)
+
+
+FLEET_GOTO = {1: (1.0, 0.0, -1.0), 3: (0.0, 1.5, -1.5)}
+"""--fleet-goto: system id -> its own NED point (m); system 2 is only watched."""
+FLEET_FLIGHT_S = 20.0
+
+
+def test_headless_monitor_follows_a_fleet_of_three_and_flies_two_of_them(processes, tmp_path):
+    port = free_port()
+    processes.sitl(port, "--count", "3", "--api-port-base", str(free_port()))
+    goto_file = tmp_path / "fleet.goto"
+    goto_file.write_text("# sysid N E D\n" + "".join(f"{s} {n} {e} {d}\n" for s, (n, e, d) in FLEET_GOTO.items()))
+    summary_path = tmp_path / "summary.json"
+    monitor = processes.monitor("--connect", f"udpin:127.0.0.1:{port}", "--fleet-goto", str(goto_file),
+                                "--duration", str(FLEET_FLIGHT_S), "--summary-json", str(summary_path))
+    code = monitor.wait_exit(FLEET_FLIGHT_S + 30)
+    summary = read_summary(summary_path)
+    assert code == 0, monitor.output()[-2000:]
+    sections = {s["system_id"]: s for s in summary["fleet"]}
+    assert sorted(sections) == [1, 2, 3] and summary["fleet_conflicts"] == []
+    for sysid, section in sections.items():
+        assert section["link"]["heartbeats"] >= FLEET_FLIGHT_S - 4
+        assert section["error"]["north"]["samples"] > 100  # estimate and truth paired per vehicle
+        truth = section["final"]["truth_ned_m"]
+        if sysid in FLEET_GOTO:
+            assert section["vehicle"]["mode"] == "OFFBOARD" and section["vehicle"]["armed"]
+            assert math.dist(truth, FLEET_GOTO[sysid]) < 0.15, (sysid, truth)
+            assert [c["result"] for c in section["commands"]] == ["ACCEPTED", "ACCEPTED"]
+        else:
+            assert not section["vehicle"]["armed"] and section["commands"] == []
+            assert math.hypot(*truth[0:2]) < 0.3 and abs(truth[2]) < 0.05
