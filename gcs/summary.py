@@ -81,11 +81,9 @@ def _commands(state: GcsState) -> list[dict]:
             for r in state.commands]
 
 
-def build_summary(state: GcsState, now_s: float, setpoints_sent: int, connect: str) -> dict:
-    """Everything a script wants to know after a headless run."""
+def _section(state: GcsState, now_s: float, setpoints_sent: int) -> dict:
+    """What is known of one vehicle: identity, sources, error per axis, link, final, commands."""
     return {
-        "connect": connect,
-        "duration_s": now_s - state.started_s,
         "vehicle": _vehicle(state),
         "estimate_source": state.estimate_source or None,
         "truth_source": state.truth_source or None,
@@ -94,6 +92,15 @@ def build_summary(state: GcsState, now_s: float, setpoints_sent: int, connect: s
         "final": _final(state),
         "setpoints_sent": setpoints_sent,
         "commands": _commands(state),
+    }
+
+
+def build_summary(state: GcsState, now_s: float, setpoints_sent: int, connect: str) -> dict:
+    """Everything a script wants to know after a headless run."""
+    return {
+        "connect": connect,
+        "duration_s": now_s - state.started_s,
+        **_section(state, now_s, setpoints_sent),
         "statustext": [{"severity": enum_name("MAV_SEVERITY", t.severity), "text": t.text,
                         "received_s": t.received_s - state.started_s} for t in state.statustext],
     }
@@ -104,16 +111,6 @@ def fleet_summary(fleet: FleetView, now_s: float, setpoints_sent: dict[int, int]
     out = []
     for system_id in sorted(fleet.states):
         state = fleet.states[system_id]
-        out.append({
-            "system_id": system_id,
-            "conflict": system_id in fleet.conflicts,
-            "vehicle": _vehicle(state),
-            "estimate_source": state.estimate_source or None,
-            "truth_source": state.truth_source or None,
-            "error": {AXES[axis]: _axis(state, axis) for axis in range(len(AXES))},
-            "link": _link(state, now_s),
-            "final": _final(state),
-            "setpoints_sent": setpoints_sent.get(system_id, 0),
-            "commands": _commands(state),
-        })
+        out.append({"system_id": system_id, "conflict": system_id in fleet.conflicts,
+                    **_section(state, now_s, setpoints_sent.get(system_id, 0))})
     return out

@@ -56,7 +56,9 @@ def test_each_vehicle_flies_to_its_own_setpoint_over_its_own_api_port(start_flee
         assert [a.result for a in api.acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)] == [mavlink.MAV_RESULT_ACCEPTED]
         assert [a.result for a in api.acks(mavlink.MAV_CMD_DO_SET_MODE)] == [mavlink.MAV_RESULT_ACCEPTED]
         assert {r.msg.get_srcSystem() for r in api.log} == {api.sysid}
+        assert api.last.get("LOCAL_POSITION_NED") is not None  # spoken to: the full streams
     assert not f.api[4].acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
+    assert {r.type for r in f.api[4].log} == {"HEARTBEAT"}  # still quiet
     f.advance(12.0)
     for i, target in TARGETS.items():
         sysid = f.api[i].sysid

@@ -219,7 +219,6 @@ def main(argv: list[str] | None = None) -> int:
 def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int]], tcp: list[int]) -> int:
     import numpy as np
 
-    from sitl import realtime
     from sitl.mav.handlers import Identity
     from sitl.mav.link import LinkError, open_link
     from sitl.mav.mavlink import mavlink
@@ -238,18 +237,26 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
                     StreamScheduler(protocol.STREAM_PROFILES[args.streams]))
     log.info("system %d, component %d, %s, T = %g s, home %.7f,%.7f,%g", sysid, protocol.VEHICLE_COMPID,
              args.autopilot, p["dt"], home.lat0_deg, home.lon0_deg, home.alt0_m)
+    return run(server, args, p["dt"], link.sockets, link.close)
+
+
+def run(server, args, dt: float, sockets, close) -> int:
+    """Print the links and `ready`, then drive server (a realtime.Periodic) paced or lock-step
+    until the end of input or Ctrl-C; close() at the end. Returns the exit status (0)."""
+    from sitl import realtime
+
     for line in server.describe():
         print(line)
     print("ready", flush=True)
     try:
         if args.lockstep:
-            realtime.run_lockstep(server, sys.stdin, sys.stdout, p["dt"])
+            realtime.run_lockstep(server, sys.stdin, sys.stdout, dt)
         else:
-            realtime.run_paced(server, realtime.WallClock(), p["dt"], args.speed, link.sockets)
+            realtime.run_paced(server, realtime.WallClock(), dt, args.speed, sockets)
     except KeyboardInterrupt:
         log.info("interrupted")
     finally:
-        link.close()
+        close()
     return 0
 
 

@@ -7,7 +7,7 @@ import sys
 
 import numpy as np
 
-from sitl import realtime
+from sitl import cli
 from sitl.fleet import Fleet
 from sitl.mav import protocol
 from sitl.mav.fleetserver import grid_homes, open_fleet
@@ -36,16 +36,4 @@ def serve(args, p: dict[str, float], home, first_sysid: int, shared_ports: list[
         return 2
     log.info("fleet of %d: system ids %d..%d, %s, T = %g s, homes %g m apart from %.7f,%.7f,%g", n, first_sysid,
              first_sysid + n - 1, args.autopilot, p["dt"], args.spacing, home.lat0_deg, home.lon0_deg, home.alt0_m)
-    for line in server.describe():
-        print(line)
-    print("ready", flush=True)
-    try:
-        if args.lockstep:
-            realtime.run_lockstep(server, sys.stdin, sys.stdout, p["dt"])
-        else:
-            realtime.run_paced(server, realtime.WallClock(), p["dt"], args.speed, server.sockets)
-    except KeyboardInterrupt:
-        log.info("interrupted")
-    finally:
-        server.close()
-    return 0
+    return cli.run(server, args, p["dt"], server.sockets, server.close)
