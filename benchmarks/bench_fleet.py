@@ -7,6 +7,7 @@ every vehicle's API endpoint sends to a port nobody listens on (quiet: HEARTBEAT
 MAVSDK speaks). Every vehicle is armed and hovering at 2 m after a takeoff. Periods run back to
 back; a fleet keeps real time when its median period (of interleaved rounds) is shorter than T.
 
+The heap is frozen before timing (gc.freeze, as `sitl-quad --count` does at start).
 Baseline in the same run: one vehicle's Server.period() (the single-vehicle path, same streams),
 so the per-vehicle cost of the fleet is printed as a ratio to it. Then the real process:
 `sitl-quad --count 100 --lockstep` timed over `step` lines (simulated seconds per wall second).
@@ -31,6 +32,7 @@ import numpy as np  # noqa: E402
 
 from sitl import params  # noqa: E402
 from sitl.fleet import Fleet  # noqa: E402
+from sitl.fleetcli import freeze_heap  # noqa: E402
 from sitl.mav import protocol  # noqa: E402
 from sitl.mav.fleetserver import grid_homes, open_fleet  # noqa: E402
 from sitl.mav.handlers import Identity  # noqa: E402
@@ -93,6 +95,7 @@ def measure(ns: list[int], profile: str, rounds: int, periods: int, gcs_port: in
     for s in servers.values():
         for _ in range(150):  # takeoff done, streams in their steady state
             s.period()
+    freeze_heap()  # as sitl-quad --count does before its first period
     samples: dict[int, list[float]] = {n: [] for n in servers}
     for _ in range(rounds):
         for n, s in servers.items():
@@ -159,7 +162,7 @@ def main() -> None:
     port = gcs.getsockname()[1]
     print(f"load average {os.getloadavg()[0]:.2f} (2 shared cores); frames go to a live UDP listener on "
           f"127.0.0.1:{port}, API ports to unbound ports (HEARTBEAT only)")
-    fleet_ns = [250, 1000] if args.quick else [250, 500, 1000, 1500, 2000]
+    fleet_ns = [250, 1000] if args.quick else [250, 500, 1000, 1250, 1500, 2000]
     report("--streams fleet (HEARTBEAT 1 Hz; GLOBAL_POSITION_INT, ATTITUDE, LOCAL_POSITION_NED 10 Hz; truth 2 Hz)",
            measure(fleet_ns, "fleet", rounds, periods, port))
     default_ns = [50, 100] if args.quick else [50, 100, 150, 200]

@@ -140,3 +140,28 @@ def test_a_fleet_that_cannot_be_numbered_is_a_cli_error_naming_the_flag(args, fl
     r = run_cli(args)
     assert r.returncode == 2
     assert flag in r.stderr and "error" in r.stderr
+
+
+def test_fleet_file_gives_each_vehicle_its_home(start_fleet, tmp_path):
+    homes = [(47.1, 8.2, 400.0), (47.2, 8.3, 410.5)]
+    path = tmp_path / "fleet.toml"
+    path.write_text("".join(f'[[vehicle]]\nhome = "{lat},{lon},{alt}"\n' for lat, lon, alt in homes))
+    f = start_fleet(2, "--fleet", str(path))
+    f.step(2)
+    f.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION, target_system=0)
+    f.step(3)
+    for sysid, (lat, lon, alt) in zip((1, 2), homes):
+        h = f.from_system(sysid, "HOME_POSITION")[-1]
+        assert (h.latitude, h.longitude, h.altitude) == (round(lat * 1e7), round(lon * 1e7), round(alt * 1e3))
+
+
+@pytest.mark.parametrize("text, count, what", [
+    ('[[vehicle]]\nhome = "47,8,400"\n[[vehicle]]\nhome = "47,8,400"\n', "3", "has 2 homes but --count is 3"),
+    ('[[vehicle]]\nhome = "95,8,400"\n', None, "vehicle 0: home: latitude"),
+    ("title = 1\n", None, "no [[vehicle]]"),
+])
+def test_a_bad_fleet_file_is_a_cli_error_naming_it(tmp_path, text, count, what):
+    path = tmp_path / "fleet.toml"
+    path.write_text(text)
+    r = run_cli(["--fleet", str(path)] + (["--count", count] if count else []))
+    assert r.returncode == 2 and "--fleet" in r.stderr and what in r.stderr, r.stderr

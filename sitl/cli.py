@@ -87,9 +87,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--instance", type=_ranged(*INSTANCE_RANGE, int), default=0,
                         help=f"instance N in [{INSTANCE_RANGE[0]}, {INSTANCE_RANGE[1]}]: system id N + "
                              f"{protocol.VEHICLE_SYSID}, every port + N")
-    parser.add_argument("--count", type=_ranged(*COUNT_RANGE, int), default=1,
+    parser.add_argument("--count", type=_ranged(*COUNT_RANGE, int), default=None,
                         help=f"run N vehicles in this process, N in [{COUNT_RANGE[0]}, {COUNT_RANGE[1]}] "
-                             "(one batched step per period; docs/fleet.md)")
+                             "(one batched step per period; docs/fleet.md); default 1, or --fleet's count")
+    parser.add_argument("--fleet", metavar="FILE",
+                        help="TOML file of a fleet's homes, one [[vehicle]] table with home = \"LAT,LON,ALT\" each "
+                             "(instead of the --spacing grid)")
     parser.add_argument("--sysid", type=_ranged(*SYSID_RANGE, int), default=None,
                         help=f"system id of the first vehicle, in [{SYSID_RANGE[0]}, {SYSID_RANGE[1]}] "
                              f"(default {protocol.VEHICLE_SYSID} + --instance); vehicle i has --sysid + i")
@@ -202,9 +205,18 @@ def main(argv: list[str] | None = None) -> int:
     from sitl.mav.server import home_from_text
 
     try:
+        homes = None
+        if args.fleet:
+            from sitl.fleetcli import load_homes
+
+            homes = load_homes(args.fleet)
+            if args.count not in (None, len(homes)):
+                raise ValueError(f"argument --fleet: {args.fleet} has {len(homes)} homes but --count is {args.count}")
+            args.count = len(homes)
+        args.count = 1 if args.count is None else args.count
         sysid = first_sysid(args)
         ports = fleet_ports(args) if args.count > 1 else instance_ports(args)
-        home = home_from_text(args.home)
+        home = home_from_text(args.home) if homes is None else homes[0]
         p = _parameters(args)
         _resolve(args.target_host)
     except ValueError as exc:
@@ -212,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.count > 1:
         from sitl import fleetcli
 
-        return fleetcli.serve(args, p, home, sysid, *ports)
+        return fleetcli.serve(args, p, home, sysid, *ports, homes=homes)
     return _serve(args, p, home, sysid, *ports)
 
 

@@ -228,6 +228,10 @@ class FleetVehicle(Vehicle):
         return self.fleet.k * self.p["dt"]
 
     @property
+    def controller_fault(self) -> bool:
+        return bool(self.fleet.fault[self.index])
+
+    @property
     def last_sample_t(self) -> float:
         f = self.fleet
         return 0.0 if self._no_sample_at == f.k else (f.k - 1) * f.dt

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import gc
 import logging
 import sys
+import tomllib
 
 import numpy as np
 
@@ -18,13 +20,37 @@ from sitl.mav.mavlink import mavlink
 log = logging.getLogger("sitl-quad")
 
 
+def load_homes(path: str) -> list:
+    """The homes of a --fleet TOML file (`[[vehicle]]` tables, each `home = "LAT,LON,ALT"`, in
+    vehicle order); ValueError naming --fleet, the file and the entry."""
+    from sitl.mav.server import home_from_text
+
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"argument --fleet: cannot read {path}: {getattr(exc, 'strerror', None) or exc}") from None
+    vehicles = data.get("vehicle")
+    if not isinstance(vehicles, list) or not vehicles:
+        raise ValueError(f"argument --fleet: {path} has no [[vehicle]] tables")
+    homes = []
+    for i, entry in enumerate(vehicles):
+        if not isinstance(entry, dict) or not isinstance(entry.get("home"), str):
+            raise ValueError(f"argument --fleet: {path} vehicle {i}: needs home = \"LAT,LON,ALT\"")
+        try:
+            homes.append(home_from_text(entry["home"]))
+        except ValueError as exc:
+            raise ValueError(f"argument --fleet: {path} vehicle {i}: {str(exc).replace('--home', 'home')}") from None
+    return homes
+
+
 def serve(args, p: dict[str, float], home, first_sysid: int, shared_ports: list[tuple[int, int]],
-          api_base: int) -> int:
-    """Vehicle i: system id first_sysid + i, home on the --spacing grid, seed --seed + i, its own
-    copy of the parameters; all stepped at once, paced or lock-step as a single vehicle."""
+          api_base: int, homes: list | None = None) -> int:
+    """Vehicle i: system id first_sysid + i, home on the --spacing grid (or homes[i]), seed --seed + i,
+    its own copy of the parameters; all stepped at once, paced or lock-step as a single vehicle."""
     n = args.count
     autopilot = mavlink.MAV_AUTOPILOT_PX4 if args.autopilot == "px4" else mavlink.MAV_AUTOPILOT_GENERIC
-    homes = grid_homes(home, n, args.spacing)
+    homes = grid_homes(home, n, args.spacing) if homes is None else homes
     idents = [Identity(first_sysid + i, protocol.VEHICLE_COMPID, autopilot, homes[i]) for i in range(n)]
     fleet = Fleet([dict(p) for _ in range(n)], [np.random.default_rng(args.seed + i) for i in range(n)],
                   [args.paper] * n)
@@ -36,4 +62,13 @@ def serve(args, p: dict[str, float], home, first_sysid: int, shared_ports: list[
         return 2
     log.info("fleet of %d: system ids %d..%d, %s, T = %g s, homes %g m apart from %.7f,%.7f,%g", n, first_sysid,
              first_sysid + n - 1, args.autopilot, p["dt"], args.spacing, home.lat0_deg, home.lon0_deg, home.alt0_m)
+    freeze_heap()
     return cli.run(server, args, p["dt"], server.sockets, server.close)
+
+
+def freeze_heap() -> None:
+    """Move everything built so far (a thousand vehicles' objects) out of the cyclic garbage
+    collector's sight: its full collections would otherwise walk them all every few seconds,
+    about 15 % of a 1000-vehicle fleet's period (benchmarks/bench_fleet.py)."""
+    gc.collect()
+    gc.freeze()
