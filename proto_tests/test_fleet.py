@@ -165,3 +165,21 @@ def test_a_bad_fleet_file_is_a_cli_error_naming_it(tmp_path, text, count, what):
     path.write_text(text)
     r = run_cli(["--fleet", str(path)] + (["--count", count] if count else []))
     assert r.returncode == 2 and "--fleet" in r.stderr and what in r.stderr, r.stderr
+
+
+def test_fleet_stream_profile_and_set_message_interval_per_vehicle(start_fleet):
+    f = start_fleet(2, "--streams", "fleet")
+    f.step(100)
+    expected = {"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED", "SIM_STATE",
+                "HIL_STATE_QUATERNION"}
+    for sysid in (1, 2):
+        types = {r.type for r in f.log if r.msg.get_srcSystem() == sysid}
+        assert types == expected, types
+    k0 = f.k
+    counts = vehicle_client.rate_counts([r for r in f.log if r.msg.get_srcSystem() == 1], 0, k0)
+    assert counts["ATTITUDE"] == pytest.approx(10 * k0 * f.dt, abs=2) and counts["SIM_STATE"] <= 2 * k0 * f.dt + 1
+    f.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ODOMETRY, 40000, target_system=2)
+    f.step(100)
+    odometry = {r.msg.get_srcSystem() for r in f.log if r.type == "ODOMETRY" and r.k > k0}
+    assert odometry == {2}
+    assert 45 <= len([r for r in f.log if r.type == "ODOMETRY"]) <= 51  # 25 Hz for 2 s
