@@ -6,6 +6,7 @@ with seeds[i], so run i of a batch is bit-identical to a single run with that se
 
 from __future__ import annotations
 
+import math
 from typing import Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
@@ -51,6 +52,32 @@ class SeededBatch:
         return low + (high - low) * self.random(size)
 
 
+class DrawnAhead:
+    """One generator's stream drawn ahead in blocks, served call by call: random(size) gives
+    exactly what generator.random(size) would (a block of doubles is the same stream as the
+    calls it replaces), for a fraction of the per-call cost."""
+
+    BLOCK_DOUBLES = 1 << 14
+
+    def __init__(self, seed: int):
+        self.generator = np.random.default_rng(int(seed))
+        self._ahead = np.empty(0)
+        self._used = 0
+
+    def random(self, size: tuple[int, ...]) -> np.ndarray:
+        m = math.prod(size)
+        if self._used + m > self._ahead.size:
+            left = self._ahead[self._used:]
+            self._ahead = np.concatenate([left, self.generator.random(max(self.BLOCK_DOUBLES, m))])
+            self._used = 0
+        out = self._ahead[self._used:self._used + m].reshape(size)
+        self._used += m
+        return out
+
+    def uniform(self, low: float, high: float, size: tuple[int, ...]) -> np.ndarray:
+        return low + (high - low) * self.random(size)
+
+
 class Trace(NamedTuple):
     """Time histories, time on axis 1 of (runs, K, ...): see loop.Sample for the fields.
 
@@ -90,23 +117,22 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
     n = len(seeds)
     ref_pos = scenarios.reference(scenario, (n,))
     if n == 1:  # one vehicle: the single-vehicle path, the same kernel and the same draws
-        state, ref, rng = loop.initial_state(p), smc.hold(ref_pos[0]), np.random.default_rng(int(seeds[0]))
+        state, ref, rng = loop.initial_state(p), smc.hold(ref_pos[0]), DrawnAhead(seeds[0])
     else:
         state, ref, rng = loop.initial_state(p, (n,)), smc.hold(ref_pos), SeededBatch(seeds)
     K = scenarios.steps(scenario, p)
     fields = tuple(SAMPLE_SHAPES)
-    if n == 1:  # keep the samples as they come and stack them once: no per-period copies
-        samples = []
+    if n == 1:  # the single path writes each period's record straight into the trace: no copies
+        t = np.empty(K)
+        rows = {name: np.empty((K,) + shape) for name, shape in SAMPLE_SHAPES.items()}
+        truth_acc = np.empty((K, 6))
         for k in range(K):
-            state, sample = loop.step(state, ref, p, scenario.noise, rng)
-            samples.append(sample)
+            record = loop.Sample(0.0, *(rows[name][k] for name in fields), truth_acc[k])
+            state, sample = loop.step(state, ref, p, scenario.noise, rng, record=record)
+            t[k] = sample.t
             if progress is not None:
                 progress(k)
-        by_name = dict(zip(loop.Sample._fields, zip(*samples))) if samples else {}
-        return Trace(np.array(by_name.get("t", ()), dtype=float),
-                     *(np.stack(by_name[name])[None] if K else np.empty((1, 0) + SAMPLE_SHAPES[name])
-                       for name in fields),
-                     ref_pos, np.reshape(state.fault, (n,)))
+        return Trace(t, *(rows[name][None] for name in fields), ref_pos, np.reshape(state.fault, (n,)))
     t = np.empty(K)
     out = {name: np.empty((K, n) + shape) for name, shape in SAMPLE_SHAPES.items()}  # time-major: contiguous writes
     for k in range(K):

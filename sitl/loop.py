@@ -85,8 +85,13 @@ def resting_on_ground(est: np.ndarray, acc: np.ndarray) -> np.ndarray:
 
 
 def step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sensors.NoiseModel,
-         rng: np.random.Generator, armed: bool | np.ndarray = True) -> tuple[VehicleState, Sample]:
+         rng: np.random.Generator, armed: bool | np.ndarray = True,
+         record: Sample | None = None) -> tuple[VehicleState, Sample]:
     """One control period T = p["dt"]: returns the next state and the record of this period.
+
+    `record` (one vehicle only): arrays to write this period's record into instead of new ones
+    (truth, y, est, P, nu, S, u, s, truth_acc; t is ignored), e.g. rows of a preallocated trace;
+    its P also becomes the next state's P (never written again by later periods).
 
     Where not `armed` the motors are off (u = 0) whatever the controller asks. Runs the compiled
     kernel (sitl.kernels) on the packed parameters (built once per parameter change); the numpy
@@ -99,19 +104,26 @@ def step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sen
     on = 1.0 if t >= noise.start_s else 0.0
     batch = s.x.shape[:-1]
     if not batch:
-        return _step_one(s, ref, c, noise, rng.random((12,)), on, armed, t)
+        return _step_one(s, ref, c, noise, rng.random((12,)), on, armed, t, record)
     return _step_batch(s, ref, c, noise, rng, on, armed, t, batch)
 
 
-def _step_one(s, ref, c, noise, draws, on, armed, t):
-    out = (np.empty(12), np.empty((6, 2)), np.empty((6, 2, 2)), np.empty(6), np.empty(4))
-    rec = (np.empty(6), np.empty(12), np.empty(6), np.empty(6), np.empty(4), np.empty(4), np.empty(6))
+def _step_one(s, ref, c, noise, draws, on, armed, t, record=None):
+    if record is None:
+        truth = s.x
+        out = (np.empty(12), np.empty((6, 2)), np.empty((6, 2, 2)), np.empty(6), np.empty(4))
+        rec = (np.empty(6), np.empty(12), np.empty(6), np.empty(6), np.empty(4), np.empty(4), np.empty(6))
+    else:
+        truth = record.truth
+        truth[:] = s.x
+        out = (np.empty(12), np.empty((6, 2)), record.P, np.empty(6), np.empty(4))
+        rec = (record.y, record.est, record.nu, record.S, record.u, record.s, record.truth_acc)
     bad = kernels.step_one(s.x, s.xh, s.P, s.acc_cmd, s.omega, _f64(ref.pos), _f64(ref.vel), _f64(ref.acc),
                            bool(armed), draws, on, noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc, c,
                            *out, *rec)
     y, est, nu, S, u, sliding, truth_acc = rec
     nxt = VehicleState(s.k + 1, *out, s.fault | bad)
-    return nxt, Sample(t, s.x, y, est, out[2], nu, S, u, sliding, truth_acc)
+    return nxt, Sample(t, truth, y, est, out[2], nu, S, u, sliding, truth_acc)
 
 
 def _step_batch(s, ref, c, noise, rng, on, armed, t, batch):
@@ -141,9 +153,20 @@ def _f64(a) -> np.ndarray:
 
 
 def reference_step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sensors.NoiseModel,
-                   rng: np.random.Generator, armed: bool | np.ndarray = True) -> tuple[VehicleState, Sample]:
+                   rng: np.random.Generator, armed: bool | np.ndarray = True,
+                   record: Sample | None = None) -> tuple[VehicleState, Sample]:
     """`step` on the numpy reference (sitl.plant, okf, smc, sensors): slow, readable, the same
-    numbers to rounding and the same draws. For the tests that pin the kernels and the benchmark."""
+    numbers to rounding and the same draws. For the tests that pin the kernels and the benchmark.
+    `record`: as in `step`, filled by copying."""
+    nxt, sample = _reference_step(s, ref, p, noise, rng, armed)
+    if record is None:
+        return nxt, sample
+    for name in Sample._fields[1:]:
+        np.copyto(getattr(record, name), getattr(sample, name))
+    return nxt, record._replace(t=sample.t)
+
+
+def _reference_step(s, ref, p, noise, rng, armed):
     T = p["dt"]
     model = okf.model_from_params(p, T)
     batch = s.x.shape[:-1]
