@@ -163,7 +163,8 @@ def test_qgc_initial_connect_sequence(link, record_property):
     mark = gcs.mark()
     gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 3.0, since=mark, what="HEARTBEAT after the sequence")
     gcs.wait(lambda m: m.get_type() == "HEARTBEAT", 3.0, since=gcs.mark(), what="a second HEARTBEAT")
-    stray = [m.get_type() for _, m in gcs.log[mark:] if m.get_type().startswith("MISSION")]
+    stray = [m.get_type() for _, m in gcs.log[mark:]
+             if m.get_type().startswith("MISSION") and m.get_type() != "MISSION_CURRENT"]  # streamed at 1 Hz
     assert stray == [], f"the vehicle answered a closing MISSION_ACK with {stray}"
     assert sitl.proc.poll() is None
     assert gcs.bad == []

@@ -181,7 +181,15 @@ VEHICLE = (
     _p("z_vel_max_dn", "MPC_Z_VEL_MAX_DN", 1.5, "m/s", 0.5, 4.0, "PX4", "offboard: largest descent speed"),
 )
 
-PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + OPTIONS + NOISE + VEHICLE
+MISSION = (
+    _p("acc_rad", "NAV_ACC_RAD", 2.0, "m", 0.05, 200.0, "PX4",
+       "mission: horizontal acceptance radius of a waypoint whose param2 is 0 (PX4 multicopters use 2 m)"),
+    _p("alt_rad", "NAV_MC_ALT_RAD", 0.8, "m", 0.05, 10.0, "PX4", "mission: vertical acceptance radius"),
+    _p("xy_cruise", "MPC_XY_CRUISE", 2.0, "m/s", 0.5, 20.0, "PX4",
+       "mission: horizontal speed until a DO_CHANGE_SPEED (PX4's default is 5 m/s)"),
+)
+
+PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + OPTIONS + NOISE + VEHICLE + MISSION
 BY_SYMBOL: dict[str, Param] = {p.symbol: p for p in PARAMS}
 BY_MAV_NAME: dict[str, Param] = {p.mav_name: p for p in PARAMS}
 

@@ -8,7 +8,9 @@ Modes (reported with PX4's custom_mode by the wire code):
 READY (on the ground, disarmed or idle), TAKEOFF (climb to the takeoff altitude, then HOLD),
 HOLD (keep the position where the mode was entered), OFFBOARD (track streamed setpoints),
 LAND (descend at MPC_LAND_SPEED, disarm on touchdown), RETURN (climb to RTL_RETURN_ALT, fly
-home, land), PAPER (the paper's experiment: the fixed reference of Section 4, no failsafes).
+home, land), MISSION (fly the loaded mission, sitl.mission.Executor; it keeps its place when
+the mode changes and resumes there), PAPER (the paper's experiment: the fixed reference of
+Section 4, no failsafes).
 
 Commands raise `Refused` with the reason. Failsafe actions never raise: an action that makes
 no sense in the arming state (land while disarmed) is a no-op.
@@ -24,7 +26,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sitl import loop, plant, scenarios, sensors, smc
+from sitl import loop, mission, plant, scenarios, sensors, smc
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +44,10 @@ LANDED_SPEED_M_S = 0.2
 """Estimated vertical speed below which the vehicle may count as landed (m/s)."""
 GROUND_REF_M = 0.15
 """A reference at most this high (m) with the estimate near it is "on the ground" while armed."""
+MISSION_DECEL_M_S2 = 1.0
+"""Horizontal deceleration of the reference as it nears a mission item (m/s^2)."""
+MISSION_MIN_SPEED_M_S = 0.1
+"""The reference's horizontal speed never brakes below this on the way to a mission item (m/s)."""
 NOTICE_INTERVAL_S = 1.0
 """A rate-limited STATUSTEXT (one cause) goes out at most once per this much simulated time."""
 MAX_QUEUED_TEXTS = 64
@@ -65,6 +71,7 @@ class Mode(enum.Enum):
     LAND = "LAND"
     RETURN = "RETURN"
     PAPER = "PAPER"
+    MISSION = "MISSION"
 
 
 class ReturnLeg(enum.Enum):
@@ -93,10 +100,12 @@ LINK_LOSS_ACTIONS = {0: FailsafeAction.NONE, 1: FailsafeAction.HOLD, 2: Failsafe
 
 
 class Target(NamedTuple):
-    """Where the current mode wants the vehicle: position (3,) paper frame (m) and heading (rad)."""
+    """Where the current mode wants the vehicle: position (3,) paper frame (m), heading (rad) and
+    the horizontal speed of the reference on the way (m/s)."""
 
     pos_m: np.ndarray
     psi_rad: float
+    speed_m_s: float = CRUISE_SPEED_M_S
 
 
 class Setpoint(NamedTuple):
@@ -146,6 +155,8 @@ class Vehicle:
         """(MAV_SEVERITY, text) waiting to go out as STATUSTEXT."""
         self._noticed_at: dict[str, float] = {}
         self.paper: scenarios.Scenario | None = None
+        self.mission = mission.Executor()
+        """The loaded mission (kept across mode changes and reboots, as PX4 keeps it in storage)."""
         self._reset(k=0)
         if paper is not None:
             self.start_paper(scenarios.SCENARIOS[paper])
@@ -169,6 +180,8 @@ class Vehicle:
         self.gcs_heartbeat_t: float | None = None
         """Simulated time (s) of the last ground-station HEARTBEAT, None before the first."""
         self.gcs_lost = False
+        self.target_action = mission.Action.FLY
+        """What the mission executor asked for last (MISSION only)."""
 
     # ----- what the wire reports ----------------------------------------------------------------
     @property
@@ -201,7 +214,7 @@ class Vehicle:
             return True
         if self.mode in (Mode.TAKEOFF, Mode.RETURN, Mode.PAPER):
             return False
-        if self.mode == Mode.LAND:
+        if self.mode == Mode.LAND or self._mission_landing:
             return self.on_ground
         return bool(self.ref.pos[2] <= GROUND_REF_M and self.estimate[2] < GROUND_REF_M + ARRIVED_M)
 
@@ -235,7 +248,7 @@ class Vehicle:
             raise Refused(f"Arming denied: crashed ({self.crashed}), reboot required")
         if self.controller_fault:
             raise Refused("Arming denied: controller fault, reboot required")
-        if self.mode not in (Mode.READY, Mode.TAKEOFF, Mode.OFFBOARD, Mode.HOLD):
+        if self.mode not in (Mode.READY, Mode.TAKEOFF, Mode.OFFBOARD, Mode.HOLD, Mode.MISSION):
             raise Refused(f"Arming denied: not in a mode that can arm ({self.mode.value})")
         if self.mode == Mode.OFFBOARD and not self.setpoint_fresh():
             raise Refused("Arming denied: no offboard setpoint within COM_OF_LOSS_T")
@@ -243,6 +256,8 @@ class Vehicle:
         if self.mode == Mode.READY:
             self._hold_here()
             self.mode = Mode.HOLD
+        elif self.mode == Mode.MISSION:
+            self._resume_mission()
         self.say(6, "Armed")
 
     def disarm(self, force: bool = False) -> None:
@@ -290,6 +305,39 @@ class Vehicle:
         self.mode = Mode.OFFBOARD
         self.offboard_lost = False
         self.say(6, "Offboard")
+
+    def start_mission(self) -> None:
+        """AUTO.MISSION: fly the loaded mission from its current item (accepted disarmed too: it
+        starts when armed, as PX4)."""
+        self._need_not_paper("Mission")
+        if self.mission.count == 0:
+            raise Refused("Mission denied: no mission loaded")
+        if self.crashed:
+            raise Refused(f"Mission denied: crashed ({self.crashed}), reboot required")
+        self.mode = Mode.MISSION
+        if self.armed:
+            self._resume_mission()
+        self.say(6, "Mission started" if self.mission.state is not mission.State.ACTIVE else "Mission resumed")
+
+    def load_mission(self, plan: mission.Plan) -> None:
+        """A new mission (paper frame, checked); in MISSION it is flown from its current item at once.
+        An empty plan clears the mission (in MISSION the vehicle then holds)."""
+        self.mission = mission.Executor(plan)
+        if self.mode == Mode.MISSION:
+            if not plan.items:
+                self._hold_here()
+                self.mode = Mode.HOLD if self.armed else Mode.READY
+            elif self.armed:
+                self._resume_mission()
+
+    def set_mission_current(self, seq: int) -> None:
+        """DO_SET_MISSION_CURRENT: continue from item seq (flown at once in MISSION)."""
+        try:
+            self.mission.set_current(seq)
+        except ValueError as why:
+            raise Refused(str(why)) from None
+        if self.mode == Mode.MISSION and self.armed:
+            self._resume_mission()
 
     def reposition(self, pos: np.ndarray, psi: float | None) -> None:
         """DO_REPOSITION: fly to paper [x, y, z] and hold there."""
@@ -427,16 +475,54 @@ class Vehicle:
             self.mode = Mode.HOLD
             self.say(6, "Takeoff complete, holding")
         elif self.mode == Mode.LAND:
-            resting = est[2] < LANDED_ALT_M and abs(est[8]) < LANDED_SPEED_M_S
-            self.touchdown_s = self.touchdown_s + self.p["dt"] if resting else 0.0
-            if self.touchdown_s >= TOUCHDOWN_HOLD_S:
-                self._disarm_now("Landed, disarmed")
+            self._touchdown()
+        elif self.mode == Mode.MISSION and self.armed:
+            self._mission_progress()
         elif self.mode == Mode.RETURN:
             if self.return_leg is ReturnLeg.CLIMB and abs(est[2] - self.target.pos_m[2]) < ARRIVED_M:
                 self.target = Target(np.array([0.0, 0.0, self.target.pos_m[2]]), self.target.psi_rad)
                 self.return_leg = ReturnLeg.HOME
             elif self.return_leg is ReturnLeg.HOME and math.hypot(est[0], est[1]) < ARRIVED_M:
                 self._land()
+
+    def _touchdown(self) -> bool:
+        """Count time resting on the ground while landing; disarm after TOUCHDOWN_HOLD_S (True then)."""
+        est = self.estimate
+        resting = est[2] < LANDED_ALT_M and abs(est[8]) < LANDED_SPEED_M_S
+        self.touchdown_s = self.touchdown_s + self.p["dt"] if resting else 0.0
+        if self.touchdown_s >= TOUCHDOWN_HOLD_S:
+            self._disarm_now("Landed, disarmed")
+            return True
+        return False
+
+    @property
+    def _mission_limits(self) -> mission.Limits:
+        return mission.Limits(self.p["acc_rad"], self.p["alt_rad"], self.p["takeoff_alt"],
+                              min(self.p["xy_cruise"], self.p["xy_vel_max"]))
+
+    @property
+    def _mission_landing(self) -> bool:
+        return self.mode == Mode.MISSION and self.target_action is mission.Action.LAND
+
+    def _resume_mission(self) -> None:
+        est = self.estimate
+        self.mission.resume(est[0:3], float(est[5]), self.landed or self.estimate[2] < GROUND_REF_M,
+                            self._mission_limits)
+        self.target_action = mission.Action.FLY
+        self.touchdown_s = 0.0
+
+    def _mission_progress(self) -> None:
+        """One period of AUTO.MISSION: the executor's guidance becomes the target; its landing is
+        LAND's touchdown rule; its return is RETURN."""
+        est = self.estimate
+        g = self.mission.update(self.t, est[0:3], float(est[5]), self._mission_limits)
+        self.target_action = g.action
+        if g.action is mission.Action.RETURN:
+            self._return()
+            return
+        self.target = Target(np.array(g.pos_m, dtype=float), g.psi_rad, min(g.speed_m_s, self.p["xy_vel_max"]))
+        if g.action is mission.Action.LAND and self._touchdown():
+            self.mission.touched_down(self.t, est[0:3])
 
     def _reference(self) -> smc.Reference:
         """The reference for this period: the previous one moved toward the target, at most at
@@ -451,11 +537,14 @@ class Vehicle:
         prev = self.ref.pos
         step = self.target.pos_m - prev[0:3]
         horiz = math.hypot(step[0], step[1])
-        limit = CRUISE_SPEED_M_S * T
+        speed = self.target.speed_m_s
+        if self.mode == Mode.MISSION:  # brake toward each mission item: v <= sqrt(2 a d)
+            speed = min(speed, max(MISSION_MIN_SPEED_M_S, math.sqrt(2.0 * MISSION_DECEL_M_S2 * horiz)))
+        limit = speed * T
         if horiz > limit:
             step[0:2] *= limit / horiz
         step[2] = np.clip(step[2], -max(CLIMB_SPEED_M_S, self.p["land_speed"]) * T, CLIMB_SPEED_M_S * T)
-        if self.mode == Mode.LAND:
+        if self.mode == Mode.LAND or self._mission_landing:
             step[2] = max(step[2], -self.p["land_speed"] * T)
         goal = np.array([prev[0] + step[0], prev[1] + step[1], prev[2] + step[2], 0.0, 0.0, self.target.psi_rad])
         vel = np.zeros(6)

@@ -14,6 +14,7 @@ import math
 from typing import TYPE_CHECKING, Callable, NamedTuple
 
 from sitl import frames
+from sitl.mav import mission as mission_wire
 from sitl.mav import modes
 from sitl.mav.mavlink import mavlink
 from sitl.vehicle import Refused
@@ -189,7 +190,7 @@ def _set_px4_mode(ctx: "Context", main: int, sub: int) -> int:
     elif main == modes.AUTO and sub == modes.RTL:
         v.return_home()
     elif main == modes.AUTO and sub == modes.MISSION:
-        raise Refused("Mission denied: no mission loaded")
+        v.start_mission()
     else:
         raise Refused(f"Mode {main}/{sub} not available")
     return M.MAV_RESULT_ACCEPTED
@@ -321,6 +322,7 @@ COMMANDS: dict[int, Callable[["Context", object, Command], int]] = {
     M.MAV_CMD_REQUEST_MESSAGE: cmd_request_message,
     M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: cmd_autopilot_capabilities,
     M.MAV_CMD_GET_HOME_POSITION: cmd_get_home,
+    **mission_wire.COMMANDS,
 }
 """Supported commands; any other gets MAV_RESULT_UNSUPPORTED."""
 

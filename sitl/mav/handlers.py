@@ -1,7 +1,7 @@
 """Incoming messages: routed by message type to the module that handles that job.
 
 One dispatch style everywhere: each job's module has a table `HANDLERS = {message type:
-handler(ctx, endpoint, msg)}` (commands.py, setpoints.py, paramproto.py, services.py), and the
+handler(ctx, endpoint, msg)}` (commands.py, setpoints.py, paramproto.py, mission.py, services.py), and the
 commands have `COMMANDS = {MAV_CMD: handler(ctx, endpoint, cmd)}`. Messages addressed to another
 system or component are not ours to act on or to acknowledge.
 """
@@ -12,7 +12,7 @@ import logging
 from typing import Callable, NamedTuple
 
 from sitl import frames
-from sitl.mav import commands, paramproto, services, setpoints
+from sitl.mav import commands, mission, paramproto, services, setpoints
 from sitl.mav.mavlink import mavlink
 from sitl.mav.paramproto import ParamServer
 from sitl.mav.scheduler import StreamScheduler
@@ -47,13 +47,16 @@ class Context:
         self.send_now = send_now
         self.mav = mav
         self.params_changed = params_changed
+        self.missions = mission.MissionProtocol()
+        """The mission protocol's state (stored mission, transfers, what was last streamed)."""
 
     def params(self, endpoint) -> ParamServer:
         return ParamServer(self.v.p, lambda m: self.reply(endpoint, m), self.broadcast, self.v.say, self.mav,
                            self.params_changed)
 
 
-HANDLERS = {**commands.HANDLERS, **setpoints.HANDLERS, **paramproto.HANDLERS, **services.HANDLERS}
+HANDLERS = {**commands.HANDLERS, **setpoints.HANDLERS, **paramproto.HANDLERS, **mission.HANDLERS,
+            **services.HANDLERS}
 """Every handled message type; anything else is ignored."""
 
 

@@ -39,6 +39,7 @@ PX4_MODES = {
     Mode.LAND: custom_mode(AUTO, LAND),
     Mode.RETURN: custom_mode(AUTO, RTL),
     Mode.PAPER: custom_mode(OFFBOARD),
+    Mode.MISSION: custom_mode(AUTO, MISSION),
 }
 """HEARTBEAT.custom_mode of each mode. READY (disarmed on the ground) shows as HOLD, as a
 disarmed PX4 does (PX4 never reports AUTO/READY); the paper's run as OFFBOARD."""

@@ -133,6 +133,7 @@ class Server:
                 msg = self._encode(name, snap, st)
                 if msg is not None:
                     self.link.send(msg)
+        self.handlers.ctx.missions.tick(self.handlers.ctx)
         self.flush_statustext()
 
     def describe(self) -> list[str]:

@@ -1,5 +1,5 @@
-"""The small services: ground-station heartbeats, the (empty) mission, FTP, PING, TIMESYNC and
-ArduPilot's REQUEST_DATA_STREAM."""
+"""The small services: ground-station heartbeats, FTP, PING, TIMESYNC and ArduPilot's
+REQUEST_DATA_STREAM (the mission protocol is sitl/mav/mission.py)."""
 
 from __future__ import annotations
 
@@ -19,24 +19,6 @@ def on_heartbeat(ctx: "Context", endpoint, msg) -> None:
     """A ground station's heartbeat keeps the data link alive (NAV_DLL_ACT, COM_DL_LOSS_T)."""
     if msg.type == M.MAV_TYPE_GCS:
         ctx.v.gcs_heartbeat()
-
-
-def on_mission_request_list(ctx: "Context", endpoint, msg) -> None:
-    ctx.reply(endpoint, ctx.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                     getattr(msg, "mission_type", 0)))
-
-
-def on_mission_count(ctx: "Context", endpoint, msg) -> None:
-    result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
-    if msg.count:
-        ctx.v.notice("mission", 4, "Missions are not supported")
-    ctx.reply(endpoint, ctx.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
-                                                   getattr(msg, "mission_type", 0)))
-
-
-def on_mission_clear_all(ctx: "Context", endpoint, msg) -> None:
-    ctx.reply(endpoint, ctx.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                   M.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0)))
 
 
 def on_file_transfer_protocol(ctx: "Context", endpoint, msg) -> None:
@@ -74,9 +56,6 @@ def on_request_data_stream(ctx: "Context", endpoint, msg) -> None:
 
 HANDLERS = {
     "HEARTBEAT": on_heartbeat,
-    "MISSION_REQUEST_LIST": on_mission_request_list,
-    "MISSION_COUNT": on_mission_count,
-    "MISSION_CLEAR_ALL": on_mission_clear_all,
     "FILE_TRANSFER_PROTOCOL": on_file_transfer_protocol,
     "PING": on_ping,
     "TIMESYNC": on_timesync,
