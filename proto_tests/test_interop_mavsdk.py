@@ -266,3 +266,61 @@ def test_mavsdk_offboard_example_as_the_docs_write_it(vehicle_port, drone_factor
     in_air_before, mode = run(go(), 240.0)
     assert in_air_before is False
     assert mode == FlightMode.HOLD
+
+
+MISSION_SPEEDUP = "5"
+"""sitl-quad runs 5x real time for the mission (25 m climb, three legs, return and a 25 m descent)."""
+
+
+def test_mavsdk_mission_example_flow(drone_factory):
+    """MAVSDK-Python's examples/mission.py as it is written: three fly-through waypoints at 25 m and
+    10 m/s, return to launch after the mission, upload, wait for health, arm, start_mission, print
+    mission_progress until current == total, and wait until the vehicle is no longer in the air."""
+    from mavsdk_grpc.mission import MissionItem, MissionPlan
+
+    port = ih.free_port()
+    sitl = ih.Sitl("--speed", MISSION_SPEEDUP, udp=[port])
+    progress: list[tuple[int, int]] = []
+
+    def item(lat, lon):
+        return MissionItem(lat, lon, 25, 10, True, float("nan"), float("nan"), MissionItem.CameraAction.NONE,
+                           float("nan"), float("nan"), float("nan"), float("nan"), float("nan"),
+                           MissionItem.VehicleAction.NONE)
+
+    async def go():
+        drone = drone_factory()
+        await connect(drone, port)
+        mission_items = [item(47.398039859999997, 8.5455725400000002), item(47.398036222362471, 8.5450146439425509),
+                         item(47.397825620791885, 8.5450092830163271)]
+        await asyncio.wait_for(drone.mission.set_return_to_launch_after_mission(True), STEP_TIMEOUT_S)
+        await asyncio.wait_for(drone.mission.upload_mission(MissionPlan(mission_items)), STEP_TIMEOUT_S)
+        await first(drone.telemetry.health(), lambda h: h.is_global_position_ok and h.is_home_position_ok,
+                    what="health ok")
+        await asyncio.wait_for(drone.action.arm(), STEP_TIMEOUT_S)
+        await asyncio.wait_for(drone.mission.start_mission(), STEP_TIMEOUT_S)
+        await first(drone.telemetry.flight_mode(), lambda m: m == FlightMode.MISSION, what="mode MISSION")
+        await first(drone.telemetry.in_air(), lambda a: a, what="in the air")
+
+        async def follow():
+            async for p in drone.mission.mission_progress():
+                progress.append((p.current, p.total))
+                if p.current == p.total:
+                    return
+        await asyncio.wait_for(follow(), 90.0)
+        assert await asyncio.wait_for(drone.mission.is_mission_finished(), STEP_TIMEOUT_S)
+        await first(drone.telemetry.in_air(), lambda a: not a, 90.0, "landed after the return")
+        await first(drone.telemetry.armed(), lambda a: not a, 30.0, "disarmed after landing")
+        home = await first(drone.telemetry.home(), what="home")
+        pos = await first(drone.telemetry.position(), what="position")
+        return home, pos
+
+    try:
+        home, pos = run(go(), timeout=240.0)
+    finally:
+        sitl.stop()
+    print(f"\nMAVSDK mission_progress: {progress}")
+    assert progress[-1] == (3, 3)
+    currents = [c for c, _ in progress]
+    assert currents == sorted(currents) and {0, 1, 2} <= set(currents), progress
+    north, east, _ = ned_from(pos.latitude_deg, pos.longitude_deg, pos.absolute_altitude_m, home)
+    assert math.hypot(north, east) < 1.0, "landed back at home"
