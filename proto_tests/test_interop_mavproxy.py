@@ -214,3 +214,46 @@ def test_mavproxy_over_tcp(tmp_path):
     finally:
         for p in reversed(started):
             p.stop()
+
+
+MODE_MISSION = 0x04040000
+MODE_RTL = 0x05040000
+
+
+def test_mavproxy_wp_load_list_and_fly(tmp_path):
+    """`wp load` of a QGC WPL 110 file (takeoff, three waypoints, return), `wp list` back, then
+    `arm throttle` and AUTO.MISSION: the vehicle flies it and ends in RTL."""
+    home = (47.397742, 8.545594)
+    lines = ["QGC WPL 110", "0\t1\t3\t22\t0\t0\t0\t0\t0\t0\t5\t1"]
+    for seq, (dn, de) in enumerate(((4.0, 0.0), (4.0, 4.0), (0.0, 4.0)), start=1):
+        lat = home[0] + dn / 111319.49
+        lon = home[1] + de / (111319.49 * 0.676933)
+        lines.append(f"{seq}\t0\t3\t16\t0\t1\t0\t0\t{lat:.8f}\t{lon:.8f}\t5\t1")
+    lines.append("4\t0\t2\t20\t0\t0\t0\t0\t0\t0\t0\t1")
+    plan = tmp_path / "square.txt"
+    plan.write_text("\n".join(lines) + "\n")
+    port = ih.free_port()
+    started: list[ih.Proc] = []
+    try:
+        started.append(ih.Sitl("--speed", "4", udp=[port]))
+        mp = ih.MavProxy(f"udpin:127.0.0.1:{port}", tmp_path / "mavproxy")
+        started.append(mp)
+        wait_connected(mp)
+        mark = mp.send(f"wp load {plan}")
+        mp.wait_for(r"Loaded 5 waypoints from", STEP_TIMEOUT_S, since=mark)
+        mp.wait_for(r"Sent all 5 waypoints", STEP_TIMEOUT_S, since=mark)
+        mp.wait_for(r"Mission of 5 items accepted", STEP_TIMEOUT_S, since=mark)
+        mark = mp.send("wp list")
+        mp.wait_for(r"Saved 5 waypoints to", STEP_TIMEOUT_S, since=mark)
+        watch_heartbeats(mp)
+        mark = mp.send("arm throttle")
+        mp.wait_for(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", STEP_TIMEOUT_S, since=mark)
+        # `mode MISSION` hits MAVProxy 1.8.75's PX4 mode bug (test_mavproxy_mode_command): the
+        # documented workaround, DO_SET_MODE with PX4's AUTO (4) / MISSION (4)
+        mark = mp.send("long DO_SET_MODE 1 4 4")
+        mp.wait_for(r"COMMAND_ACK: DO_SET_MODE: ACCEPTED", STEP_TIMEOUT_S, since=mark)
+        wait_mode(mp, "MISSION", MODE_MISSION, mark)
+        mp.wait_for(rf"< HEARTBEAT \{{type : 2, autopilot : 12, .*custom_mode : {MODE_RTL},", 60.0, since=mark)
+    finally:
+        for p in reversed(started):
+            p.stop()
