@@ -60,6 +60,14 @@ class Return:
 
 
 @dataclass(frozen=True, slots=True)
+class FlyMission:
+    """Upload items (gcs.missionfile.PlanItem), then arm and switch to AUTO.MISSION."""
+
+    items: tuple
+    label = "MISSION"
+
+
+@dataclass(frozen=True, slots=True)
 class Goto:
     """Fly in offboard to a local NED point (m); yaw_deg None keeps the yaw free."""
 

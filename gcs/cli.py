@@ -10,7 +10,7 @@ import os
 import signal
 import sys
 
-from gcs import actions
+from gcs import actions, missionfile
 from gcs.link import DEFAULT_CONNECT
 from gcs.runner import Monitor, RunOptions, run_headless, run_screen
 from gcs.schedule import parse_schedule
@@ -20,7 +20,7 @@ log = logging.getLogger("gcs")
 
 URL_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:", "/dev/", "COM")
 MAX_DURATION_S = 1e6
-SEND_FLAGS = ("goto", "schedule", "param", "sitl", "forward", "tlog")
+SEND_FLAGS = ("goto", "schedule", "mission", "param", "sitl", "forward", "tlog")
 
 
 def _number(low: float, high: float, what: str, kind=float, low_open: bool = False):
@@ -62,6 +62,8 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--goto", nargs="+", metavar="N E D [YAW]",
                    help="fly to local NED N E D (m) [yaw deg]: stream setpoints, switch to OFFBOARD, arm if needed")
     p.add_argument("--schedule", metavar="FILE", help="timed setpoints, lines 'T_S N E D [YAW_DEG]'")
+    p.add_argument("--mission", metavar="FILE",
+                   help="upload FILE (QGC .plan JSON or QGC WPL 110 text), arm, fly it in AUTO.MISSION and follow it")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
     p.add_argument("--duration", type=_number(0, MAX_DURATION_S, f"a number of seconds > 0 and <= {MAX_DURATION_S:g}",
                                               low_open=True), metavar="S", help="run headless for S seconds, then exit")
@@ -105,6 +107,16 @@ def _actions(parser: argparse.ArgumentParser, args) -> tuple[list, list]:
             parser.error(f"argument --schedule: cannot read {args.schedule}: {error.strerror}")
         except actions.InputError as error:
             parser.error(f"argument --schedule: {error}")
+    if args.mission:
+        if args.goto is not None or args.schedule:
+            parser.error("argument --mission: cannot be combined with --goto or --schedule")
+        try:
+            with open(args.mission, encoding="utf-8") as mission_file:
+                start.append(actions.FlyMission(missionfile.parse_mission(mission_file.read(), args.mission)))
+        except OSError as error:
+            parser.error(f"argument --mission: cannot read {args.mission}: {error.strerror}")
+        except (UnicodeDecodeError, actions.InputError) as error:
+            parser.error(f"argument --mission: {error}")
     return start, schedule
 
 

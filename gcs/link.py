@@ -107,6 +107,17 @@ class Link:
             connection.close()
 
 
+def _mission_item(mav, message: outgoing.MissionItem, target_system: int, target_component: int):
+    item, current = message.item, int(message.seq == 0)
+    if message.as_int:
+        frame, x, y, z = item.wire()
+        return mav.mission_item_int_encode(target_system, target_component, message.seq, frame, item.command, current,
+                                           item.autocontinue, *item.params, x, y, z, mavlink.MAV_MISSION_TYPE_MISSION)
+    return mav.mission_item_encode(target_system, target_component, message.seq, item.frame, item.command, current,
+                                   item.autocontinue, *item.params, item.x, item.y, item.z,
+                                   mavlink.MAV_MISSION_TYPE_MISSION)
+
+
 def encode(mav, message: outgoing.Outgoing, target_system: int, target_component: int):
     """The pymavlink message for an outgoing description."""
     if isinstance(message, outgoing.GcsHeartbeat):
@@ -126,4 +137,9 @@ def encode(mav, message: outgoing.Outgoing, target_system: int, target_component
                                     message.param_type)
     if isinstance(message, outgoing.ParamRequestList):
         return mav.param_request_list_encode(target_system, target_component)
+    if isinstance(message, outgoing.MissionCount):
+        return mav.mission_count_encode(target_system, target_component, message.count,
+                                        mavlink.MAV_MISSION_TYPE_MISSION)
+    if isinstance(message, outgoing.MissionItem):
+        return _mission_item(mav, message, target_system, target_component)
     raise TypeError(f"cannot encode {message!r}")

@@ -22,7 +22,7 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 import math
 
-from gcs import commandlog, estimation, linkstats, paramcodec
+from gcs import commandlog, estimation, linkstats, missionstate, paramcodec
 from gcs.estimation import ErrorTrack, Sample
 from gcs.geo import Home, quaternion_to_euler_rad
 from gcs.mav import mavlink
@@ -121,6 +121,7 @@ class GcsState:
     params: dict[str, Param] = field(default_factory=dict)
     """Parameter id (escaped) -> value."""
     param_count: int | None = None
+    mission: missionstate.MissionState = field(default_factory=missionstate.MissionState)
 
     @property
     def params_complete(self) -> bool:
@@ -292,6 +293,7 @@ HANDLERS = {
     "STATUSTEXT": _statustext,
     "COMMAND_ACK": _command_ack,
     "PARAM_VALUE": _param_value,
+    **missionstate.HANDLERS,
 }
 """Message type -> handler(state, msg, now_s) for messages from the vehicle; they update state."""
 USED_TYPES = frozenset(HANDLERS)

@@ -7,6 +7,7 @@ Keeping them as data lets the tests check what would be sent without a socket.
 from dataclasses import dataclass
 
 from gcs.mav import mavlink
+from gcs.missionfile import PlanItem
 from gcs.model import Setpoint
 
 
@@ -52,4 +53,20 @@ class ParamRequestList:
     pass
 
 
-Outgoing = GcsHeartbeat | CommandLong | PositionTarget | ParamSet | ParamRequestList
+@dataclass(frozen=True, slots=True)
+class MissionCount:
+    """MISSION_COUNT for mission_type MISSION: starts an upload."""
+
+    count: int
+
+
+@dataclass(frozen=True, slots=True)
+class MissionItem:
+    """Item seq of the mission, as MISSION_ITEM_INT (as_int) or the float MISSION_ITEM."""
+
+    seq: int
+    item: PlanItem
+    as_int: bool = True
+
+
+Outgoing = GcsHeartbeat | CommandLong | PositionTarget | ParamSet | ParamRequestList | MissionCount | MissionItem

@@ -14,12 +14,13 @@ import math
 from typing import Callable
 
 from gcs import actions, commandlog, paramcodec
+from gcs.missionupload import MissionUploader
 from gcs.mav import mavlink
 from gcs.model import GcsState, Setpoint, add_command
 from gcs.outgoing import (CommandLong, GcsHeartbeat, Outgoing, ParamRequestList, ParamSet, PositionTarget,
                           POSITION_MASK_NO_YAW, POSITION_MASK_WITH_YAW)
-from sitl.mav.protocol import (OFFBOARD_SETPOINT_MIN_RATE_HZ, PX4_AUTO_SUB_LOITER, PX4_MAIN_MODE_AUTO,
-                               PX4_MAIN_MODE_OFFBOARD)
+from sitl.mav.protocol import (OFFBOARD_SETPOINT_MIN_RATE_HZ, PX4_AUTO_SUB_LOITER, PX4_AUTO_SUB_MISSION,
+                               PX4_MAIN_MODE_AUTO, PX4_MAIN_MODE_OFFBOARD)
 
 log = logging.getLogger(__name__)
 
@@ -94,6 +95,8 @@ class Pilot:
         self._param_list_requested_s: float | None = None
         self._streaming_since_s: float | None = None
         """When the current stream's first setpoint went out (None: not yet, or no stream)."""
+        self.mission: MissionUploader | None = None
+        """The mission upload of --mission; once accepted, the plan arms and starts it."""
 
     def notice(self, text: str) -> None:
         log.info("%s", text)
@@ -111,6 +114,10 @@ class Pilot:
             self._start_goto(state, action, now_s)
         elif isinstance(action, actions.Arm):
             self.plan = [_arm_step(True)]
+        elif isinstance(action, actions.FlyMission):
+            self.mission = MissionUploader(action.items)
+            state.mission.items, state.mission.upload, state.mission.ack = action.items, "uploading", None
+            self.stream = None
         else:
             self.plan = self._stopping_plan(state, action)
             self.stream = None
@@ -163,10 +170,25 @@ class Pilot:
         self._run_schedule(state, now_s)
         out += self._housekeeping(state, now_s)
         out += self._stream_setpoint(now_s)
+        out += self._run_mission(state, now_s)
         state = self._resend(state, now_s, out)
         state = self._run_plan(state, now_s, out)
         state = self._send_params(state, now_s, out)
         return state, out
+
+    def _run_mission(self, state: GcsState, now_s: float) -> list[Outgoing]:
+        """The upload's messages; when the vehicle accepts it: arm, then AUTO.MISSION (MAVSDK's order)."""
+        if self.mission is None:
+            return []
+        out = self.mission.step(state, now_s)
+        if self.mission.finished:
+            self.mission = None
+            self.notice(f"mission upload: {state.mission.upload}")
+            if state.mission.upload == "accepted":
+                flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+                self.plan = [_arm_step(True), PlanStep("SET_MODE MISSION", mavlink.MAV_CMD_DO_SET_MODE,
+                                                       (flags, PX4_MAIN_MODE_AUTO, PX4_AUTO_SUB_MISSION, 0, 0, 0, 0))]
+        return out
 
     def _run_schedule(self, state: GcsState, now_s: float) -> None:
         if self.schedule_start_s is None:

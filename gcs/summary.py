@@ -80,6 +80,24 @@ def _commands(state: GcsState) -> list[dict]:
             for r in state.commands]
 
 
+def _mission(state: GcsState) -> dict | None:
+    """The mission of --mission: its upload, where it is, and each item reached (time after start,
+    miss distance of the estimate in m)."""
+    mission = state.mission
+    if not mission.items and mission.total is None:
+        return None
+    return {
+        "items": len(mission.items),
+        "upload": mission.upload,
+        "current": mission.current,
+        "total": mission.total,
+        "state": None if mission.mission_state is None else enum_name("MISSION_STATE", mission.mission_state),
+        "reached": [{"seq": r.seq,
+                     "command": enum_name("MAV_CMD", mission.items[r.seq].command) if r.seq < len(mission.items) else None,
+                     "time_s": r.time_s - state.started_s, "miss_m": _number(r.miss_m)} for r in mission.reached],
+    }
+
+
 def build_summary(state: GcsState, now_s: float, setpoints_sent: int, connect: str) -> dict:
     """Everything a script wants to know after a headless run."""
     return {
@@ -93,6 +111,7 @@ def build_summary(state: GcsState, now_s: float, setpoints_sent: int, connect: s
         "final": _final(state),
         "setpoints_sent": setpoints_sent,
         "commands": _commands(state),
+        "mission": _mission(state),
         "statustext": [{"severity": enum_name("MAV_SEVERITY", t.severity), "text": t.text,
                         "received_s": t.received_s - state.started_s} for t in state.statustext],
     }

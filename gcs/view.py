@@ -17,6 +17,7 @@ from rich.text import Text
 
 from gcs.estimation import ATTITUDE_AXES, AXES, TREND_WINDOW_S
 from gcs.keys import KEY_HELP, UiState
+from gcs.missionview import mission_lines
 from gcs.model import GcsState
 from gcs.names import enum_name
 from gcs.viewparts import commands_lines, fmt, link_lines, setpoint_lines, sparkline, status_lines
@@ -171,6 +172,9 @@ def render(state: GcsState, ui: UiState, now_s: float, width: int = 120, height:
     else:
         offer(_panel(setpoint, "setpoint"), len(setpoint) + 2)
         offer(_panel(link, "link"), len(link) + 2)
+    mission = mission_lines(state, limit=max(1, min(8, budget - 2)))
+    if mission:
+        offer(_panel(mission, "mission"), len(mission) + 2)
     commands = commands_lines(state, now_s, limit=max(1, min(6, budget - 2)))
     offer(_panel(commands, "commands"), len(commands) + 2)
     messages = [_line(f"{enum_name('MAV_SEVERITY', m.severity):<9} {m.text}") for m in state.statustext]
