@@ -43,6 +43,11 @@ class MissionState:
     reached: list[ItemReached] = field(default_factory=list)
 
 
+def has_mission(mission: MissionState) -> bool:
+    """We fly a mission of our own, or the vehicle reports one (MISSION_CURRENT.total, UINT16_MAX: none)."""
+    return bool(mission.items) or mission.total not in (None, 0, 0xFFFF)
+
+
 def item_ned(item: PlanItem, home) -> tuple[float, float, float] | None:
     """Local NED (m) of an item's position; None without one (or without home for a global item)."""
     if item.command not in POSITIONAL:

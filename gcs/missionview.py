@@ -5,19 +5,19 @@ Pure: rich Text lines from the state. Item positions in local NED (m) via gcs.mi
 
 from rich.text import Text
 
-from gcs.missionstate import distance_to, item_ned
+from gcs.missionstate import distance_to, has_mission, item_ned
 from gcs.model import GcsState
 from gcs.names import enum_name
 from gcs.viewparts import _line, fmt
 
 
 def mission_lines(state: GcsState, limit: int) -> list[Text]:
-    """At most limit lines; none without a mission of ours or a MISSION_CURRENT."""
+    """At most limit lines; none without a mission (ours, or one the vehicle reports)."""
     mission = state.mission
-    if not mission.items and mission.total is None:
+    if not has_mission(mission):
         return []
     progress = "-" if mission.mission_state is None else enum_name("MISSION_STATE", mission.mission_state)
-    total = mission.total if mission.total not in (None, 0xFFFF) else 0
+    total = mission.total if mission.total not in (None, 0xFFFF) else len(mission.items)
     current = "-" if mission.current is None else str(mission.current)
     distance = distance_to(state, mission.current)
     lines = [_line(f"upload {mission.upload} · {progress} · item {current} of {total} · distance "

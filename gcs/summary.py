@@ -8,6 +8,7 @@ import math
 
 from gcs import linkstats
 from gcs.estimation import AXES, AXIS_UNITS
+from gcs.missionstate import has_mission
 from gcs.model import GcsState
 from gcs.names import enum_name
 from gcs.viewparts import distance_m
@@ -84,7 +85,7 @@ def _mission(state: GcsState) -> dict | None:
     """The mission of --mission: its upload, where it is, and each item reached (time after start,
     miss distance of the estimate in m)."""
     mission = state.mission
-    if not mission.items and mission.total is None:
+    if not has_mission(mission):
         return None
     return {
         "items": len(mission.items),

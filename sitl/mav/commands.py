@@ -17,6 +17,7 @@ from sitl import frames
 from sitl.mav import mission as mission_wire
 from sitl.mav import modes
 from sitl.mav.mavlink import mavlink
+from sitl.mav.wireframes import GLOBAL_AMSL_FRAMES, GLOBAL_RELATIVE_FRAMES, LOCAL_SCALE, SETPOINT_LIMIT_M
 from sitl.vehicle import Refused
 
 if TYPE_CHECKING:
@@ -27,15 +28,8 @@ M = mavlink
 FORCE_DISARM_MAGIC = 21196
 MIN_TAKEOFF_M = 0.1
 """A takeoff altitude below home + this (m) is raised to MIS_TAKEOFF_ALT."""
-SETPOINT_LIMIT_M = 1000.0
-"""|north|, |east|, |down| of any position the vehicle accepts (m)."""
 INT32_UNSET = 0x7FFFFFFF
 """COMMAND_INT x / y: INT32_MAX means "not given" (keep the current value)."""
-LOCAL_SCALE = 1e4
-"""COMMAND_INT x / y in a local frame: metres * 1e4 (common.xml)."""
-
-GLOBAL_AMSL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT)
-GLOBAL_RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 LOCAL_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED)
 POSITION_FRAMES = GLOBAL_AMSL_FRAMES + GLOBAL_RELATIVE_FRAMES + LOCAL_FRAMES
 

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 from sitl import frames, mission
 from sitl.mav.mavlink import mavlink
+from sitl.mav.wireframes import GLOBAL_AMSL_FRAMES, GLOBAL_RELATIVE_FRAMES, LOCAL_SCALE, SETPOINT_LIMIT_M
 from sitl.vehicle import Mode, Refused
 
 if TYPE_CHECKING:
@@ -49,13 +50,9 @@ CURRENT_INTERVAL_S = 1.0
 """MISSION_CURRENT period (PX4: 1 Hz), simulated s."""
 REACHED_REPEATS = 10
 """The last MISSION_ITEM_REACHED is repeated this many times with MISSION_CURRENT (PX4)."""
-LIMIT_M = 1000.0
+LIMIT_M = SETPOINT_LIMIT_M
 """Largest |north|, |east| of a mission position about home, and largest altitude (m)."""
-LOCAL_SCALE = 1e4
-"""MISSION_ITEM_INT x / y in a local frame: metres * 1e4 (common.xml)."""
-
-GLOBAL_AMSL = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT)
-GLOBAL_RELATIVE = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+GLOBAL_AMSL, GLOBAL_RELATIVE = GLOBAL_AMSL_FRAMES, GLOBAL_RELATIVE_FRAMES
 FLOAT_FRAME = {M.MAV_FRAME_GLOBAL_INT: M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT:
                M.MAV_FRAME_GLOBAL_RELATIVE_ALT}
 """Stored (int) global frame -> the frame a float MISSION_ITEM carries on download (as PX4)."""
