@@ -136,6 +136,7 @@ class Server:
                 msg = self._encode(name, snap, st)
                 if msg is not None:
                     self.link.send(msg)
+        self.handlers.ctx.missions.tick(self.handlers.ctx)
         self.flush_statustext()
         self.link.send_pending()
 
