@@ -181,7 +181,32 @@ VEHICLE = (
     _p("z_vel_max_dn", "MPC_Z_VEL_MAX_DN", 1.5, "m/s", 0.5, 4.0, "PX4", "offboard: largest descent speed"),
 )
 
-PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + OPTIONS + NOISE + VEHICLE
+BATTERY = (
+    _p("bat_capacity", "BAT1_CAPACITY", 5000.0, "mAh", 50.0, 100000.0, "PX4", "battery capacity Q",
+       live=False),
+    _p("bat_n_cells", "BAT1_N_CELLS", 4, "", 1, 14, "PX4", "cells in series n (14: MAVLink's cell fields)",
+       is_int=True, live=False),
+    _p("bat_v_charged", "BAT1_V_CHARGED", 4.05, "V", 3.0, 4.4, "PX4", "full cell voltage V_charged",
+       live=False),
+    _p("bat_v_empty", "BAT1_V_EMPTY", 3.5, "V", 2.5, 4.0, "PX4", "empty cell voltage V_empty", live=False),
+    _p("bat_r_internal", "BAT1_R_INTERNAL", 0.005, "Ohm", 0.0, 0.2, "PX4",
+       "internal resistance per cell R (PX4's -1, estimate online, is not offered)", live=False),
+    _p("bat_low_thr", "BAT_LOW_THR", 0.15, "norm", 0.12, 0.5, "PX4", "state of charge below which the battery is low"),
+    _p("bat_crit_thr", "BAT_CRIT_THR", 0.07, "norm", 0.05, 0.25, "PX4",
+       "state of charge below which the battery is critical"),
+    _p("bat_emergen_thr", "BAT_EMERGEN_THR", 0.05, "norm", 0.03, 0.1, "PX4",
+       "state of charge below which the battery is an emergency"),
+    _opt("bat_act", "COM_LOW_BAT_ACT", 0, ("warning", "return", "land", "return_or_land"), "PX4",
+         "battery failsafe: warn only; return (critical and emergency); land (critical); "
+         "return at critical, land at emergency"),
+    _p("bat_rotor_r", "SIM_ROTOR_R", 0.12, "m", 0.01, 2.0, "-", "battery model: rotor radius r (disc area pi r^2)"),
+    _p("bat_eta", "SIM_BAT_ETA", 0.5, "-", 0.05, 1.0, "-",
+       "battery model: efficiency eta from electrical to ideal induced power"),
+    _p("bat_drain_mult", "SIM_BAT_MULT", 1.0, "-", 0.0, 10000.0, "-",
+       "battery model: drain multiplier k (charge drawn = k I T; 0 never drains)"),
+)
+
+PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + OPTIONS + NOISE + VEHICLE + BATTERY
 BY_SYMBOL: dict[str, Param] = {p.symbol: p for p in PARAMS}
 BY_MAV_NAME: dict[str, Param] = {p.mav_name: p for p in PARAMS}
 

@@ -24,7 +24,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sitl import loop, plant, scenarios, sensors, smc
+from sitl import battery, loop, plant, scenarios, sensors, smc
 
 log = logging.getLogger(__name__)
 
@@ -90,6 +90,15 @@ here, the RC-piloted modes hold."""
 LINK_LOSS_ACTIONS = {0: FailsafeAction.NONE, 1: FailsafeAction.HOLD, 2: FailsafeAction.RETURN,
                      3: FailsafeAction.LAND}
 """NAV_DLL_ACT (PX4: 0 disabled, 1 hold, 2 return, 3 land)."""
+_W = battery.BatteryWarning
+BATTERY_ACTIONS = {
+    (0, _W.CRITICAL): FailsafeAction.NONE, (0, _W.EMERGENCY): FailsafeAction.NONE,
+    (1, _W.CRITICAL): FailsafeAction.RETURN, (1, _W.EMERGENCY): FailsafeAction.RETURN,
+    (2, _W.CRITICAL): FailsafeAction.LAND, (2, _W.EMERGENCY): FailsafeAction.LAND,
+    (3, _W.CRITICAL): FailsafeAction.RETURN, (3, _W.EMERGENCY): FailsafeAction.LAND,
+}
+"""(COM_LOW_BAT_ACT, warning level) -> action, as PX4's Failsafe::fromBatteryWarningActParam
+(0 warning, 1 return, 2 land, 3 return at critical and land at emergency); LOW only warns."""
 
 
 class Target(NamedTuple):
@@ -169,6 +178,11 @@ class Vehicle:
         self.gcs_heartbeat_t: float | None = None
         """Simulated time (s) of the last ground-station HEARTBEAT, None before the first."""
         self.gcs_lost = False
+        self.battery = battery.BatteryState()
+        """The battery (a reboot puts in a full one, as a restarted PX4 SITL)."""
+        self.battery_reading = battery.idle_reading(self.battery, self.p)
+        self.battery_announced = battery.BatteryWarning.NONE
+        """The worst battery level already announced (and acted on)."""
 
     # ----- what the wire reports ----------------------------------------------------------------
     @property
@@ -235,6 +249,9 @@ class Vehicle:
             raise Refused(f"Arming denied: crashed ({self.crashed}), reboot required")
         if self.controller_fault:
             raise Refused("Arming denied: controller fault, reboot required")
+        if self.battery.warning >= battery.BatteryWarning.CRITICAL:
+            raise Refused(f"Arming denied: battery {self.battery.warning.name.lower()} "
+                          f"({100 * self.battery_reading.remaining:.0f}% left)")
         if self.mode not in (Mode.READY, Mode.TAKEOFF, Mode.OFFBOARD, Mode.HOLD):
             raise Refused(f"Arming denied: not in a mode that can arm ({self.mode.value})")
         if self.mode == Mode.OFFBOARD and not self.setpoint_fresh():
@@ -349,6 +366,8 @@ class Vehicle:
             self.ref = self._reference()
         self.state, sample = loop.step(self.state, self.ref, self.p, self.noise(), self.rng, self.armed)
         self.last_sample = sample
+        thrust_n = self.p["b"] * self.state.omega ** 2  # Eq. 3 per rotor: F_i = b Omega_i^2
+        self.battery, self.battery_reading = battery.discharge(self.battery, thrust_n, self.p["dt"], self.p)
         breach = envelope_breach(self.state.x)
         if breach is not None:
             self._crash(breach, sample.truth)
@@ -382,6 +401,25 @@ class Vehicle:
                 and self.gcs_heartbeat_t is not None and self.t - self.gcs_heartbeat_t > self.p["dl_loss_t"]:
             self.gcs_lost = True
             self.say(4, f"Failsafe: data link lost, {self._act(link_action)}")
+        if self.battery.warning > self.battery_announced:
+            self.battery_announced = self.battery.warning
+            self._battery_failsafe(self.battery.warning)
+
+    def _battery_failsafe(self, level: battery.BatteryWarning) -> None:
+        """PX4's battery failsafe: LOW warns; CRITICAL and EMERGENCY act on COM_LOW_BAT_ACT (never
+        turning a landing back into a return, nor repeating the mode the vehicle is already in)."""
+        pct = 100.0 * self.battery_reading.remaining
+        if level is battery.BatteryWarning.LOW:
+            self.say(4, f"Low battery: {pct:.0f}% left, return advised")
+            return
+        action = BATTERY_ACTIONS.get((int(self.p["bat_act"]), level), FailsafeAction.NONE)
+        what = f"Battery {level.name.lower()}: {pct:.0f}% left"  # + the action: <= 50 chars
+        if action is FailsafeAction.NONE or not self.armed:
+            self.say(2, f"{what}, {'land now' if self.armed else 'disarmed'}")
+        elif self.mode == Mode.LAND or (action is FailsafeAction.RETURN and self.mode == Mode.RETURN):
+            self.say(2, f"{what}, already {'landing' if self.mode == Mode.LAND else 'returning'}")
+        else:
+            self.say(2, f"{what}, {self._act(action)}")
 
     def _act(self, action: FailsafeAction) -> str:
         """Carry out a failsafe action whatever the arming state; returns what was done."""

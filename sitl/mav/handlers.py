@@ -66,6 +66,11 @@ class Handlers:
         self.bad_frames = 0
         self.failures: set[str] = set()
 
+    @property
+    def dropped_frames(self) -> int:
+        """Frames dropped before any handler saw them (bad CRC, truncated, unsigned, badly signed)."""
+        return self.bad_frames
+
     def handle(self, endpoint, msg) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":

@@ -61,7 +61,7 @@ class Server:
             system_status = M.MAV_STATE_EMERGENCY
         return streams.Status(base, custom, system_status, M.MAV_TYPE_QUADROTOR, self.ident.autopilot,
                               self.landed_state(), self.snapshot().time_usec // 1000, bool(v.crashed),
-                              v.controller_fault)
+                              v.controller_fault, self.handlers.dropped_frames)
 
     def landed_state(self) -> int:
         v = self.v

@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sitl import frames
+from sitl import battery, frames
 from sitl.vehicle import Vehicle
 
 _K = frames.KINEMATICS_LAYOUT
@@ -62,6 +62,8 @@ class Snapshot:
             self._truth_acc = s.truth_acc if s.truth_acc is not None else v.truth_accelerations()
             self._y, self._nu, self._S, thrust = s.y, s.nu, s.S, float(s.u[0])
         self._acc_cmd = v.state.acc_cmd
+        self.battery: battery.Reading = v.battery_reading
+        """The battery after this period (SI units; the streams scale them)."""
         self.time_usec: int = int(round(t * 1e6))
         self.throttle_pct: float = 50.0 * thrust / (v.p["m"] * v.p["g"])
         """Collective thrust u1 as a percentage of twice the hover thrust m g."""

@@ -17,6 +17,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
+from sitl import battery
 from sitl.mav.mavlink import mavlink
 from sitl.mav.snapshot import Snapshot
 
@@ -29,8 +30,15 @@ SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR
            | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
 """SYS_STATUS sensor bits: present, enabled and healthy (QGC ready-to-fly, MAVSDK health)."""
 
-BATTERY_MV = 16200
-"""The simulated battery: a constant 4S pack at 16.2 V, 100 % (there is no battery model)."""
+BATTERY_CHARGE_STATES = {
+    battery.BatteryWarning.NONE: mavlink.MAV_BATTERY_CHARGE_STATE_OK,
+    battery.BatteryWarning.LOW: mavlink.MAV_BATTERY_CHARGE_STATE_LOW,
+    battery.BatteryWarning.CRITICAL: mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL,
+    battery.BatteryWarning.EMERGENCY: mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY,
+}
+"""BATTERY_STATUS.charge_state for each warning level (as PX4's mavlink battery stream)."""
+CELL_FIELDS = 10
+"""BATTERY_STATUS.voltages holds cells 1-10; voltages_ext cells 11-14."""
 
 
 CONTROL_HEALTH = (mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
@@ -40,6 +48,7 @@ CONTROL_HEALTH = (mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | mavlink.M
 """Health bits a controller fault or a crash clears (and with them the pre-arm check)."""
 
 INT16 = (-(2 ** 15), 2 ** 15 - 1)
+UINT16_UNKNOWN_CELL = 2 ** 16 - 1
 INT32 = (-(2 ** 31), 2 ** 31 - 1)
 UINT16 = (0, 2 ** 16 - 1)
 FLT_MAX = 3.4028234663852886e38
@@ -57,6 +66,8 @@ class Status(NamedTuple):
     time_boot_ms: int
     crashed: bool = False
     controller_fault: bool = False
+    errors_comm: int = 0
+    """Frames the vehicle dropped: bad CRC, truncated, unsigned or badly signed (SYS_STATUS.errors_comm)."""
 
 
 def _f(x) -> float:
@@ -110,7 +121,13 @@ def sys_status(s: Snapshot, st: Status, mav) -> object:
         health &= ~CONTROL_HEALTH
     if st.crashed:
         health &= ~mavlink.MAV_SYS_STATUS_AHRS
-    return mav.sys_status_encode(SENSORS, SENSORS, health, load, BATTERY_MV, -1, 100, 0, 0, 0, 0, 0, 0)
+    b = s.battery
+    present = SENSORS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+    if b.warning < battery.BatteryWarning.CRITICAL:
+        health |= mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+    return mav.sys_status_encode(present, present, health, load, _int(b.voltage_v * 1000.0, (0, UINT16[1] - 1)),
+                                 _int(b.current_a * 100.0, INT16), _int(100.0 * b.remaining, (0, 100)), 0,
+                                 _int(st.errors_comm, UINT16), 0, 0, 0, 0)
 
 
 def attitude(s: Snapshot, st: Status, mav) -> object:
@@ -204,9 +221,17 @@ def home_position(s: Snapshot, st: Status, mav) -> object:
 
 
 def battery_status(s: Snapshot, st: Status, mav) -> object:
-    cells = [BATTERY_MV] + [65535] * 9
-    return mav.battery_status_encode(0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO,
-                                     32767, cells, -1, -1, -1, 100)
+    """Cell voltages (mV, UINT16_MAX past the cell count), current (cA), charge (mAh) and energy
+    (hJ) drawn, remaining (%), time left (s, 0 unknown), charge state from the warning level."""
+    b = s.battery
+    cell_mv = _int(b.cell_v * 1000.0, (0, UINT16[1] - 1))
+    cells = [cell_mv if i < b.n_cells else UINT16_UNKNOWN_CELL for i in range(CELL_FIELDS + 4)]
+    ext = [c if c != UINT16_UNKNOWN_CELL else 0 for c in cells[CELL_FIELDS:]]  # voltages_ext: 0 is "unknown"
+    time_left = 0 if not math.isfinite(b.time_left_s) else max(1, _int(b.time_left_s, INT32))
+    return mav.battery_status_encode(
+        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, INT16[1], cells[:CELL_FIELDS],
+        _int(b.current_a * 100.0, INT16), _int(b.consumed_mah, INT32), _int(b.energy_j / 100.0, INT32),
+        _int(100.0 * b.remaining, (0, 100)), time_left, BATTERY_CHARGE_STATES[b.warning], ext)
 
 
 def position_target_local_ned(s: Snapshot, st: Status, mav) -> object:
