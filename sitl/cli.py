@@ -96,6 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", help="TOML file of parameter overrides (see docs/params.md)")
     parser.add_argument("--param", type=_param, action="append", metavar="NAME=VALUE",
                         help="set a parameter at start; repeatable")
+    parser.add_argument("--signing-key", metavar="KEY",
+                        help="sign the link (MAVLink 2 signing): 64 hex digits, or a passphrase hashed "
+                             "with SHA-256 as MAVProxy's 'signing setup PASSPHRASE' does")
+    parser.add_argument("--signing-store", metavar="FILE",
+                        help="keep the signing key and timestamps in FILE across restarts (created if "
+                             "missing; a key from SETUP_SIGNING is written there too)")
     parser.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default="info")
     return parser
 
@@ -158,12 +164,29 @@ def main(argv: list[str] | None = None) -> int:
         home = home_from_text(args.home)
         p = _parameters(args)
         _resolve(args.target_host)
+        signing = _signing(args)
     except ValueError as exc:
         parser.error(str(exc))  # usage and the message, exit 2, as for any other bad flag
-    return _serve(args, p, home, *ports)
+    return _serve(args, p, home, *ports, signing)
 
 
-def _serve(args, p: dict[str, float], home, udp: list[tuple[int, int]], tcp: list[int]) -> int:
+def _signing(args):
+    """The vehicle's signing from --signing-key / --signing-store; ValueError names the flag."""
+    from sitl.mav.signing import Signing, Store, key_from_text
+
+    key = None
+    if args.signing_key is not None:
+        try:
+            key = key_from_text(args.signing_key)
+        except ValueError as exc:
+            raise ValueError(f"argument --signing-key: {exc}") from None
+    try:
+        return Signing(key, Store(args.signing_store) if args.signing_store else None)
+    except ValueError as exc:
+        raise ValueError(f"argument --signing-store: {exc}") from None
+
+
+def _serve(args, p: dict[str, float], home, udp: list[tuple[int, int]], tcp: list[int], signing) -> int:
     import numpy as np
 
     from sitl import realtime
@@ -175,7 +198,7 @@ def _serve(args, p: dict[str, float], home, udp: list[tuple[int, int]], tcp: lis
 
     sysid = protocol.VEHICLE_SYSID + args.instance
     try:
-        link = open_link(udp, args.target_host, tcp, sysid, protocol.VEHICLE_COMPID)
+        link = open_link(udp, args.target_host, tcp, sysid, protocol.VEHICLE_COMPID, signing=signing)
     except LinkError as exc:
         print(f"sitl-quad: error: {exc}", file=sys.stderr)
         return 2
@@ -184,6 +207,8 @@ def _serve(args, p: dict[str, float], home, udp: list[tuple[int, int]], tcp: lis
     server = Server(vehicle, link, Identity(sysid, protocol.VEHICLE_COMPID, autopilot, home))
     log.info("system %d, component %d, %s, T = %g s, home %.7f,%.7f,%g", sysid, protocol.VEHICLE_COMPID,
              args.autopilot, p["dt"], home.lat0_deg, home.lon0_deg, home.alt0_m)
+    if signing.enabled:
+        print("signing on")
     for line in server.describe():
         print(line)
     print("ready", flush=True)
@@ -195,6 +220,7 @@ def _serve(args, p: dict[str, float], home, udp: list[tuple[int, int]], tcp: lis
     except KeyboardInterrupt:
         log.info("interrupted")
     finally:
+        signing.save()
         link.close()
     return 0
 

@@ -16,6 +16,7 @@ from sitl.mav import commands, paramproto, services, setpoints
 from sitl.mav.mavlink import mavlink
 from sitl.mav.paramproto import ParamServer
 from sitl.mav.scheduler import StreamScheduler
+from sitl.mav.signing import INVALID_SIGNATURE, Signing
 from sitl.vehicle import Vehicle
 
 log = logging.getLogger(__name__)
@@ -32,13 +33,14 @@ class Context:
     """What a handler may use: the vehicle, who we are, and the ways to answer.
 
     reply(endpoint, msg) answers on the endpoint a request came from; broadcast(msg) goes to every
-    link; send_now(endpoint, name) sends one stream message at once; schedule owns stream rates.
+    link; send_now(endpoint, name) sends one stream message at once; schedule owns stream rates;
+    signing is the vehicle's signing state (SETUP_SIGNING).
     """
 
     def __init__(self, vehicle: Vehicle, ident: Identity, reply: Callable[[object, object], None],
                  broadcast: Callable[[object], None], schedule: StreamScheduler,
                  send_now: Callable[[object, str], None], mav: mavlink.MAVLink,
-                 params_changed: Callable[[], None] = lambda: None):
+                 params_changed: Callable[[], None] = lambda: None, signing: Signing | None = None):
         self.v = vehicle
         self.ident = ident
         self.reply = reply
@@ -47,6 +49,7 @@ class Context:
         self.send_now = send_now
         self.mav = mav
         self.params_changed = params_changed
+        self.signing = signing if signing is not None else Signing()
 
     def params(self, endpoint) -> ParamServer:
         return ParamServer(self.v.p, lambda m: self.reply(endpoint, m), self.broadcast, self.v.say, self.mav,
@@ -69,12 +72,15 @@ class Handlers:
     @property
     def dropped_frames(self) -> int:
         """Frames dropped before any handler saw them (bad CRC, truncated, unsigned, badly signed)."""
-        return self.bad_frames
+        return self.bad_frames + self.ctx.signing.dropped
 
     def handle(self, endpoint, msg) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
-            self.bad_frames += 1
+            if getattr(msg, "reason", "") == INVALID_SIGNATURE:
+                self._signature_dropped()
+            else:
+                self.bad_frames += 1
             return
         if kind.startswith("UNKNOWN_"):
             if kind not in self.unknown_seen:
@@ -97,3 +103,13 @@ class Handlers:
                 self.failures.add(key)
                 log.exception("handling %s failed; the message was dropped", kind)
             self.ctx.v.notice(key, 3, f"Internal error handling {kind}: message dropped")
+
+    def _signature_dropped(self) -> None:
+        """A frame the signature check dropped (counted by cause in ctx.signing): one STATUSTEXT
+        per cause per second at most."""
+        last = self.ctx.signing.last_drop
+        if last is None:
+            return
+        cause, msg_id = last
+        self.ctx.v.notice(f"signing {cause.value}", 4,
+                          f"Dropped {cause.value} msg {msg_id} ({self.ctx.signing.drops[cause]} so far)")

@@ -25,6 +25,7 @@ from collections import OrderedDict
 from typing import Callable, NamedTuple
 
 from sitl.mav.mavlink import mavlink
+from sitl.mav.signing import Signing
 
 log = logging.getLogger(__name__)
 
@@ -98,11 +99,17 @@ class Endpoint:
 
     description = ""
     closed = False
+    signing: Signing | None = None
+    """The vehicle's signing, set by Link: parsers check against it and `mav` signs with it."""
 
     def __init__(self, sysid: int, compid: int):
         self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
         self.bytes_sent = 0
         self.send_errors = 0
+
+    def new_parser(self) -> mavlink.MAVLink:
+        """A robust parser (checking signatures when the vehicle signs)."""
+        return self.signing.parser() if self.signing is not None else _parser()
 
     def fileno_list(self) -> list[socket.socket]:
         raise NotImplementedError
@@ -225,7 +232,7 @@ class UdpEndpoint(Endpoint):
                     self.recv_errors += 1
                     break  # a previous sendto's ICMP error surfaced here; the next datagram may be fine
                 self._heard_from(addr)
-                out.extend(_parser().parse_buffer(data) or [])
+                out.extend(self.new_parser().parse_buffer(data) or [])
         self._error_calls += 1
         if self._error_calls >= PERSISTENT_CALLS:
             self.fail("recvfrom", OSError(f"an error on every receive, {PERSISTENT_CALLS} polls in a row"))
@@ -239,10 +246,10 @@ class UdpEndpoint(Endpoint):
 class _Client:
     """One TCP client: its socket, address, stream parser and the bytes it has yet to be sent."""
 
-    def __init__(self, sock: socket.socket, addr: tuple[str, int]):
+    def __init__(self, sock: socket.socket, addr: tuple[str, int], parser: mavlink.MAVLink | None = None):
         self.sock = sock
         self.addr = addr
-        self.parser = _parser()
+        self.parser = parser if parser is not None else _parser()
         self.backlog = bytearray()
 
 
@@ -295,7 +302,7 @@ class TcpServer(Endpoint):
             conn.setblocking(False)
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, TCP_SNDBUF_BYTES)
-            self.clients[conn] = _Client(conn, addr)
+            self.clients[conn] = _Client(conn, addr, self.new_parser())
             log.info("tcp: client %s:%d", *addr)
 
     def write(self, buf: bytes) -> None:
@@ -363,10 +370,14 @@ class TcpServer(Endpoint):
 
 
 class Link:
-    """All endpoints of one vehicle."""
+    """All endpoints of one vehicle, sharing one signing state (off unless given a key)."""
 
-    def __init__(self, endpoints: list[Endpoint]):
+    def __init__(self, endpoints: list[Endpoint], signing: Signing | None = None):
         self.endpoints = endpoints
+        self.signing = signing if signing is not None else Signing()
+        for ep in endpoints:
+            ep.signing = self.signing
+            self.signing.attach(ep.mav)
 
     def open_endpoints(self) -> list[Endpoint]:
         return [ep for ep in self.endpoints if not ep.closed]
@@ -397,9 +408,9 @@ class Link:
 
 
 def open_link(udp: list[tuple[int, int]], target_host: str, tcp: list[int], sysid: int, compid: int,
-              clock: Callable[[], float] = time.monotonic) -> Link:
+              clock: Callable[[], float] = time.monotonic, signing: Signing | None = None) -> Link:
     """Open every endpoint: `udp` as (remote_port, local_port) pairs (local 0: any free port).
-    `clock` (s, monotonic) times the UDP peers' silence."""
+    `clock` (s, monotonic) times the UDP peers' silence; `signing` is shared by every endpoint."""
     endpoints: list[Endpoint] = []
     try:
         for remote_port, local_port in udp:
@@ -410,4 +421,4 @@ def open_link(udp: list[tuple[int, int]], target_host: str, tcp: list[int], sysi
         for ep in endpoints:
             ep.close()
         raise
-    return Link(endpoints)
+    return Link(endpoints, signing)

@@ -31,8 +31,9 @@ class Server:
         self.ident = ident
         self.schedule = StreamScheduler()
         self.mav = M.MAVLink(None, srcSystem=ident.sysid, srcComponent=ident.compid)
+        self.signing = link.signing
         self.handlers = Handlers(Context(vehicle, ident, self.reply, link.send, self.schedule, self.send_stream,
-                                         self.mav, self.params_changed))
+                                         self.mav, self.params_changed, self.signing))
         self._snap: snapshot.Snapshot | None = None
         self._text_id = 0
         self._stream_errors: set[tuple[str, str]] = set()
@@ -124,6 +125,7 @@ class Server:
     def period(self) -> None:
         """Handle input, advance the vehicle one control period, send what is due."""
         self.handle_incoming()
+        self.signing.tick()
         self.v.advance()
         self._snap = None
         due = self.schedule.due(self.v.last_sample.t)

@@ -1,5 +1,5 @@
-"""The small services: ground-station heartbeats, the (empty) mission, FTP, PING, TIMESYNC and
-ArduPilot's REQUEST_DATA_STREAM."""
+"""The small services: ground-station heartbeats, the (empty) mission, FTP, PING, TIMESYNC,
+ArduPilot's REQUEST_DATA_STREAM and SETUP_SIGNING."""
 
 from __future__ import annotations
 
@@ -13,6 +13,8 @@ if TYPE_CHECKING:
 M = mavlink
 FTP_NAK = 129
 FTP_ERR_UNKNOWN_COMMAND = 7
+MAX_SIGNING_TIMESTAMP = 2 ** 48 - 1
+"""A signature block carries 48 bits of timestamp."""
 
 
 def on_heartbeat(ctx: "Context", endpoint, msg) -> None:
@@ -72,6 +74,19 @@ def on_request_data_stream(ctx: "Context", endpoint, msg) -> None:
     ctx.schedule.request_data_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
 
 
+def on_setup_signing(ctx: "Context", endpoint, msg) -> None:
+    """A new signing key for every link, refused while armed (as ArduPilot); all-zero key and
+    timestamp turn signing off. While signing, only a frame signed with the current key gets here."""
+    if ctx.v.armed:
+        ctx.v.say(4, "Won't setup signing when armed")
+        return
+    if msg.initial_timestamp > MAX_SIGNING_TIMESTAMP:
+        ctx.v.say(4, "Signing setup refused: timestamp beyond 48 bits")
+        return
+    ctx.signing.set_key(bytes(msg.secret_key), msg.initial_timestamp)
+    ctx.v.say(6, "Signing enabled" if ctx.signing.enabled else "Signing disabled")
+
+
 HANDLERS = {
     "HEARTBEAT": on_heartbeat,
     "MISSION_REQUEST_LIST": on_mission_request_list,
@@ -81,5 +96,6 @@ HANDLERS = {
     "PING": on_ping,
     "TIMESYNC": on_timesync,
     "REQUEST_DATA_STREAM": on_request_data_stream,
+    "SETUP_SIGNING": on_setup_signing,
 }
 """Message type -> handler(ctx, endpoint, msg)."""
