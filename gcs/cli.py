@@ -15,12 +15,13 @@ from gcs.link import DEFAULT_CONNECT
 from gcs.runner import Monitor, RunOptions, run_headless, run_screen
 from gcs.schedule import parse_schedule
 from gcs.startup import open_session
+from sitl.mav.protocol import signing_key_from_text
 
 log = logging.getLogger("gcs")
 
 URL_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:", "/dev/", "COM")
 MAX_DURATION_S = 1e6
-SEND_FLAGS = ("goto", "schedule", "param", "sitl", "forward", "tlog")
+SEND_FLAGS = ("goto", "schedule", "param", "sitl", "forward", "tlog", "signing_key")
 
 
 def _number(low: float, high: float, what: str, kind=float, low_open: bool = False):
@@ -48,6 +49,14 @@ def _url(text: str) -> str:
     return text
 
 
+def _signing_key(text: str) -> bytes:
+    """An argparse type: the 32-byte signing key of a hex string or a passphrase."""
+    try:
+        return signing_key_from_text(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
+
+
 def _build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="gcs-monitor",
@@ -73,6 +82,9 @@ def _build_parser() -> argparse.ArgumentParser:
                    help="replay speed factor on the screen, 0.01-100 (default 1; headless replays run flat out)")
     p.add_argument("--forward", action="append", type=_url, default=[], metavar="URL",
                    help="bridge the link both ways to URL, e.g. udpout:127.0.0.1:14551 (repeatable)")
+    p.add_argument("--signing-key", metavar="KEY", type=_signing_key,
+                   help="sign the link (MAVLink 2 signing; the vehicle must hold the same key): 64 hex digits, "
+                   "or a passphrase hashed with SHA-256 as MAVProxy's 'signing setup PASSPHRASE'")
     p.add_argument("--refresh-hz", type=_number(1, 30, "a rate 1-30 Hz"), default=5.0, metavar="HZ",
                    help="screen refresh rate, 1-30 (default 5)")
     p.add_argument("--log", metavar="PATH", help="write the event log to PATH (on the screen it goes nowhere else)")

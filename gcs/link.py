@@ -5,6 +5,12 @@ GCS_SYSID, component GCS_COMPID, MAVLink 2. Every valid frame from the vehicle i
 byte, to each forward link, and every valid frame from a forward link is passed to the vehicle, so a
 second ground station (QGroundControl, MAVSDK) can watch and command through this one. Every frame
 received or sent on the vehicle link is handed to an optional recorder (the tlog).
+
+With a signing key (--signing-key) the vehicle link is signed with pymavlink's MAVLink 2 signing:
+every frame sent is signed, every frame received must be signed with the key (others come out as
+BAD_DATA "Invalid signature" and are counted, never acted on), and an unsigned frame from a forward
+link is signed again on its way to the vehicle (as MAVProxy's mavfwd_signing), so a QGroundControl
+behind the monitor can command a signing vehicle without knowing the key.
 """
 
 import logging
@@ -50,9 +56,12 @@ class Link:
     """The vehicle connection plus forward connections. Not thread-safe; poll from one loop."""
 
     def __init__(self, url: str, forward_urls: list[str] = (),
-                 record: Callable[[bytes], None] | None = None):
+                 record: Callable[[bytes], None] | None = None, signing_key: bytes | None = None):
         self.url = url
         self.connection = open_connection(url)
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            self.connection.setup_signing(signing_key, sign_outgoing=True)
         self.forwards = [(forward_url, open_connection(forward_url)) for forward_url in forward_urls]
         self.record = record or (lambda frame: None)
         self.forwarded_out = 0
@@ -79,6 +88,8 @@ class Link:
         for forward_url, forward in self.forwards:
             for msg in _drain(forward, forward_url):
                 if not is_bad(msg):
+                    if self.signing and not msg.get_header().incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED:
+                        msg.pack(self.connection.mav)  # signed with our key, as MAVProxy re-signs
                     frame = msg.get_msgbuf()
                     self._write(self.connection, frame)
                     self.record(frame)

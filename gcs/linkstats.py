@@ -10,6 +10,11 @@ from dataclasses import dataclass, field
 
 from sitl.mav.protocol import HEARTBEAT_TIMEOUT_S
 
+SIGNATURE_DROP_REASON = "Invalid signature"
+"""pymavlink's reason for a frame its signature check dropped."""
+MAVLINK2_MAGIC = 0xFD
+MAVLINK2_SIGNED_FLAG = 0x01
+"""incompat_flags bit of a signed MAVLink 2 frame (byte 2 of the frame)."""
 RATE_WINDOW_S = 1.0
 """Rates are counts over windows of at least this length (s)."""
 
@@ -28,6 +33,14 @@ class LinkStats:
     """Frames that failed to decode (bad CRC, garbage) or carried an unknown message id."""
     other_messages: int = 0
     """Valid messages from systems other than the vehicle (other ground stations, or before lock)."""
+    signed: int = 0
+    """Valid messages that carried a signature checked against our key (--signing-key)."""
+    unsigned_dropped: int = 0
+    """Frames dropped by our signature check because they were not signed (MAVLink 1 included)."""
+    bad_signature_dropped: int = 0
+    """Frames dropped by our signature check: signed with another key, changed, replayed or stale."""
+    vehicle_dropped: int | None = None
+    """Frames the vehicle says it dropped (SYS_STATUS.errors_comm: bad CRC or signature), None unknown."""
     lost: bool = False
     lost_events: int = 0
     recoveries: int = 0
@@ -57,6 +70,16 @@ def count_message(stats: LinkStats, msg_type: str, source: tuple[int, int], seq:
     stats.bytes += size_bytes
     stats.window_bytes += size_bytes
     tick(stats, now_s)
+
+
+def count_bad_frame(stats: LinkStats, reason: str, frame: bytes) -> None:
+    """A frame that did not decode: a signature-check drop (unsigned or badly signed) or garbage."""
+    if reason != SIGNATURE_DROP_REASON:
+        stats.bad_frames += 1
+    elif len(frame) > 2 and frame[0] == MAVLINK2_MAGIC and frame[2] & MAVLINK2_SIGNED_FLAG:
+        stats.bad_signature_dropped += 1
+    else:
+        stats.unsigned_dropped += 1
 
 
 def count_heartbeat(stats: LinkStats, now_s: float) -> None:

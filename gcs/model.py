@@ -85,6 +85,19 @@ class StatusText:
 
 
 @dataclass(frozen=True, slots=True)
+class Battery:
+    """The vehicle's battery (BATTERY_STATUS, else SYS_STATUS): V, A, %, mAh drawn, s left (NaN:
+    unknown), MAV_BATTERY_CHARGE_STATE (0: unknown)."""
+
+    voltage_v: float
+    current_a: float
+    remaining_pct: float
+    consumed_mah: float = NAN
+    time_left_s: float = NAN
+    charge_state: int = 0
+
+
+@dataclass(frozen=True, slots=True)
 class Param:
     value: float
     param_type: int
@@ -121,6 +134,9 @@ class GcsState:
     params: dict[str, Param] = field(default_factory=dict)
     """Parameter id (escaped) -> value."""
     param_count: int | None = None
+    battery: Battery | None = None
+    signing: bool = False
+    """True when this monitor signs the link (--signing-key)."""
 
     @property
     def params_complete(self) -> bool:
@@ -144,7 +160,7 @@ def apply(state: GcsState, msg, now_s: float) -> GcsState:
     for the types in HANDLERS, its fields) received at now_s. Returns state."""
     link = state.link
     if is_bad(msg):
-        link.bad_frames += 1
+        linkstats.count_bad_frame(link, getattr(msg, "reason", ""), bytes(getattr(msg, "data", b"") or b""))
         return state
     system, component = msg.get_srcSystem(), msg.get_srcComponent()
     vehicle = state.vehicle
@@ -157,6 +173,8 @@ def apply(state: GcsState, msg, now_s: float) -> GcsState:
         link.other_messages += 1
         return state
     msg_type = msg.get_type()
+    if msg.get_signed():
+        link.signed += 1
     linkstats.count_message(link, msg_type, (system, component), msg.get_seq(), len(msg.get_msgbuf()), now_s)
     handler = HANDLERS.get(msg_type)
     if handler is not None:
@@ -278,8 +296,28 @@ def _param_value(state, msg, now_s):
         state.commands = commandlog.resolve_param(state.commands, name, value, now_s)
 
 
+def _unknown(value: float, unknown: float) -> float:
+    return NAN if value == unknown else value
+
+
+def _battery_status(state, msg, now_s):
+    cells = [c for c in msg.voltages if c != 65535] + [c for c in getattr(msg, "voltages_ext", ()) if c]
+    state.battery = Battery(sum(cells) / 1000.0 if cells else NAN, _unknown(msg.current_battery, -1) / 100.0,
+                            _unknown(msg.battery_remaining, -1), _unknown(msg.current_consumed, -1),
+                            _unknown(getattr(msg, "time_remaining", 0), 0), getattr(msg, "charge_state", 0))
+
+
+def _sys_status(state, msg, now_s):
+    state.link.vehicle_dropped = msg.errors_comm
+    if state.battery is None or math.isnan(state.battery.consumed_mah):  # no BATTERY_STATUS (yet)
+        state.battery = Battery(_unknown(msg.voltage_battery, 65535) / 1000.0,
+                                _unknown(msg.current_battery, -1) / 100.0, _unknown(msg.battery_remaining, -1))
+
+
 HANDLERS = {
     "HEARTBEAT": _heartbeat,
+    "SYS_STATUS": _sys_status,
+    "BATTERY_STATUS": _battery_status,
     "LOCAL_POSITION_NED": _local_position_ned,
     "ATTITUDE": _attitude,
     "ODOMETRY": _odometry,

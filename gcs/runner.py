@@ -59,7 +59,8 @@ class Monitor:
         self.source = source
         self.options = options
         started_s = source.clock()
-        self.state = model.GcsState(started_s=started_s, target_system=options.target_system)
+        self.state = model.GcsState(started_s=started_s, target_system=options.target_system,
+                                    signing=bool(getattr(source, "signing", False)))
         self.pilot = Pilot(started_s) if source.can_send else None
         self.ui = UiState()
         self.quit = False

@@ -23,6 +23,7 @@ class LiveSource:
 
     def __init__(self, link: Link):
         self.link = link
+        self.signing = link.signing
 
     @staticmethod
     def clock() -> float:
@@ -52,6 +53,7 @@ class ReplaySource:
     """
 
     can_send = False
+    signing = False
 
     def __init__(self, path: str, speed: float | None = 1.0):
         self._records = read_tlog(path, decode_types=USED_TYPES)

@@ -77,7 +77,7 @@ def open_session(args):
                 _fail(f"--tlog: cannot write {args.tlog}: {error.strerror}")
             stack.callback(tlog.close)
         try:
-            link = Link(connect, args.forward, record=tlog.write if tlog else None)
+            link = Link(connect, args.forward, record=tlog.write if tlog else None, signing_key=args.signing_key)
         except (OSError, ValueError) as error:
             _fail(f"cannot open {connect}: {getattr(error, 'strerror', None) or error}")
         source = LiveSource(link)

@@ -56,7 +56,19 @@ def _link(state: GcsState, now_s: float) -> dict:
         "messages_per_type": dict(sorted(link.counts.items())),
         "rates_hz": {name: round(rate, 2) for name, rate in sorted(link.rates_hz.items())},
         "bytes_per_s": link.bytes_per_s,
+        "signing": state.signing, "signed": link.signed, "unsigned_dropped": link.unsigned_dropped,
+        "bad_signature_dropped": link.bad_signature_dropped, "vehicle_dropped_frames": link.vehicle_dropped,
     }
+
+
+def _battery(state: GcsState) -> dict | None:
+    b = state.battery
+    if b is None:
+        return None
+    return {"voltage_v": _number(b.voltage_v), "current_a": _number(b.current_a),
+            "remaining_percent": _number(b.remaining_pct), "consumed_mah": _number(b.consumed_mah),
+            "time_left_s": _number(b.time_left_s),
+            "charge_state": enum_name("MAV_BATTERY_CHARGE_STATE", b.charge_state) if b.charge_state else None}
 
 
 def _final(state: GcsState) -> dict:
@@ -90,6 +102,7 @@ def build_summary(state: GcsState, now_s: float, setpoints_sent: int, connect: s
         "truth_source": state.truth_source or None,
         "error": {AXES[axis]: _axis(state, axis) for axis in range(len(AXES))},
         "link": _link(state, now_s),
+        "battery": _battery(state),
         "final": _final(state),
         "setpoints_sent": setpoints_sent,
         "commands": _commands(state),

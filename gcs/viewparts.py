@@ -9,6 +9,7 @@ from rich.text import Text
 
 from gcs import linkstats
 from gcs.commandlog import ACCEPTED
+from gcs.mav import mavlink
 from gcs.model import GcsState
 from gcs.names import enum_name
 from sitl.mav.protocol import HEARTBEAT_TIMEOUT_S
@@ -69,8 +70,33 @@ def _vehicle_line(state: GcsState, now_s: float) -> Text:
         f" · {enum_name('MAV_STATE', vehicle.system_status)}")
 
 
+BATTERY_STYLES = {mavlink.MAV_BATTERY_CHARGE_STATE_LOW: "bold yellow",
+                  mavlink.MAV_BATTERY_CHARGE_STATE_CRITICAL: "bold white on red",
+                  mavlink.MAV_BATTERY_CHARGE_STATE_EMERGENCY: "bold white on red"}
+
+
+def battery_text(state: GcsState) -> str:
+    """'battery 15.87 V · 16.4 A · 87 % · 650 mAh used · 16.3 min left · OK', or '' before any report."""
+    b = state.battery
+    if b is None:
+        return ""
+    parts = [f"battery {fmt(b.voltage_v, 2)} V", f"{fmt(b.current_a, 1)} A", f"{fmt(b.remaining_pct, 0)} %"]
+    if math.isfinite(b.consumed_mah):
+        parts.append(f"{b.consumed_mah:.0f} mAh used")
+    if math.isfinite(b.time_left_s):
+        parts.append(f"{b.time_left_s / 60.0:.1f} min left")
+    if b.charge_state:
+        parts.append(enum_name("MAV_BATTERY_CHARGE_STATE", b.charge_state))
+    return " · ".join(parts)
+
+
+def _battery_line(state: GcsState) -> Text:
+    style = BATTERY_STYLES.get(state.battery.charge_state, "")
+    return _line(battery_text(state), style=style)
+
+
 def status_lines(state: GcsState, now_s: float, title: str) -> list[Text]:
-    """Title, then the vehicle line, or what the monitor is waiting for."""
+    """Title, then the vehicle line (and the battery's), or what the monitor is waiting for."""
     lines = [_line(title, style="bold")]
     if state.vehicle is None:
         heard = state.link.other_messages + state.link.bad_frames
@@ -80,6 +106,8 @@ def status_lines(state: GcsState, now_s: float, title: str) -> list[Text]:
         lines.append(_line(f"Waiting for a vehicle HEARTBEAT ({detail}). Ctrl-C or q quits.", style="bold yellow"))
     else:
         lines.append(_vehicle_line(state, now_s))
+        if state.battery is not None:
+            lines.append(_battery_line(state))
     return lines
 
 
@@ -126,11 +154,23 @@ def link_lines(state: GcsState, now_s: float) -> list[Text]:
         _line(f"seq loss  {link.seq_lost} ({linkstats.loss_percent(link):.2f}%) · bad frames {link.bad_frames}"
              f" · others {link.other_messages}"),
         _line(f"lost      {link.lost_events} times, recovered {link.recoveries}"),
+        *(_line(text, style="bold red" if "dropped" in text and link.unsigned_dropped + link.bad_signature_dropped
+                else "") for text in signing_texts(state)),
     ]
     busiest = sorted(link.rates_hz.items(), key=lambda item: -item[1])[:TOP_RATES]
     if busiest:
         lines.append(_line(" ".join(f"{name} {rate:.0f}" for name, rate in busiest), style="dim"))
     return lines
+
+
+def signing_texts(state: GcsState) -> list[str]:
+    """The vehicle's drops (SYS_STATUS.errors_comm) and, when we sign, our signature check's counts."""
+    link = state.link
+    vehicle = "?" if link.vehicle_dropped is None else str(link.vehicle_dropped)
+    if not state.signing:
+        return [f"signing   off · vehicle dropped {vehicle} frames"]
+    return [f"signing   on · {link.signed} signed · vehicle dropped {vehicle}",
+            f"dropped   {link.unsigned_dropped} unsigned, {link.bad_signature_dropped} bad/replayed/stale"]
 
 
 def commands_lines(state: GcsState, now_s: float, limit: int) -> list[Text]:

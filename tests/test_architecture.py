@@ -13,7 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SITL = ROOT / "sitl"
 NUMERICS = ["params", "plant", "sensors", "okf", "smc", "loop", "scenarios", "batch", "metrics", "frames",
-            "vehicle"]
+            "vehicle", "battery"]
 DRIVERS = {"cli.py", "realtime.py", "batch_cli.py", "figures.py"}
 PACKAGE_FILES = {"__init__.py", "__main__.py"}
 FORBIDDEN_IN_NUMERICS = {"pymavlink", "socket", "time", "rich", "asyncio", "select"}

@@ -1,11 +1,13 @@
 """Wire constants shared by the vehicle (sitl-quad) and the ground station (gcs-monitor).
 
-Constants only: no pymavlink import, no sockets, no maths. The ground station may import this
-module and nothing else from `sitl`.
+Constants only (and the signing key convention both ends share): no pymavlink import, no sockets,
+no maths. The ground station may import this module and nothing else from `sitl`.
 
 Sources: PX4 SITL default ports (PX4 docs "Default PX4 MAVLink UDP Ports"), PX4's custom_mode
 encoding (PX4 `src/modules/commander/px4_custom_mode.h`), MAVLink `common.xml` / `minimal.xml`.
 """
+
+import hashlib
 
 # --- Ports (UDP unless said otherwise) ------------------------------------------------------------
 GCS_PORT = 14550
@@ -96,3 +98,19 @@ HEARTBEAT_TIMEOUT_S = 3.5
 
 OFFBOARD_SETPOINT_MIN_RATE_HZ = 2.0
 """PX4 needs setpoints at >= 2 Hz before and during OFFBOARD."""
+
+# --- MAVLink 2 signing -------------------------------------------------------------------------------
+SIGNING_KEY_BYTES = 32
+
+
+def signing_key_from_text(text: str) -> bytes:
+    """The 32-byte signing key of a --signing-key flag: 64 hex digits as they are, anything else a
+    passphrase hashed with SHA-256 (MAVProxy's `signing setup PASSPHRASE`). ValueError when empty."""
+    if not text:
+        raise ValueError("the key is empty: give 64 hex digits or a passphrase")
+    if len(text) == 2 * SIGNING_KEY_BYTES:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    return hashlib.sha256(text.encode("utf-8")).digest()

@@ -29,7 +29,6 @@ of wall time while signing, and on exit.
 from __future__ import annotations
 
 import enum
-import hashlib
 import json
 import logging
 import os
@@ -40,6 +39,10 @@ from pathlib import Path
 from typing import Callable, NamedTuple
 
 from sitl.mav.mavlink import mavlink
+from sitl.mav.protocol import SIGNING_KEY_BYTES as KEY_BYTES
+from sitl.mav.protocol import signing_key_from_text as key_from_text
+
+__all__ = ["Drop", "Signing", "SigningParser", "Store", "Stored", "key_from_text"]
 
 log = logging.getLogger(__name__)
 logging.getLogger(mavlink.__name__).setLevel(logging.WARNING)
@@ -60,7 +63,6 @@ MAX_STORED_STREAMS = 256
 ACCEPTED_UNSIGNED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
 """Message ids accepted unsigned while signing (ArduPilot's accept list, minus RADIO, which
 common.xml does not have)."""
-KEY_BYTES = 32
 INVALID_SIGNATURE = "Invalid signature"
 """pymavlink's reason in the BAD_DATA placeholder of a dropped frame."""
 
@@ -72,19 +74,6 @@ class Drop(enum.Enum):
     BAD_SIGNATURE = "bad signature"
     REPLAYED = "replayed"
     STALE = "stale"
-
-
-def key_from_text(text: str) -> bytes:
-    """The 32-byte key of --signing-key: 64 hex digits as they are, anything else a passphrase
-    hashed with SHA-256 (MAVProxy's `signing setup PASSPHRASE`). ValueError for an empty one."""
-    if not text:
-        raise ValueError("the key is empty: give 64 hex digits or a passphrase")
-    if len(text) == 2 * KEY_BYTES:
-        try:
-            return bytes.fromhex(text)
-        except ValueError:
-            pass
-    return hashlib.sha256(text.encode("utf-8")).digest()
 
 
 def ticks_from_unix(unix_s: float) -> int:

@@ -211,3 +211,37 @@ def test_statustext_is_kept(vehicle):
     state = apply(_flying(vehicle), vehicle("statustext", 4, b"Setpoint rejected: below ground", 0, 0), 1.1)
     assert state.statustext[-1].text == "Setpoint rejected: below ground"
     assert state.statustext[-1].severity == 4 and state.statustext[-1].received_s == 1.1
+
+
+def test_battery_from_battery_status_and_sys_status(vehicle):
+    state = _connected(vehicle)
+    state = apply(state, vehicle("sys_status", 0, 0, 0, 100, 16200, -1, 100, 0, 0, 0, 0, 0, 0), 1.1)
+    assert (state.battery.voltage_v, state.battery.remaining_pct) == (16.2, 100)
+    assert math.isnan(state.battery.current_a) and math.isnan(state.battery.consumed_mah)
+    cells = [3900] * 12 + [65535] * 0
+    state = apply(state, vehicle("battery_status", 0, 0, 1, 32767, cells[:10], 1500, 120, 700, 90, 0,
+                                 mavlink.MAV_BATTERY_CHARGE_STATE_OK, [3900, 3900, 0, 0]), 1.2)
+    b = state.battery
+    assert b.voltage_v == pytest.approx(12 * 3.9) and b.current_a == 15.0 and b.consumed_mah == 120
+    assert math.isnan(b.time_left_s) and b.charge_state == mavlink.MAV_BATTERY_CHARGE_STATE_OK
+    state = apply(state, vehicle("sys_status", 0, 0, 0, 100, 15000, 1500, 89, 0, 7, 0, 0, 0, 0), 1.3)
+    assert state.battery.remaining_pct == 90, "SYS_STATUS overrode the fuller BATTERY_STATUS"
+    assert state.link.vehicle_dropped == 7
+
+
+def test_signature_drops_are_counted_apart_from_garbage(vehicle):
+    key = bytes(range(32))
+    signer = Sender()
+    signer.mav.signing.secret_key, signer.mav.signing.sign_outgoing = key, True
+    checker = mavlink.MAVLink(None)
+    checker.robust_parsing = True
+    checker.signing.secret_key = bytes(32)  # another key: signed frames fail, unsigned ones too
+    signed = checker.parse_buffer(signer.frame(signer.mav.heartbeat_encode(2, 12, 0, 0, 0)))[0]
+    unsigned = checker.parse_buffer(vehicle.frame(vehicle.mav.heartbeat_encode(2, 12, 0, 0, 0)))[0]
+    assert signed.get_type() == unsigned.get_type() == "BAD_DATA"
+    state = apply(GcsState(started_s=0.0), signed, 1.0)
+    state = apply(state, unsigned, 1.0)
+    state = apply(state, unsigned, 1.0)
+    link = state.link
+    assert (link.bad_signature_dropped, link.unsigned_dropped, link.bad_frames) == (1, 2, 0)
+    assert state.vehicle is None

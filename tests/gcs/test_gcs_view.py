@@ -94,3 +94,16 @@ def test_small_terminals_degrade_and_fit(width, height):
         assert all(len(line) <= width for line in lines)
     if height >= 15:
         assert "OFFBOARD" in text and "north" in text
+
+
+def test_battery_and_signing_are_shown():
+    state, vehicle = flying_state()
+    cells = [3870] * 4 + [65535] * 6
+    state = apply(state, vehicle("battery_status", 0, 0, 1, 32767, cells, 1640, 650, 9360, 62, 980,
+                                 mavlink.MAV_BATTERY_CHARGE_STATE_LOW, [0, 0, 0, 0]), 1.9)
+    state = apply(state, vehicle("sys_status", 0, 0, 0, 100, 15480, 1640, 62, 0, 3, 0, 0, 0, 0), 1.9)
+    state.signing = True
+    text = screen(state, 2.0)
+    assert "battery 15.48 V · 16.4 A · 62 % · 650 mAh used · 16.3 min left · LOW" in text
+    assert "signing   on · 0 signed · vehicle dropped 3" in text
+    assert "dropped   0 unsigned, 0 bad/replayed/stale" in text
