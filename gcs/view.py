@@ -1,7 +1,7 @@
 """render(state, ui, now_s, ...) -> a rich renderable of the whole screen. Pure: no terminal, no clock.
 
-Top to bottom: status lines, the help panel (when asked for), the estimate-against-truth table,
-setpoint and link panels, commands, vehicle messages, the footer (notice, command line, keys). The
+Top to bottom: status lines, the battery, the help panel (when asked for), the estimate-against-truth
+table, setpoint and link panels, commands, vehicle messages, the footer (notice, command line, keys). The
 status lines and the footer always show; a small terminal gets the sections that fit, in that order,
 and narrower tables; it never fails. Angles are shown in degrees,
 positions in metres (the model keeps radians).
@@ -19,7 +19,7 @@ from gcs.estimation import ATTITUDE_AXES, AXES, TREND_WINDOW_S
 from gcs.keys import KEY_HELP, UiState
 from gcs.model import GcsState
 from gcs.names import enum_name
-from gcs.viewparts import commands_lines, fmt, link_lines, setpoint_lines, sparkline, status_lines
+from gcs.viewparts import battery_line, commands_lines, fmt, link_lines, setpoint_lines, sparkline, status_lines
 
 WIDE_COLUMNS = 100
 """At least this many columns show the trend and the in-2-sigma share."""
@@ -173,6 +173,10 @@ def render(state: GcsState, ui: UiState, now_s: float, width: int = 120, height:
         offer(_panel(link, "link"), len(link) + 2)
     commands = commands_lines(state, now_s, limit=max(1, min(6, budget - 2)))
     offer(_panel(commands, "commands"), len(commands) + 2)
+    battery = battery_line(state)
+    if battery is not None and budget >= 1:  # shown under the vehicle line, when there is room for it
+        body.insert(0, battery)
+        budget -= 1
     messages = [_line(f"{enum_name('MAV_SEVERITY', m.severity):<9} {m.text}") for m in state.statustext]
     room = min(len(messages), max(0, budget - 2), 8)
     if room:

@@ -90,13 +90,15 @@ def battery_text(state: GcsState) -> str:
     return " · ".join(parts)
 
 
-def _battery_line(state: GcsState) -> Text:
-    style = BATTERY_STYLES.get(state.battery.charge_state, "")
-    return _line(battery_text(state), style=style)
+def battery_line(state: GcsState) -> Text | None:
+    """The battery as one screen line (styled by its charge state), None before any report."""
+    if state.battery is None:
+        return None
+    return _line(battery_text(state), style=BATTERY_STYLES.get(state.battery.charge_state, ""))
 
 
 def status_lines(state: GcsState, now_s: float, title: str) -> list[Text]:
-    """Title, then the vehicle line (and the battery's), or what the monitor is waiting for."""
+    """Title, then the vehicle line, or what the monitor is waiting for."""
     lines = [_line(title, style="bold")]
     if state.vehicle is None:
         heard = state.link.other_messages + state.link.bad_frames
@@ -106,8 +108,6 @@ def status_lines(state: GcsState, now_s: float, title: str) -> list[Text]:
         lines.append(_line(f"Waiting for a vehicle HEARTBEAT ({detail}). Ctrl-C or q quits.", style="bold yellow"))
     else:
         lines.append(_vehicle_line(state, now_s))
-        if state.battery is not None:
-            lines.append(_battery_line(state))
     return lines
 
 
