@@ -214,3 +214,64 @@ def test_mavproxy_over_tcp(tmp_path):
     finally:
         for p in reversed(started):
             p.stop()
+
+
+# --- MAVLink 2 signing ------------------------------------------------------------------------------
+SIGNING_PASSPHRASE = "interop-signing-passphrase"
+"""One word: MAVProxy takes the first word after `signing setup` as the passphrase."""
+
+
+@pytest.fixture
+def signing_session(tmp_path):
+    """Factory: (sitl, mavproxy) with the given sitl-quad arguments; both stopped by PID afterwards."""
+    started: list[ih.Proc] = []
+
+    def start(*sitl_args: str):
+        port = ih.free_port()
+        sitl = ih.Sitl(*sitl_args, udp=[port])
+        started.append(sitl)
+        mp = ih.MavProxy(f"udpin:127.0.0.1:{port}", tmp_path / f"mavproxy{len(started)}")
+        started.append(mp)
+        return sitl, mp
+
+    yield start
+    for p in reversed(started):
+        p.stop()
+
+
+def test_mavproxy_signing_setup_keys_and_flies_the_vehicle(signing_session, tmp_path):
+    """`signing setup PASSPHRASE` sends SETUP_SIGNING (SHA-256 of the passphrase) and signs from then
+    on; the vehicle stores the key, drops unsigned frames and flies for the signed MAVProxy."""
+    import hashlib
+    import json
+
+    store = tmp_path / "signing.json"
+    sitl, mp = signing_session("--signing-store", str(store))
+    wait_connected(mp)
+    mark = mp.send(f"signing setup {SIGNING_PASSPHRASE}")
+    mp.wait_for(r"Setup signing key", STEP_TIMEOUT_S, since=mark)
+    mp.wait_for(r"Signing enabled", STEP_TIMEOUT_S, since=mark)
+    assert json.loads(store.read_text())["key"] == hashlib.sha256(SIGNING_PASSPHRASE.encode()).hexdigest()
+    watch_heartbeats(mp)
+    mark = mp.send("arm throttle")
+    mp.wait_for(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", STEP_TIMEOUT_S, since=mark)
+    mark = mp.send("long DO_SET_MODE 1 4 2")
+    mp.wait_for(r"COMMAND_ACK: DO_SET_MODE: ACCEPTED", STEP_TIMEOUT_S, since=mark)
+    mp.wait_for(r"Takeoff complete", 30.0, since=mark)
+    mark = mp.send("long NAV_LAND")
+    mp.wait_for(r"COMMAND_ACK: NAV_LAND: ACCEPTED", STEP_TIMEOUT_S, since=mark)
+    mp.wait_for(r"^(?:\S+> )*DISARMED$", 30.0, since=mark)
+    assert not mp.matching(r"Dropped unsigned"), "MAVProxy sent unsigned frames after signing setup"
+
+
+def test_unsigned_mavproxy_cannot_arm_a_signing_vehicle(signing_session):
+    sitl, mp = signing_session("--signing-key", SIGNING_PASSPHRASE)
+    wait_connected(mp)  # MAVProxy reads signed telemetry without the key (it does not check it)
+    mark = mp.send("arm throttle")
+    mp.wait_for(r"Dropped unsigned msg 76", STEP_TIMEOUT_S, since=mark)
+    assert not mp.matching(r"COMMAND_ACK: COMPONENT_ARM_DISARM", since=mark)
+    mp.command("status HEARTBEAT", r"HEARTBEAT \{type : 2, autopilot : 12, base_mode : 1,")
+    # with the key (locally only: `signing key`), the same command is carried out
+    mp.command(f"signing key {SIGNING_PASSPHRASE}", r"Setup signing key")
+    mark = mp.send("arm throttle")
+    mp.wait_for(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", STEP_TIMEOUT_S, since=mark)
