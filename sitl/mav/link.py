@@ -10,6 +10,9 @@ MAX_BACKLOG_BYTES is dropped. Each endpoint has its own MAVLink encoder (its own
 numbers). Every datagram is parsed on its own (a broken one cannot spoil the next); a TCP stream
 keeps its parser per client.
 
+Every endpoint signs and checks with the vehicle's one signing state (sitl.mav.signing), which Link
+hands to each of them: parsers check signatures against it, encoders sign with it.
+
 Nothing here blocks. An error that will not go away (a closed descriptor, errors on every
 receive) closes the endpoint with one log line and the others carry on; the ICMP errors a UDP
 socket reports after sending to a port nobody listens on are expected and ignored.
