@@ -92,6 +92,11 @@ class HeaderOnly:
     def get_msgbuf(self) -> bytes:
         return self._frame
 
+    @staticmethod
+    def get_signed() -> bool:
+        """False: a replay checks no signature (as pymavlink's own messages when parsed without a key)."""
+        return False
+
 
 def _frame_size(data, at: int) -> int | None:
     """Length of the frame starting at data[at] (header, payload, CRC, signature), None if no marker."""

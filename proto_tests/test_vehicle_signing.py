@@ -55,6 +55,18 @@ def arm_command(v):
     return v.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
 
 
+def arm_disarm_signed(v) -> bytes:
+    """Sign with KEY, arm and disarm (both accepted); returns the ARM frame as sent (for replays)."""
+    sign_with(v, KEY)
+    v.step(5)
+    arm = arm_command(v)
+    v.send(arm)
+    captured = bytes(arm.get_msgbuf())
+    assert v.wait_ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_ACCEPTED
+    assert v.arm(False) == mavlink.MAV_RESULT_ACCEPTED
+    return captured
+
+
 def test_signed_link_flies_and_the_vehicle_signs_what_it_sends(start_vehicle):
     v = start_vehicle("--signing-key", PASSPHRASE)
     assert "signing on" in v.stdout_all
@@ -98,13 +110,7 @@ def test_unsigned_and_wrongly_signed_commands_are_dropped_while_the_vehicle_stre
 
 def test_replayed_backwards_and_stale_frames_are_dropped(start_vehicle):
     v = start_vehicle("--signing-key", PASSPHRASE)
-    sign_with(v, KEY)
-    v.step(5)
-    arm = arm_command(v)
-    v.send(arm)
-    captured = arm.get_msgbuf()
-    assert v.wait_ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_ACCEPTED
-    assert v.arm(False) == mavlink.MAV_RESULT_ACCEPTED
+    captured = arm_disarm_signed(v)
     v.wait_armed(False)
     v.send_raw(captured)  # the same bytes again
     assert_no_ack(v, mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
@@ -148,13 +154,7 @@ def test_setup_signing_keys_a_disarmed_vehicle_and_is_refused_while_armed(start_
 def test_key_and_timestamps_persist_across_a_restart(start_vehicle, tmp_path):
     store = tmp_path / "signing.json"
     v = start_vehicle("--signing-key", PASSPHRASE, "--signing-store", str(store))
-    sign_with(v, KEY)
-    v.step(5)
-    arm = arm_command(v)
-    v.send(arm)
-    captured = arm.get_msgbuf()
-    assert v.wait_ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_ACCEPTED
-    assert v.arm(False) == mavlink.MAV_RESULT_ACCEPTED
+    captured = arm_disarm_signed(v)
     v.advance(0.5)
     last_seen = v.conn.mav.signing.stream_timestamps[(0, 1, 1)]  # the vehicle's own stream
     v.close()
