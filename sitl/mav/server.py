@@ -33,8 +33,9 @@ class Server:
         self.mav = M.MAVLink(None, srcSystem=ident.sysid, srcComponent=ident.compid)
         self.packing = framing.PackingEncoder()
         """The streams' encoder: payloads serialised once, no pymavlink message objects."""
+        self.signing = link.signing
         self.handlers = Handlers(Context(vehicle, ident, self.reply, link.send, self.schedule, self.send_stream,
-                                         self.mav, self.params_changed))
+                                         self.mav, self.params_changed, self.signing))
         self._snap: snapshot.Snapshot | None = None
         self._text_id = 0
         self._stream_errors: set[tuple[str, str]] = set()
@@ -63,7 +64,7 @@ class Server:
             system_status = M.MAV_STATE_EMERGENCY
         return streams.Status(base, custom, system_status, M.MAV_TYPE_QUADROTOR, self.ident.autopilot,
                               self.landed_state(), self.snapshot().time_usec // 1000, bool(v.crashed),
-                              v.controller_fault)
+                              v.controller_fault, self.handlers.dropped_frames)
 
     def landed_state(self) -> int:
         v = self.v
@@ -127,6 +128,7 @@ class Server:
     def period(self) -> None:
         """Handle input, advance the vehicle one control period, send what is due."""
         self.handle_incoming()
+        self.signing.tick()
         self.v.advance()
         self._snap = None
         due = self.schedule.due(self.v.last_sample.t)
