@@ -10,7 +10,7 @@ from typing import Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from sitl import loop, scenarios, smc
+from sitl import loop, okf, scenarios, smc
 
 
 class SeededBatch:
@@ -70,9 +70,10 @@ class Trace(NamedTuple):
 
 
 def scenario_params(base: Mapping[str, float], scenario: scenarios.Scenario) -> dict[str, float]:
-    """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise."""
+    """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise (the
+    paper's and the adaptive preset know nothing of it)."""
     p = dict(base)
-    if p["filter"]:
+    if int(p["filter"]) == okf.Preset.TUNED:
         p.update(scenarios.tuned_filter(scenario.noise))
     return p
 

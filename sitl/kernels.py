@@ -37,7 +37,21 @@ JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 """ETA3/ETA4 and W3/W4 are the effective reaching gains and boundary layers (the fixed form lowers
 them, smc.attitude_gains); Q0..Q0+5 and R0..R0+5 are the filter's Q_i and R_i (Eqs. 9-10)."""
 R0 = Q0 + 6
-N_PACKED = R0 + 6
+(AD_ON, AD_LAM_Q, AD_LAM_R, AD_LAM_RS, AD_JUMP, AD_STEP, AD_LNQ_MIN, AD_LNQ_MAX, AD_R_MIN,
+ AD_R_MAX) = range(R0 + 6, R0 + 16)
+"""The adaptive preset's settings (sitl.okf.AdaptSettings, in that order): on (1.0 / 0.0), the
+forgetting factors 1 - T / window of Q, of R and of R's short average, the restart ratio, the
+largest step of ln Q, ln Q's floor and ceiling, R's floor and ceiling."""
+N_PACKED = AD_R_MAX + 1
+
+# ----- the adaptive noise estimator's state: columns of `ad` (6, N_AD), one row per DOF -----------
+(AD_LOG_Q, AD_R, AD_M2, AD_M2_W, AD_M2S, AD_M2S_W, AD_Y1, AD_Y2, AD_U1, AD_HIST,
+ AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO) = range(16)
+N_AD = 16
+"""ln Q and R the filter uses next period; the long and short weighted averages of the squared
+second difference m^2 and their weight sums; y(k-1), y(k-2), u(k-2) and how many of the last
+measurements were finite (0..2); d x(k|k) / d ln Q, d P(k|k) / d ln Q (p00, p01, p11); the
+Fisher information of ln Q with forgetting (see sitl.okf.adapt)."""
 
 # ----- the plant, Eqs. 1-3 -----------------------------------------------------------------------
 
@@ -153,12 +167,22 @@ def rk4(x, terms, w, c, out, work):
 
 
 @njit(**JIT)
-def okf_predict(xh, P, acc, c, xp, Pp):
+def filter_noise(ad, c, Q, R):
+    """The Q_i, R_i of this period: the adaptive estimates (ad) or the packed ones (okf.noise)."""
+    for i in range(6):
+        if c[AD_ON] != 0.0:
+            Q[i], R[i] = math.exp(ad[i, AD_LOG_Q]), ad[i, AD_R]
+        else:
+            Q[i], R[i] = c[Q0 + i], c[R0 + i]
+
+
+@njit(**JIT)
+def okf_predict(xh, P, acc, c, Q, xp, Pp):
     """Eqs. 8-9 per DOF: x(k|k-1) = A x + B u, P(k|k-1) = A P A' + G Q G' (okf.predict)."""
     T = c[PERIOD]
     g0, g1 = 0.5 * T * T, T
     for i in range(6):
-        pos, vel, a, q = xh[i, 0], xh[i, 1], acc[i], c[Q0 + i]
+        pos, vel, a, q = xh[i, 0], xh[i, 1], acc[i], Q[i]
         xp[i, 0] = pos + T * vel + c[B_POS] * a  # Eq. 8
         xp[i, 1] = vel + T * a
         p00, p01, p11 = P[i, 0, 0], P[i, 0, 1], P[i, 1, 1]
@@ -169,11 +193,11 @@ def okf_predict(xh, P, acc, c, xp, Pp):
 
 
 @njit(**JIT)
-def okf_update(xp, Pp, y, c, xh, P, nu, S):
+def okf_update(xp, Pp, y, R, xh, P, nu, S):
     """Eqs. 10-12, Joseph form, per DOF (okf.update). A non-finite y_i is not fused: DOF i keeps
     its prediction and nu_i is NaN."""
     for i in range(6):
-        p00, p01, p11, r = Pp[i, 0, 0], Pp[i, 0, 1], Pp[i, 1, 1], c[R0 + i]
+        p00, p01, p11, r = Pp[i, 0, 0], Pp[i, 0, 1], Pp[i, 1, 1], R[i]
         s = p00 + r  # C P C' + R
         k0, k1 = p00 / s, p01 / s  # Eq. 10
         S[i] = s
@@ -191,6 +215,84 @@ def okf_update(xp, Pp, y, c, xh, P, nu, S):
             xh[i, 0], xh[i, 1] = xp[i, 0] + k0 * 0.0, xp[i, 1] + k1 * 0.0
             P[i, 0, 0], P[i, 0, 1], P[i, 1, 0], P[i, 1, 1] = p00, p01, Pp[i, 1, 0], p11
             nu[i] = np.nan
+
+
+@njit(**JIT)
+def _clip(v, low, high):
+    """min(max(v, low), high): a NaN becomes `high` (never NaN out)."""
+    if v >= low:
+        return v if v <= high else high
+    return low if v < low else high
+
+
+@njit(**JIT)
+def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
+    """The adaptive preset's noise estimates for the next period, per DOF (okf.adapt).
+
+    Pp, S, nu: this period's prior covariance, innovation variance and innovation; y the
+    measurement, acc the filter's input u(k-1), Q the process variance used this period.
+    """
+    T, b = c[PERIOD], c[B_POS]
+    g0, g1 = 0.5 * T * T, T
+    for i in range(6):
+        for j in range(N_AD):
+            ad_out[i, j] = ad[i, j]
+        finite = math.isfinite(y[i])
+        # R: covariance matching of the second difference m = y(k) - 2 y(k-1) + y(k-2) - model input
+        if finite and ad[i, AD_HIST] >= 2.0:
+            m = y[i] - 2.0 * ad[i, AD_Y1] + ad[i, AD_Y2] - T * T * ad[i, AD_U1] - b * (acc[i] - ad[i, AD_U1])
+            w = c[AD_LAM_R] * ad[i, AD_M2_W] + 1.0
+            m2 = ad[i, AD_M2] + (m * m - ad[i, AD_M2]) / w
+            ws = c[AD_LAM_RS] * ad[i, AD_M2S_W] + 1.0
+            m2s = ad[i, AD_M2S] + (m * m - ad[i, AD_M2S]) / ws
+            if m2s > c[AD_JUMP] * m2 or c[AD_JUMP] * m2s < m2:  # the level moved: restart the window
+                m2, w = m2s, ws
+            if math.isfinite(m2) and math.isfinite(m2s):
+                ad_out[i, AD_M2], ad_out[i, AD_M2_W], ad_out[i, AD_M2S], ad_out[i, AD_M2S_W] = m2, w, m2s, ws
+        if finite:
+            ad_out[i, AD_Y2], ad_out[i, AD_Y1] = ad[i, AD_Y1], y[i]
+            ad_out[i, AD_HIST] = 2.0 if ad[i, AD_HIST] >= 1.0 else 1.0
+        else:
+            ad_out[i, AD_HIST] = 0.0
+        ad_out[i, AD_U1] = acc[i]
+        if c[AD_ON] == 0.0:  # a fixed preset: carry its Q, R, no sensitivities
+            ad_out[i, AD_LOG_Q], ad_out[i, AD_R] = math.log(c[Q0 + i]), c[R0 + i]
+            for j in (AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO):
+                ad_out[i, j] = 0.0
+            continue
+        if ad_out[i, AD_M2_W] > 0.0:
+            m2 = ad_out[i, AD_M2]
+            ad_out[i, AD_R] = _clip(max(m2 - T * T * T * T * Q[i] / 2.0, m2 / 2.0) / 6.0, c[AD_R_MIN], c[AD_R_MAX])
+        # Q: recursive maximum likelihood of ln Q (Gauss-Newton on the innovations' likelihood)
+        q, s = Q[i], S[i]
+        dxp0, dxp1 = ad[i, AD_DX0] + T * ad[i, AD_DX1], ad[i, AD_DX1]  # d x(k|k-1) / d ln Q
+        e00, e01, e11 = ad[i, AD_DP00], ad[i, AD_DP01], ad[i, AD_DP11]
+        d00 = e00 + 2.0 * T * e01 + T * T * e11 + g0 * g0 * q  # d P(k|k-1) / d ln Q
+        d01 = e01 + T * e11 + g0 * g1 * q
+        d11 = e11 + g1 * g1 * q
+        if finite:
+            k0, k1, v = Pp[i, 0, 0] / s, Pp[i, 0, 1] / s, nu[i]
+            ds, dnu = d00, -dxp0
+            dk0, dk1 = (d00 - k0 * ds) / s, (d01 - k1 * ds) / s
+            n0, n1 = dxp0 + dk0 * v + k0 * dnu, dxp1 + dk1 * v + k1 * dnu
+            n00 = d00 - 2.0 * k0 * d00 + k0 * k0 * ds
+            n01 = d01 - (k1 * d00 + k0 * d01) + k0 * k1 * ds
+            n11 = d11 - 2.0 * k1 * d01 + k1 * k1 * ds
+            grad = -0.5 * ((1.0 - v * v / s) * ds / s + 2.0 * v * dnu / s)
+            info = c[AD_LAM_Q] * ad[i, AD_INFO] + 0.5 * (ds / s) * (ds / s) + dnu * dnu / s
+            step = grad / info if info > 0.0 else 0.0
+            if math.isfinite(step) and math.isfinite(info) and math.isfinite(n0 + n1 + n00 + n01 + n11):
+                step = _clip(step, -c[AD_STEP], c[AD_STEP])
+                ad_out[i, AD_LOG_Q] = _clip(ad[i, AD_LOG_Q] + step, c[AD_LNQ_MIN], c[AD_LNQ_MAX])
+                ad_out[i, AD_DX0], ad_out[i, AD_DX1] = n0, n1
+                ad_out[i, AD_DP00], ad_out[i, AD_DP01], ad_out[i, AD_DP11] = n00, n01, n11
+                ad_out[i, AD_INFO] = info
+                continue
+        if not math.isfinite(dxp0 + dxp1 + d00 + d01 + d11):  # a non-finite sensitivity restarts it
+            dxp0 = dxp1 = d00 = d01 = d11 = 0.0
+        ad_out[i, AD_DX0], ad_out[i, AD_DX1] = dxp0, dxp1  # not fused (or not finite): predicted only
+        ad_out[i, AD_DP00], ad_out[i, AD_DP01], ad_out[i, AD_DP11] = d00, d01, d11
+        ad_out[i, AD_LOG_Q] = _clip(ad[i, AD_LOG_Q], c[AD_LNQ_MIN], c[AD_LNQ_MAX])
 
 
 # ----- the controller, Eq. 4 ---------------------------------------------------------------------
@@ -286,14 +388,15 @@ def control(est, ref_pos, ref_vel, ref_acc, omega_prev, c, u, s, work):
 
 
 @njit(**JIT)
-def vehicle_period(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
-                   amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, y, est, nu, S, u, s, truth_acc, work,
-                   xp, Pp):
+def vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
+                   amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc,
+                   work, xp, Pp):
     """One period of one vehicle: sense -> estimate -> control -> integrate (see sitl.loop.step).
 
     draws (12,): uniform draws in [0, 1), the first six for the measurement, the last six for
     the process noise; on: 1.0 once the noise is on, else 0.0; amp_*: their half-widths.
-    Writes the next state (x_out, xh_out, P_out, acc_out, omega_out) and this period's record
+    ad (6, N_AD): the adaptive noise estimator's state (the columns AD_* above).
+    Writes the next state (x_out, xh_out, P_out, acc_out, omega_out, ad_out) and this period's record
     (y, est, nu, S, u, s, truth_acc = Eqs. 1-2 on the truth with the delivered input, without w).
     work (12, 12), xp (6, 2) and Pp (6, 2, 2) are scratch. Returns True when the controller's
     command was not finite.
@@ -301,8 +404,11 @@ def vehicle_period(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, d
     for i in range(6):  # sense, Eq. 6: y = C x + v, v uniform on [-a, a]
         amp = (amp_pos if i < 3 else amp_ang) * on
         y[i] = x[i] + amp * (-1.0 + 2.0 * draws[i])
-    okf_predict(xh, P, acc_cmd, c, xp, Pp)  # estimate, Eqs. 8-9
-    okf_update(xp, Pp, y, c, xh_out, P_out, nu, S)  # Eqs. 10-12
+    Q, R = work[6, 0:6], work[6, 6:12]
+    filter_noise(ad, c, Q, R)
+    okf_predict(xh, P, acc_cmd, c, Q, xp, Pp)  # estimate, Eqs. 8-9
+    okf_update(xp, Pp, y, R, xh_out, P_out, nu, S)  # Eqs. 10-12
+    okf_adapt(ad, Pp, S, nu, y, acc_cmd, c, Q, ad_out)  # the adaptive preset's Q, R for the next period
     if c[GROUND] != 0.0 and xh_out[2, 0] < 0.0:  # never below the ground, never sinking there
         xh_out[2, 0] = 0.0
         xh_out[2, 1] = _not_below_zero(xh_out[2, 1])
@@ -337,21 +443,21 @@ def vehicle_period(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, d
 
 
 @njit(**JIT)
-def step_one(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang, amp_acc,
-             c, x_out, xh_out, P_out, acc_out, omega_out, y, est, nu, S, u, s, truth_acc):
+def step_one(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
+             amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc):
     """vehicle_period for one vehicle (arrays without a batch axis)."""
-    return vehicle_period(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos,
-                          amp_ang, amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, y, est, nu, S, u, s,
-                          truth_acc, np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2)))
+    return vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos,
+                          amp_ang, amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S,
+                          u, s, truth_acc, np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2)))
 
 
 @njit(**JIT)
-def step_batch(x, xh, P, acc_cmd, omega, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang, amp_acc,
-               c, x_out, xh_out, P_out, acc_out, omega_out, y, est, nu, S, u, s, truth_acc, bad):
+def step_batch(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
+               amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc, bad):
     """vehicle_period for every row of a batch (the first axis of every array; armed (n,) bool)."""
     work, xp, Pp = np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2))
     for i in range(x.shape[0]):
-        bad[i] = vehicle_period(x[i], xh[i], P[i], acc_cmd[i], omega[i], ref_pos[i], ref_vel[i], ref_acc[i],
-                                armed[i], draws[i], on, amp_pos, amp_ang, amp_acc, c, x_out[i], xh_out[i],
-                                P_out[i], acc_out[i], omega_out[i], y[i], est[i], nu[i], S[i], u[i], s[i],
-                                truth_acc[i], work, xp, Pp)
+        bad[i] = vehicle_period(x[i], xh[i], P[i], acc_cmd[i], omega[i], ad[i], ref_pos[i], ref_vel[i],
+                                ref_acc[i], armed[i], draws[i], on, amp_pos, amp_ang, amp_acc, c, x_out[i],
+                                xh_out[i], P_out[i], acc_out[i], omega_out[i], ad_out[i], y[i], est[i], nu[i],
+                                S[i], u[i], s[i], truth_acc[i], work, xp, Pp)

@@ -21,7 +21,9 @@ class VehicleState(NamedTuple):
     xh (..., 6, 2), P (..., 6, 2, 2): the filter's x(k-1|k-1) and P(k-1|k-1);
     acc_cmd (..., 6): the accelerations the last command implies (the filter's input u(k-1));
     omega (..., 4): rotor speeds of the last command in rad/s; fault (...,): sticky, True once
-    the controller produced a non-finite command (it is then replaced by zero thrust).
+    the controller produced a non-finite command (it is then replaced by zero thrust);
+    ad (..., 6, N_AD): the adaptive preset's noise estimator (columns sitl.kernels.AD_*; with a fixed
+    preset it carries that preset's Q and R).
     """
 
     k: int
@@ -31,6 +33,7 @@ class VehicleState(NamedTuple):
     acc_cmd: np.ndarray
     omega: np.ndarray
     fault: np.ndarray
+    ad: np.ndarray
 
 
 class Sample(NamedTuple):
@@ -50,15 +53,21 @@ class Sample(NamedTuple):
     truth_acc: np.ndarray | None = None
     """(..., 6) Eqs. 1-2 on the truth with the input the rotors delivered, without the process
     noise (m/s^2, rad/s^2): what vehicle.truth_accelerations() recomputes."""
+    q: np.ndarray | None = None
+    """(..., 6) the Q_i the filter holds for the next period ((m/s^2)^2, (rad/s^2)^2)."""
+    r: np.ndarray | None = None
+    """(..., 6) the R_i the filter holds for the next period (m^2, rad^2)."""
 
 
 def initial_state(p: Mapping[str, float], batch_shape: tuple[int, ...] = (),
                   x0: np.ndarray | None = None) -> VehicleState:
-    """At rest at the origin (Sec. 4.1) or at x0, the filter at 0 with P = p0 I."""
+    """At rest at the origin (Sec. 4.1) or at x0, the filter at 0 with P = p0 I (the adaptive
+    preset from Q = R = 1)."""
     x = np.zeros(batch_shape + (12,)) if x0 is None else np.array(np.broadcast_to(x0, batch_shape + (12,)), dtype=float)
     xh, P = okf.initial(batch_shape, p["p0"])
+    ad = okf.initial_adaptive(batch_shape, okf.model_from_params(p, p["dt"]))
     return VehicleState(0, x, xh, P, np.zeros(batch_shape + (6,)), np.zeros(batch_shape + (4,)),
-                        np.zeros(batch_shape, dtype=bool))
+                        np.zeros(batch_shape, dtype=bool), ad)
 
 
 def estimate_vector(xh: np.ndarray) -> np.ndarray:
@@ -104,14 +113,20 @@ def step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sen
 
 
 def _step_one(s, ref, c, noise, draws, on, armed, t):
-    out = (np.empty(12), np.empty((6, 2)), np.empty((6, 2, 2)), np.empty(6), np.empty(4))
+    out = (np.empty(12), np.empty((6, 2)), np.empty((6, 2, 2)), np.empty(6), np.empty(4), np.empty((6, kernels.N_AD)))
     rec = (np.empty(6), np.empty(12), np.empty(6), np.empty(6), np.empty(4), np.empty(4), np.empty(6))
-    bad = kernels.step_one(s.x, s.xh, s.P, s.acc_cmd, s.omega, _f64(ref.pos), _f64(ref.vel), _f64(ref.acc),
+    bad = kernels.step_one(s.x, s.xh, s.P, s.acc_cmd, s.omega, s.ad, _f64(ref.pos), _f64(ref.vel), _f64(ref.acc),
                            bool(armed), draws, on, noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc, c,
                            *out, *rec)
     y, est, nu, S, u, sliding, truth_acc = rec
-    nxt = VehicleState(s.k + 1, *out, s.fault | bad)
-    return nxt, Sample(t, s.x, y, est, out[2], nu, S, u, sliding, truth_acc)
+    ad = out[5]
+    nxt = VehicleState(s.k + 1, *out[:5], s.fault | bad, ad)
+    return nxt, Sample(t, s.x, y, est, out[2], nu, S, u, sliding, truth_acc, *_noise_of(ad))
+
+
+def _noise_of(ad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, R) (..., 6) held in the estimator's state."""
+    return np.exp(ad[..., kernels.AD_LOG_Q]), ad[..., kernels.AD_R].copy()
 
 
 def _step_batch(s, ref, c, noise, rng, on, armed, t, batch):
@@ -124,16 +139,17 @@ def _step_batch(s, ref, c, noise, rng, on, armed, t, batch):
 
     draws = np.concatenate([rng.random(batch + (6,)), rng.random(batch + (6,))], axis=-1).reshape(n, 12)
     armed_rows = np.ascontiguousarray(np.broadcast_to(np.asarray(armed, dtype=bool), batch)).reshape(n)
-    shapes = ((12,), (6, 2), (6, 2, 2), (6,), (4,), (6,), (12,), (6,), (6,), (4,), (4,), (6,))
+    shapes = ((12,), (6, 2), (6, 2, 2), (6,), (4,), (6, kernels.N_AD), (6,), (12,), (6,), (6,), (4,), (4,), (6,))
     outs = [np.empty((n,) + shape) for shape in shapes]
     bad = np.empty(n, dtype=bool)
     kernels.step_batch(rows(s.x, 12), rows(s.xh, 6, 2), rows(s.P, 6, 2, 2), rows(s.acc_cmd, 6),
-                       rows(s.omega, 4), rows(ref.pos, 6), rows(ref.vel, 6), rows(ref.acc, 6), armed_rows,
-                       draws, on, noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc, c, *outs, bad)
-    x, xh, P, acc_cmd, omega, y, est, nu, S, u, sliding, truth_acc = (
+                       rows(s.omega, 4), rows(s.ad, 6, kernels.N_AD), rows(ref.pos, 6), rows(ref.vel, 6),
+                       rows(ref.acc, 6), armed_rows, draws, on, noise.meas_pos_m, noise.meas_ang_rad,
+                       noise.proc_acc, c, *outs, bad)
+    x, xh, P, acc_cmd, omega, ad, y, est, nu, S, u, sliding, truth_acc = (
         a.reshape(batch + shape) for a, shape in zip(outs, shapes))
-    nxt = VehicleState(s.k + 1, x, xh, P, acc_cmd, omega, s.fault | bad.reshape(batch))
-    return nxt, Sample(t, s.x, y, est, P, nu, S, u, sliding, truth_acc)
+    nxt = VehicleState(s.k + 1, x, xh, P, acc_cmd, omega, s.fault | bad.reshape(batch), ad)
+    return nxt, Sample(t, s.x, y, est, P, nu, S, u, sliding, truth_acc, *_noise_of(ad))
 
 
 def _f64(a) -> np.ndarray:
@@ -145,12 +161,14 @@ def reference_step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], 
     """`step` on the numpy reference (sitl.plant, okf, smc, sensors): slow, readable, the same
     numbers to rounding and the same draws. For the tests that pin the kernels and the benchmark."""
     T = p["dt"]
-    model = okf.model_from_params(p, T)
+    settings = okf.adapt_settings(p, T)
+    model = okf.noise(s.ad, okf.model_from_params(p, T), settings)
     batch = s.x.shape[:-1]
     t = s.k * T
     y = sensors.measure(s.x[..., plant.DOF_POS], t, noise, rng)  # sense
     xp, Pp = okf.predict(s.xh, s.P, s.acc_cmd, model)  # estimate, Eqs. 8-9
     xh, P, nu, S = okf.update(xp, Pp, y, model)  # Eqs. 10-12
+    ad = okf.adapt(s.ad, Pp, S, nu, y, s.acc_cmd, model, settings)  # the adaptive preset's next Q, R
     if p["ground"]:
         xh = above_ground(xh)
     est = estimate_vector(xh)
@@ -167,8 +185,8 @@ def reference_step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], 
     acc_cmd = np.where(np.isfinite(acc_cmd), acc_cmd, 0.0)
     if p["ground"]:
         acc_cmd = resting_on_ground(est, acc_cmd)
-    nxt = VehicleState(s.k + 1, x, xh, P, acc_cmd, omega, s.fault | bad)
-    return nxt, Sample(t, s.x, y, est, P, nu, S, u, sliding, truth_acc)
+    nxt = VehicleState(s.k + 1, x, xh, P, acc_cmd, omega, s.fault | bad, ad)
+    return nxt, Sample(t, s.x, y, est, P, nu, S, u, sliding, truth_acc, *_noise_of(ad))
 
 
 def invalidate() -> None:

@@ -7,14 +7,31 @@ commanded acceleration as input u, B = [0, T]' (Eq. 5, Euler) or [T^2/2, T]' (ex
 hold), and G = [T^2/2, T]' (w is a white acceleration, held over one period, variance Q_i).
 
 Arrays: xh (..., 6, 2), P (..., 6, 2, 2), accelerations and measurements (..., 6); Q and R are
-per-DOF variances (6,) or broadcastable. Closed form, no matrix inversion.
+per-DOF variances (6,) or broadcastable. Closed form, no matrix inversion. The adaptive preset's
+estimator (`adapt`) keeps its state in ad (..., 6, N_AD), columns sitl.kernels.AD_*.
 """
 
 from __future__ import annotations
 
+import enum
+import math
 from typing import Mapping, NamedTuple
 
 import numpy as np
+
+from sitl.kernels import (AD_DP00, AD_DP01, AD_DP11, AD_DX0, AD_DX1, AD_HIST, AD_INFO, AD_LOG_Q, AD_M2, AD_M2_W,
+                          AD_M2S, AD_M2S_W, AD_R, AD_U1, AD_Y1, AD_Y2, N_AD)
+
+
+class Preset(enum.IntEnum):
+    """OKF_PRESET: where Q and R come from."""
+
+    PAPER = 0
+    """Q_i = R_i = 1 (Sec. 4.1)."""
+    TUNED = 1
+    """OKF_Q_*, OKF_R_* (sitl-batch: from the scenario's noise)."""
+    ADAPTIVE = 2
+    """Estimated online from the measurements, starting from Q_i = R_i = 1 (`adapt`)."""
 
 
 class FilterModel(NamedTuple):
@@ -30,9 +47,10 @@ class FilterModel(NamedTuple):
 
 
 def model_from_params(p: Mapping[str, float], T: float) -> FilterModel:
-    """The paper preset (Q_i = R_i = 1) or the tuned one (OKF_Q_*, OKF_R_*), see sitl.params."""
+    """The paper preset (Q_i = R_i = 1) or the tuned one (OKF_Q_*, OKF_R_*), see sitl.params; the
+    adaptive preset starts from the paper's Q_i = R_i = 1 (its estimates live in the filter state)."""
     b_pos = 0.5 * T * T if p["okf_b"] else 0.0
-    if p["filter"]:
+    if int(p["filter"]) == Preset.TUNED:
         Q = np.array([p["q_pos"]] * 3 + [p["q_ang"]] * 3)
         R = np.array([p["r_pos"]] * 3 + [p["r_ang"]] * 3)
     else:
@@ -97,3 +115,146 @@ def nees(err: np.ndarray, P: np.ndarray) -> np.ndarray:
 def nis(nu: np.ndarray, S: np.ndarray) -> np.ndarray:
     """nu^2 / S per DOF (innovation against the prior's C P C' + R)."""
     return nu * nu / S
+
+
+# ----- the adaptive preset: Q and R estimated online, per DOF ---------------------------------------
+
+
+class AdaptSettings(NamedTuple):
+    """The adaptive estimator's constants for one period T (from OKF_AD_*, see sitl.params).
+
+    lam_q, lam_r, lam_rs: forgetting factors 1 - T / window of Q's information, R's average and
+    R's short average (window / RESTART_SHARE); jump: the ratio between the two that restarts R's
+    average; step: the largest change of ln Q in one period (rate T); ln Q's floor and ceiling,
+    R's floor and ceiling.
+    """
+
+    on: bool
+    lam_q: float
+    lam_r: float
+    lam_rs: float
+    jump: float
+    step: float
+    lnq_min: float
+    lnq_max: float
+    r_min: float
+    r_max: float
+
+
+RESTART_SHARE = 5.0
+"""R's short average remembers window / RESTART_SHARE."""
+
+
+def adapt_settings(p: Mapping[str, float], T: float) -> AdaptSettings:
+    """The settings of the adaptive preset (on when OKF_PRESET = adaptive)."""
+    win_r = p["ad_win_r"]
+    return AdaptSettings(int(p["filter"]) == Preset.ADAPTIVE, _forget(T, p["ad_win_q"]), _forget(T, win_r),
+                         _forget(T, win_r / RESTART_SHARE), p["ad_jump"], p["ad_rate"] * T,
+                         math.log(p["ad_q_min"]), math.log(p["ad_q_max"]), p["ad_r_min"], p["ad_r_max"])
+
+
+def _forget(T: float, window_s: float) -> float:
+    """1 - T / window, at least 0 (a window shorter than T keeps only the last sample)."""
+    return max(0.0, 1.0 - T / window_s)
+
+
+def initial_adaptive(batch_shape: tuple[int, ...], m: FilterModel) -> np.ndarray:
+    """The estimator's state (..., 6, N_AD) at start: ln Q and R of the model (the paper's 1 for
+    the adaptive preset), empty averages, no history, no sensitivities."""
+    ad = np.zeros(batch_shape + (6, N_AD))
+    ad[..., AD_LOG_Q] = np.log(m.Q)
+    ad[..., AD_R] = m.R
+    return ad
+
+
+def noise(ad: np.ndarray, m: FilterModel, settings: AdaptSettings) -> FilterModel:
+    """The model of this period: Q = exp(ln Q), R from the estimator's state when adaptive."""
+    if not settings.on:
+        return m
+    return m._replace(Q=np.exp(ad[..., AD_LOG_Q]), R=ad[..., AD_R])
+
+
+def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.ndarray, acc: np.ndarray,
+          m: FilterModel, settings: AdaptSettings) -> np.ndarray:
+    """The estimator's state for the next period (..., 6, N_AD), from this period's prior Pp,
+    innovation nu, its variance S, measurement y and filter input acc = u(k-1); m carries the Q
+    and R used this period (see `noise`).
+
+    R, covariance matching of the second difference of the measurement, the model's input removed
+    (ZOH, B = [b, T]'):  m(k) = y(k) - 2 y(k-1) + y(k-2) - T^2 u(k-2) - b (u(k-1) - u(k-2)),
+    E[m^2] = 6 R + T^4 Q / 2 whatever the filter's gain; R = (avg m^2 - T^4 Q / 2) / 6, the Q term
+    at most half of it, between the floor and the ceiling. The average forgets with lam_r and
+    restarts from its short average when the two differ by more than `jump`.
+
+    Q, recursive maximum likelihood of theta = ln Q (Gauss-Newton on the innovations' likelihood
+    l = -1/2 (ln S + nu^2 / S)), with the sensitivities of the filter to theta:
+        dx(k|k-1) = A dx,  dP(k|k-1) = A dP A' + G G' Q,  dS = dP00(k|k-1),  dnu = -dx0(k|k-1),
+        dK = (dP(k|k-1) C' - K dS) / S,  dx = dx(k|k-1) + dK nu + K dnu,
+        dP = dP(k|k-1) - K dP(k|k-1)_0' - dP(k|k-1)_0 K' + K K' dS,
+        g = -1/2 [(1 - nu^2 / S) dS / S + 2 nu dnu / S],   I = lam_q I + 1/2 (dS / S)^2 + dnu^2 / S,
+        theta += clip(g / I, -step, step), then between ln Q's floor and ceiling.
+    A non-finite measurement (or sensitivity) is not used. With a fixed preset the state carries
+    the packed Q and R and no sensitivities.
+    """
+    T, b = m.T, m.b_pos
+    g0, g1 = 0.5 * T * T, T
+    out = ad.copy()
+    finite = np.isfinite(y)
+    with np.errstate(all="ignore"):
+        # R: second differences
+        use = finite & (ad[..., AD_HIST] >= 2.0)
+        mm = (y - 2.0 * ad[..., AD_Y1] + ad[..., AD_Y2] - T * T * ad[..., AD_U1]
+              - b * (acc - ad[..., AD_U1]))
+        w = settings.lam_r * ad[..., AD_M2_W] + 1.0
+        m2 = ad[..., AD_M2] + (mm * mm - ad[..., AD_M2]) / w
+        ws = settings.lam_rs * ad[..., AD_M2S_W] + 1.0
+        m2s = ad[..., AD_M2S] + (mm * mm - ad[..., AD_M2S]) / ws
+        jump = (m2s > settings.jump * m2) | (settings.jump * m2s < m2)
+        m2, w = np.where(jump, m2s, m2), np.where(jump, ws, w)
+        use &= np.isfinite(m2) & np.isfinite(m2s)
+        for col, val in ((AD_M2, m2), (AD_M2_W, w), (AD_M2S, m2s), (AD_M2S_W, ws)):
+            out[..., col] = np.where(use, val, ad[..., col])
+        out[..., AD_Y2] = np.where(finite, ad[..., AD_Y1], ad[..., AD_Y2])
+        out[..., AD_Y1] = np.where(finite, y, ad[..., AD_Y1])
+        out[..., AD_HIST] = np.where(finite, np.where(ad[..., AD_HIST] >= 1.0, 2.0, 1.0), 0.0)
+        out[..., AD_U1] = acc
+        if not settings.on:
+            out[..., AD_LOG_Q] = np.log(m.Q)
+            out[..., AD_R] = m.R
+            out[..., AD_DX0:AD_INFO + 1] = 0.0
+            return out
+        m2 = out[..., AD_M2]
+        r_new = _clip(np.maximum(m2 - T * T * T * T * m.Q / 2.0, m2 / 2.0) / 6.0, settings.r_min, settings.r_max)
+        out[..., AD_R] = np.where(out[..., AD_M2_W] > 0.0, r_new, ad[..., AD_R])
+        # Q: recursive maximum likelihood of ln Q
+        q = m.Q
+        dxp0, dxp1 = ad[..., AD_DX0] + T * ad[..., AD_DX1], ad[..., AD_DX1]
+        e00, e01, e11 = ad[..., AD_DP00], ad[..., AD_DP01], ad[..., AD_DP11]
+        d00 = e00 + 2.0 * T * e01 + T * T * e11 + g0 * g0 * q
+        d01 = e01 + T * e11 + g0 * g1 * q
+        d11 = e11 + g1 * g1 * q
+        k0, k1, v = Pp[..., 0, 0] / S, Pp[..., 0, 1] / S, nu
+        ds, dnu = d00, -dxp0
+        dk0, dk1 = (d00 - k0 * ds) / S, (d01 - k1 * ds) / S
+        n0, n1 = dxp0 + dk0 * v + k0 * dnu, dxp1 + dk1 * v + k1 * dnu
+        n00 = d00 - 2.0 * k0 * d00 + k0 * k0 * ds
+        n01 = d01 - (k1 * d00 + k0 * d01) + k0 * k1 * ds
+        n11 = d11 - 2.0 * k1 * d01 + k1 * k1 * ds
+        grad = -0.5 * ((1.0 - v * v / S) * ds / S + 2.0 * v * dnu / S)
+        info = settings.lam_q * ad[..., AD_INFO] + 0.5 * (ds / S) * (ds / S) + dnu * dnu / S
+        step = np.where(info > 0.0, grad / info, 0.0)
+        ok = finite & np.isfinite(step) & np.isfinite(info) & np.isfinite(n0 + n1 + n00 + n01 + n11)
+        step = _clip(step, -settings.step, settings.step)
+        lnq = np.where(ok, ad[..., AD_LOG_Q] + step, ad[..., AD_LOG_Q])
+        out[..., AD_LOG_Q] = _clip(lnq, settings.lnq_min, settings.lnq_max)
+        restart = ~np.isfinite(dxp0 + dxp1 + d00 + d01 + d11)
+        predicted = [np.where(restart, 0.0, a) for a in (dxp0, dxp1, d00, d01, d11)]
+        for col, new, old in zip((AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11), (n0, n1, n00, n01, n11), predicted):
+            out[..., col] = np.where(ok, new, old)
+        out[..., AD_INFO] = np.where(ok, info, ad[..., AD_INFO])
+    return out
+
+
+def _clip(v: np.ndarray, low: float, high: float) -> np.ndarray:
+    """min(max(v, low), high) with a NaN becoming `high`, as kernels._clip."""
+    return np.where(v >= low, np.where(v <= high, v, high), np.where(np.isnan(v), high, low))

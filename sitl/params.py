@@ -125,8 +125,9 @@ FIXED = (
 )
 
 OKF = (
-    _opt("filter", "OKF_PRESET", 1, ("paper", "tuned"), "Sec. 4.1",
-         "paper: Q = R = P(0) = 1; tuned: Q, R from the noise model (OKF_* below)"),
+    _opt("filter", "OKF_PRESET", 1, ("paper", "tuned", "adaptive"), "Sec. 4.1",
+         "paper: Q = R = P(0) = 1; tuned: Q, R from the noise model (OKF_* below); adaptive: Q, R "
+         "estimated online per DOF, starting from 1 (OKF_AD_* below)"),
     _opt("okf_b", "OKF_B_FORM", 1, ("euler", "zoh"), "Eq. 5",
          "input matrix: Euler B = [0, T]' as Eq. 5, or exact zero-order hold [T^2/2, T]'"),
     _p("q_pos", "OKF_Q_POS", 0.003, "(m/s^2)^2", 1e-9, 1e3, "Eq. 9",
@@ -138,6 +139,25 @@ OKF = (
     _p("r_ang", "OKF_R_ANG", 0.01 ** 2 / 3, "rad^2", 1e-12, 1e3, "Eq. 10",
        "tuned: angle measurement variance"),
     _p("p0", "OKF_P0", 1.0, "m^2 | rad^2", 1e-9, 1e6, "Sec. 4.1", "initial covariance P_i(0) = p0 I"),
+)
+
+ADAPTIVE = (
+    _p("ad_win_q", "OKF_AD_WIN_Q", 3.0, "s", 0.05, 600.0, "docs/paper.md",
+       "adaptive: memory of the recursive maximum-likelihood estimate of Q (forgetting 1 - T / window)"),
+    _p("ad_win_r", "OKF_AD_WIN_R", 5.0, "s", 0.05, 600.0, "docs/paper.md",
+       "adaptive: memory of the second-difference covariance matching of R"),
+    _p("ad_jump", "OKF_AD_JUMP", 4.0, "-", 1.5, 1e3, "docs/paper.md",
+       "adaptive: the R window restarts when its short (window / 5) average differs from it by this factor"),
+    _p("ad_rate", "OKF_AD_RATE", 5.0, "1/s", 0.01, 100.0, "docs/paper.md",
+       "adaptive: largest change of ln Q per second (a step is at most rate T)"),
+    _p("ad_q_min", "OKF_AD_Q_MIN", 1e-6, "(m/s^2)^2 | (rad/s^2)^2", 1e-12, 1e3, "docs/paper.md",
+       "adaptive: floor of the estimated Q"),
+    _p("ad_q_max", "OKF_AD_Q_MAX", 1e3, "(m/s^2)^2 | (rad/s^2)^2", 1e-12, 1e6, "docs/paper.md",
+       "adaptive: ceiling of the estimated Q"),
+    _p("ad_r_min", "OKF_AD_R_MIN", 1e-10, "m^2 | rad^2", 1e-15, 1e3, "docs/paper.md",
+       "adaptive: floor of the estimated R (R never reaches 0)"),
+    _p("ad_r_max", "OKF_AD_R_MAX", 1e3, "m^2 | rad^2", 1e-15, 1e6, "docs/paper.md",
+       "adaptive: ceiling of the estimated R"),
 )
 
 OPTIONS = (
@@ -181,7 +201,7 @@ VEHICLE = (
     _p("z_vel_max_dn", "MPC_Z_VEL_MAX_DN", 1.5, "m/s", 0.5, 4.0, "PX4", "offboard: largest descent speed"),
 )
 
-PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + OPTIONS + NOISE + VEHICLE
+PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + ADAPTIVE + OPTIONS + NOISE + VEHICLE
 BY_SYMBOL: dict[str, Param] = {p.symbol: p for p in PARAMS}
 BY_MAV_NAME: dict[str, Param] = {p.mav_name: p for p in PARAMS}
 

@@ -89,12 +89,12 @@ def test_filter_predict_and_update_equal_the_reference_and_skip_a_non_finite_mea
         acc, y = rng.normal(size=6), rng.normal(size=6)
         y[rng.integers(0, 6)] = np.nan
         xp, Pp = np.empty((6, 2)), np.empty((6, 2, 2))
-        kernels.okf_predict(xh, P, acc, c, xp, Pp)
+        kernels.okf_predict(xh, P, acc, c, model.Q, xp, Pp)
         want_xp, want_Pp = okf.predict(xh, P, acc, model)
         np.testing.assert_allclose(xp, want_xp, **TOL)
         np.testing.assert_allclose(Pp, want_Pp, **TOL)
         got = (np.empty((6, 2)), np.empty((6, 2, 2)), np.empty(6), np.empty(6))
-        kernels.okf_update(xp, Pp, y, c, *got)
+        kernels.okf_update(xp, Pp, y, model.R, *got)
         for g, w in zip(got, okf.update(want_xp, want_Pp, y, model)):
             np.testing.assert_allclose(g, w, **TOL)
         skipped = ~np.isfinite(y)
@@ -122,7 +122,9 @@ def test_controller_equals_the_reference(form, dt):
 
 
 @pytest.mark.parametrize("over", [{}, {"ground": 1}, {"controller": "paper", "filter": "paper"},
-                                  {"rotor_clip": "clip", "okf_b": "euler", "dt": 0.05}])
+                                  {"rotor_clip": "clip", "okf_b": "euler", "dt": 0.05},
+                                  {"filter": "adaptive"}, {"filter": "adaptive", "dt": 0.01, "ad_rate": 50.0},
+                                  {"filter": "adaptive", "okf_b": "euler", "ground": 1, "ad_win_q": 0.5}])
 def test_one_period_equals_the_reference_period(over):
     """Each period from the same state: the compiled step and the numpy step agree to 1e-12."""
     p = _params(**over)
@@ -139,7 +141,7 @@ def test_one_period_equals_the_reference_period(over):
         assert rng_ref.bit_generator.state == rng.bit_generator.state  # the same draws, in the same order
         for name in loop.Sample._fields:
             np.testing.assert_allclose(getattr(sample, name), getattr(want, name), **TOL, err_msg=f"{name} at {k}")
-        for name in ("x", "xh", "P", "acc_cmd", "omega", "fault"):
+        for name in loop.VehicleState._fields[1:]:
             np.testing.assert_allclose(getattr(nxt, name), getattr(want_nxt, name), **TOL, err_msg=f"{name} at {k}")
         state = nxt
 
@@ -191,6 +193,7 @@ def test_seeded_batch_serves_each_generator_stream_in_order():
 
 
 def test_packed_parameters_follow_an_in_place_change_and_are_not_rebuilt_otherwise():
+    packing.invalidate()  # the cache is bounded: earlier tests may have filled it
     p = _params()
     first = packing.packed(p)
     assert packing.packed(p) is first
