@@ -67,6 +67,10 @@ class Trace(NamedTuple):
     s: np.ndarray
     ref: np.ndarray
     fault: np.ndarray
+    q: np.ndarray
+    """(runs, K, 6) the Q_i the filter held after each period (loop.Sample.q)."""
+    r: np.ndarray
+    """(runs, K, 6) the R_i the filter held after each period."""
 
 
 def scenario_params(base: Mapping[str, float], scenario: scenarios.Scenario) -> dict[str, float]:
@@ -89,14 +93,17 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
         state, ref, rng = loop.initial_state(p, (n,)), smc.hold(ref_pos), SeededBatch(seeds)
     K = scenarios.steps(scenario, p)
     t = np.empty(K)
-    fields = ("truth", "y", "est", "P", "nu", "S", "u", "s")
-    shapes = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,)}
+    fields = ("truth", "y", "est", "P", "nu", "S", "u", "s", "q", "r")
+    shapes = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,),
+              "q": (6,), "r": (6,)}
     out = {name: np.empty((K, n) + shape) for name, shape in shapes.items()}  # time-major: contiguous writes
     for k in range(K):
-        state, sample = loop.step(state, ref, p, scenario.noise, rng)
+        state, sample = loop.step(state, ref, p, scenarios.noise_at(scenario, k * p["dt"]), rng)
         t[k] = sample.t
         for name in fields:
             out[name][k] = getattr(sample, name)
         if progress is not None:
             progress(k)
-    return Trace(t, *(out[name].swapaxes(0, 1) for name in fields), ref_pos, np.reshape(state.fault, (n,)))
+    traced = {name: out[name].swapaxes(0, 1) for name in fields}
+    return Trace(t, *(traced[name] for name in fields[:8]), ref_pos, np.reshape(state.fault, (n,)),
+                 traced["q"], traced["r"])

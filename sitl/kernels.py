@@ -37,11 +37,11 @@ JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 """ETA3/ETA4 and W3/W4 are the effective reaching gains and boundary layers (the fixed form lowers
 them, smc.attitude_gains); Q0..Q0+5 and R0..R0+5 are the filter's Q_i and R_i (Eqs. 9-10)."""
 R0 = Q0 + 6
-(AD_ON, AD_LAM_Q, AD_LAM_R, AD_LAM_RS, AD_JUMP, AD_STEP, AD_LNQ_MIN, AD_LNQ_MAX, AD_R_MIN,
- AD_R_MAX) = range(R0 + 6, R0 + 16)
+(AD_ON, AD_LAM_Q, AD_LAM_R, AD_LAM_RS, AD_JUMP, AD_GATE, AD_STEP, AD_LNQ_MIN, AD_LNQ_MAX, AD_R_MIN,
+ AD_R_MAX) = range(R0 + 6, R0 + 17)
 """The adaptive preset's settings (sitl.okf.AdaptSettings, in that order): on (1.0 / 0.0), the
-forgetting factors 1 - T / window of Q, of R and of R's short average, the restart ratio, the
-largest step of ln Q, ln Q's floor and ceiling, R's floor and ceiling."""
+forgetting factors 1 - T / window of Q, of R and of R's short average, the restart ratio, the NIS
+gate, the largest step of ln Q, ln Q's floor and ceiling, R's floor and ceiling."""
 N_PACKED = AD_R_MAX + 1
 
 # ----- the adaptive noise estimator's state: columns of `ad` (6, N_AD), one row per DOF -----------
@@ -245,8 +245,9 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
             m2 = ad[i, AD_M2] + (m * m - ad[i, AD_M2]) / w
             ws = c[AD_LAM_RS] * ad[i, AD_M2S_W] + 1.0
             m2s = ad[i, AD_M2S] + (m * m - ad[i, AD_M2S]) / ws
-            if m2s > c[AD_JUMP] * m2 or c[AD_JUMP] * m2s < m2:  # the level moved: restart the window
-                m2, w = m2s, ws
+            if m2s > c[AD_JUMP] * ad[i, AD_M2] or c[AD_JUMP] * m2s < ad[i, AD_M2]:  # moved: restart at m^2
+                m2 = m2s = m * m
+                w = ws = 1.0
             if math.isfinite(m2) and math.isfinite(m2s):
                 ad_out[i, AD_M2], ad_out[i, AD_M2_W], ad_out[i, AD_M2S], ad_out[i, AD_M2S_W] = m2, w, m2s, ws
         if finite:
@@ -281,6 +282,8 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
             grad = -0.5 * ((1.0 - v * v / s) * ds / s + 2.0 * v * dnu / s)
             info = c[AD_LAM_Q] * ad[i, AD_INFO] + 0.5 * (ds / s) * (ds / s) + dnu * dnu / s
             step = grad / info if info > 0.0 else 0.0
+            if v * v > c[AD_GATE] * s:  # far outside what the model allows: Q is too small
+                step = c[AD_STEP]
             if math.isfinite(step) and math.isfinite(info) and math.isfinite(n0 + n1 + n00 + n01 + n11):
                 step = _clip(step, -c[AD_STEP], c[AD_STEP])
                 ad_out[i, AD_LOG_Q] = _clip(ad[i, AD_LOG_Q] + step, c[AD_LNQ_MIN], c[AD_LNQ_MAX])

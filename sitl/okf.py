@@ -124,9 +124,9 @@ class AdaptSettings(NamedTuple):
     """The adaptive estimator's constants for one period T (from OKF_AD_*, see sitl.params).
 
     lam_q, lam_r, lam_rs: forgetting factors 1 - T / window of Q's information, R's average and
-    R's short average (window / RESTART_SHARE); jump: the ratio between the two that restarts R's
-    average; step: the largest change of ln Q in one period (rate T); ln Q's floor and ceiling,
-    R's floor and ceiling.
+    R's short average (window / RESTART_SHARE); jump: the ratio between the two that restarts both
+    at the newest sample; gate: the NIS above which ln Q rises by `step`, the largest change of
+    ln Q in one period (rate T); ln Q's floor and ceiling, R's floor and ceiling.
     """
 
     on: bool
@@ -134,6 +134,7 @@ class AdaptSettings(NamedTuple):
     lam_r: float
     lam_rs: float
     jump: float
+    gate: float
     step: float
     lnq_min: float
     lnq_max: float
@@ -149,7 +150,7 @@ def adapt_settings(p: Mapping[str, float], T: float) -> AdaptSettings:
     """The settings of the adaptive preset (on when OKF_PRESET = adaptive)."""
     win_r = p["ad_win_r"]
     return AdaptSettings(int(p["filter"]) == Preset.ADAPTIVE, _forget(T, p["ad_win_q"]), _forget(T, win_r),
-                         _forget(T, win_r / RESTART_SHARE), p["ad_jump"], p["ad_rate"] * T,
+                         _forget(T, win_r / RESTART_SHARE), p["ad_jump"], p["ad_gate"], p["ad_rate"] * T,
                          math.log(p["ad_q_min"]), math.log(p["ad_q_max"]), p["ad_r_min"], p["ad_r_max"])
 
 
@@ -183,8 +184,9 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
     R, covariance matching of the second difference of the measurement, the model's input removed
     (ZOH, B = [b, T]'):  m(k) = y(k) - 2 y(k-1) + y(k-2) - T^2 u(k-2) - b (u(k-1) - u(k-2)),
     E[m^2] = 6 R + T^4 Q / 2 whatever the filter's gain; R = (avg m^2 - T^4 Q / 2) / 6, the Q term
-    at most half of it, between the floor and the ceiling. The average forgets with lam_r and
-    restarts from its short average when the two differ by more than `jump`.
+    at most half of it, between the floor and the ceiling. The average forgets with lam_r;
+    when its short average differs from the average so far by more than `jump`, both restart
+    at the newest m^2.
 
     Q, recursive maximum likelihood of theta = ln Q (Gauss-Newton on the innovations' likelihood
     l = -1/2 (ln S + nu^2 / S)), with the sensitivities of the filter to theta:
@@ -192,7 +194,8 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         dK = (dP(k|k-1) C' - K dS) / S,  dx = dx(k|k-1) + dK nu + K dnu,
         dP = dP(k|k-1) - K dP(k|k-1)_0' - dP(k|k-1)_0 K' + K K' dS,
         g = -1/2 [(1 - nu^2 / S) dS / S + 2 nu dnu / S],   I = lam_q I + 1/2 (dS / S)^2 + dnu^2 / S,
-        theta += clip(g / I, -step, step), then between ln Q's floor and ceiling.
+        theta += clip(g / I, -step, step), or + step when nu^2 > gate S (an innovation the model
+        cannot explain: Q is too small), then between ln Q's floor and ceiling.
     A non-finite measurement (or sensitivity) is not used. With a fixed preset the state carries
     the packed Q and R and no sensitivities.
     """
@@ -209,8 +212,9 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         m2 = ad[..., AD_M2] + (mm * mm - ad[..., AD_M2]) / w
         ws = settings.lam_rs * ad[..., AD_M2S_W] + 1.0
         m2s = ad[..., AD_M2S] + (mm * mm - ad[..., AD_M2S]) / ws
-        jump = (m2s > settings.jump * m2) | (settings.jump * m2s < m2)
-        m2, w = np.where(jump, m2s, m2), np.where(jump, ws, w)
+        jump = (m2s > settings.jump * ad[..., AD_M2]) | (settings.jump * m2s < ad[..., AD_M2])
+        m2, w = np.where(jump, mm * mm, m2), np.where(jump, 1.0, w)
+        m2s, ws = np.where(jump, mm * mm, m2s), np.where(jump, 1.0, ws)
         use &= np.isfinite(m2) & np.isfinite(m2s)
         for col, val in ((AD_M2, m2), (AD_M2_W, w), (AD_M2S, m2s), (AD_M2S_W, ws)):
             out[..., col] = np.where(use, val, ad[..., col])
@@ -243,6 +247,7 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         grad = -0.5 * ((1.0 - v * v / S) * ds / S + 2.0 * v * dnu / S)
         info = settings.lam_q * ad[..., AD_INFO] + 0.5 * (ds / S) * (ds / S) + dnu * dnu / S
         step = np.where(info > 0.0, grad / info, 0.0)
+        step = np.where(v * v > settings.gate * S, settings.step, step)
         ok = finite & np.isfinite(step) & np.isfinite(info) & np.isfinite(n0 + n1 + n00 + n01 + n11)
         step = _clip(step, -settings.step, settings.step)
         lnq = np.where(ok, ad[..., AD_LOG_Q] + step, ad[..., AD_LOG_Q])

@@ -20,6 +20,8 @@ class Scenario(NamedTuple):
     ref_pos: tuple[float, ...]
     noise: NoiseModel
     duration_s: float = 40.0
+    proc_from_s: float | None = None
+    """When set, the process noise is off before this simulated time (s), on after it."""
 
 
 PAPER_REF = (0.8, 0.8, 0.8, 0.0, 0.0, 0.0)
@@ -29,7 +31,17 @@ SCENARIOS = {
     "none": Scenario("none", PAPER_REF, NoiseModel()),
     "4.1": Scenario("4.1", PAPER_REF, NoiseModel(0.1, 0.01, 0.0, NOISE_START_S)),
     "4.2": Scenario("4.2", PAPER_REF, NoiseModel(0.1, 0.01, 0.5, NOISE_START_S)),
+    "qstep": Scenario("qstep", PAPER_REF, NoiseModel(0.1, 0.01, 0.5, NOISE_START_S), proc_from_s=20.0),
 }
+"""qstep: 4.1's measurement noise from 10 s, and the process noise of 4.2 from 20 s (a filter tuned
+for either half is mistuned for the other)."""
+
+
+def noise_at(scenario: Scenario, t: float) -> NoiseModel:
+    """The scenario's noise model at simulated time t (s): without process noise before proc_from_s."""
+    if scenario.proc_from_s is not None and t < scenario.proc_from_s:
+        return scenario.noise._replace(proc_acc=0.0)
+    return scenario.noise
 
 Q_FLOOR = 3e-3
 """(m/s^2)^2 and (rad/s^2)^2: the tuned filter's process variance when a scenario has no process

@@ -338,7 +338,7 @@ class Vehicle:
     # ----- one control period ---------------------------------------------------------------------
     def noise(self) -> sensors.NoiseModel:
         if self.paper is not None:
-            return self.paper.noise
+            return scenarios.noise_at(self.paper, self.t)
         return sensors.NoiseModel(self.p["noise_pos"], self.p["noise_ang"], self.p["noise_acc"], 0.0)
 
     def advance(self) -> loop.Sample:
