@@ -2,6 +2,11 @@
 
     sitl-batch paper --scenario 4.1 --controller fixed --filter tuned --out out/4.1
     sitl-batch montecarlo --runs 20 --scenario 4.2 --out out/mc-4.2
+    sitl-batch compare --runs 200 --scenario 4.2 --out docs/figures/presets-4.2
+
+metrics.json carries, beside the figures of merit, "bound": per DOF the achieved estimate RMS, the
+RMS the filter's own steady-state Riccati solution predicts, the matched bound (true noise), NEES
+and NIS with their chi-square 95 % bands (sitl.metrics.bound_summary); bound.png draws them.
 """
 
 from __future__ import annotations
@@ -83,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("paper", parents=[common], help="one run: figures like Figs. 2-9 and metrics.json")
     mc = sub.add_parser("montecarlo", parents=[common], help="N seeds in one vectorised batch")
     mc.add_argument("--runs", type=_positive_int("--runs", 100000), default=20)
+    cmp_ = sub.add_parser("compare", parents=[common], help="the three filter presets on the same seeds")
+    cmp_.add_argument("--runs", type=_positive_int("--runs", 100000), default=20)
     return parser
 
 
@@ -111,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl-batch: error: {exc}", file=sys.stderr)
         return 2
     scenario = scenarios.SCENARIOS[args.scenario]
+    if args.command == "compare":
+        return _compare(args, scenario)
     runs = 1 if args.command == "paper" else args.runs
     seeds = list(range(args.seed, args.seed + runs))
     title = f"scenario {scenario.name}, T = {args.dt:g} s, {args.controller} SMC, {args.filter} OKF"
@@ -125,9 +134,33 @@ def main(argv: list[str] | None = None) -> int:
     else:
         result = metrics.summarise(per_run)
         figures.write_spread_figure(trace, args.out, title)
+    result["bound"] = metrics.bound_summary(trace, args.dt, scenario.noise, scenario.proc_from_s)
+    figures.write_bound_figure({args.filter: result["bound"]}, args.out, title)
     result["config"] = {"scenario": scenario.name, "dt": args.dt, "seeds": [seeds[0], seeds[-1]],
                         "filter": args.filter, "controller": args.controller, "rotors": args.rotors,
                         "okf_b": args.okf_b}
+    (args.out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    log.info("wrote %s", args.out / "metrics.json")
+    return 0
+
+
+def _compare(args, scenario) -> int:
+    """Every filter preset on seeds seed..seed+runs-1: metrics.json {preset: summary} and bound.png."""
+    from sitl import figures
+
+    seeds = list(range(args.seed, args.seed + args.runs))
+    result, bound = {}, {}
+    for preset in params.BY_SYMBOL["filter"].choices:
+        args.filter = preset
+        p = _params(args)
+        trace = _run_with_progress(p, scenario, seeds, f"{preset} {scenario.name} x{args.runs}")
+        result[preset] = metrics.summarise(metrics.compute(trace))
+        result[preset]["bound"] = bound[preset] = metrics.bound_summary(trace, args.dt, scenario.noise,
+                                                                          scenario.proc_from_s)
+    result["config"] = {"scenario": scenario.name, "dt": args.dt, "seeds": [seeds[0], seeds[-1]],
+                        "controller": args.controller, "rotors": args.rotors, "okf_b": args.okf_b}
+    args.out.mkdir(parents=True, exist_ok=True)
+    figures.write_bound_figure(bound, args.out, f"scenario {scenario.name}, T = {args.dt:g} s, {args.runs} runs")
     (args.out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     log.info("wrote %s", args.out / "metrics.json")
     return 0

@@ -116,3 +116,33 @@ def write_spread_figure(tr: Trace, out: Path, title: str) -> Path:
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def write_bound_figure(summaries: dict[str, dict], out: Path, title: str) -> Path:
+    """Achieved against predicted against matched RMS per DOF, one group of bars per preset:
+    summaries maps a label to a metrics.bound_summary. Positions (m) and angles (rad) apart."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    labels = list(summaries)
+    width = 0.8 / max(1, len(labels))
+    for ax, dofs, unit in ((axes[0], range(0, 3), "m"), (axes[1], range(3, 6), "rad")):
+        names = [summaries[labels[0]]["dof"][i] for i in dofs]
+        for j, label in enumerate(labels):
+            s = summaries[label]
+            x = np.arange(len(names)) + (j - (len(labels) - 1) / 2) * width
+            ax.bar(x, [s["achieved_rms"][i] or np.nan for i in dofs], width * 0.9, label=f"{label}: achieved")
+            ax.plot(x, [s["predicted_rms"][i] or np.nan for i in dofs], "k_", ms=14, mew=2)
+        matched = [summaries[labels[0]]["matched_rms"][i] for i in dofs]
+        ax.plot(np.arange(len(names)), [np.nan if m is None else m for m in matched], "r*", ms=12, label="matched bound")
+        ax.plot([], [], "k_", ms=14, mew=2, label="predicted (own DARE)")
+        ax.set_xticks(np.arange(len(names)), names)
+        ax.set_ylabel(f"estimate RMS ({unit})")
+        ax.grid(alpha=0.3, axis="y")
+    axes[1].legend(fontsize=7, loc="upper right")
+    fig.suptitle(title)
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "bound.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
