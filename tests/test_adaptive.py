@@ -1,0 +1,86 @@
+"""The adaptive preset (okf.adapt, kernels.okf_adapt) in lock-step: it follows a noise step, its
+guards hold (P positive definite, R and Q within their floors and ceilings whatever comes in), and
+the bound's helpers agree with scipy."""
+
+import numpy as np
+import pytest
+
+from sitl import bounds, kernels, loop, okf, params, scenarios, sensors, smc
+
+
+def _params(**over):
+    return params.with_overrides(params.defaults(), {"filter": "adaptive", "dt": 0.2, **over})
+
+
+def _fly(p, noise_at, seconds, seed=0):
+    """One vehicle holding the paper's reference; returns the samples."""
+    ref = smc.hold(np.array(scenarios.PAPER_REF))
+    state, rng, out = loop.initial_state(p), np.random.default_rng(seed), []
+    for k in range(int(round(seconds / p["dt"]))):
+        state, sample = loop.step(state, ref, p, noise_at(k * p["dt"]), rng)
+        out.append(sample)
+    return state, out
+
+
+def test_adaptive_starts_from_one_and_finds_the_measurement_noise_and_follows_a_process_noise_step():
+    p = _params()
+    quiet = sensors.NoiseModel(0.1, 0.01, 0.0, 0.0)
+    noisy = quiet._replace(proc_acc=0.5)
+    state, samples = _fly(p, lambda t: quiet if t < 30.0 else noisy, 60.0)
+    assert np.all(samples[0].q <= 1.0 + 1e-12)  # from Q = R = 1
+    r_true = bounds.true_variances(quiet)[1]
+    before = samples[int(29.0 / p["dt"])]
+    np.testing.assert_allclose(before.r, r_true, rtol=0.5)  # R found within a factor 1.5
+    q_before = before.q.copy()
+    q_after = np.median([s.q for s in samples[-50:]], axis=0)
+    q_true = 0.5 ** 2 / 3
+    assert np.all(q_after[3:] > 10.0 * q_before[3:])  # the angles' Q followed the step up
+    assert np.all(np.abs(np.log(q_after / q_true)) < np.log(3.0))  # every DOF within a factor 3
+
+
+@pytest.mark.parametrize("y_scale", [0.0, 1e-9, 1e6])
+def test_guards_keep_p_definite_and_q_r_within_their_bounds(y_scale):
+    """Measurements that are exact, tiny or huge, with non-finite ones among them."""
+    p = _params(ad_r_min=1e-8, ad_r_max=10.0, ad_q_min=1e-4, ad_q_max=100.0)
+    model = okf.model_from_params(p, p["dt"])
+    settings = okf.adapt_settings(p, p["dt"])
+    rng = np.random.default_rng(1)
+    xh, P = okf.initial((4,), p["p0"])
+    ad = okf.initial_adaptive((4,), model)
+    for k in range(600):
+        m = okf.noise(ad, model, settings)
+        acc = rng.normal(size=(4, 6))
+        xp, Pp = okf.predict(xh, P, acc, m)
+        y = y_scale * rng.normal(size=(4, 6))
+        y[rng.random((4, 6)) < 0.05] = np.nan
+        xh, P, nu, S = okf.update(xp, Pp, y, m)
+        ad = okf.adapt(ad, Pp, S, nu, y, acc, m, settings)
+        det = P[..., 0, 0] * P[..., 1, 1] - P[..., 0, 1] ** 2
+        assert np.all(P[..., 0, 0] > 0) and np.all(det > 0)
+        q, r = np.exp(ad[..., kernels.AD_LOG_Q]), ad[..., kernels.AD_R]
+        assert np.all((q >= 1e-4 * (1 - 1e-12)) & (q <= 100.0 * (1 + 1e-12)))
+        assert np.all((r >= 1e-8) & (r <= 10.0))
+
+
+def test_a_fixed_preset_carries_its_own_q_and_r_and_switching_to_adaptive_continues_from_them():
+    p = params.with_overrides(params.defaults(), {"filter": "tuned", "dt": 0.2})
+    state, samples = _fly(p, lambda t: sensors.NoiseModel(0.1, 0.01, 0.0, 0.0), 5.0)
+    np.testing.assert_allclose(samples[-1].q, [p["q_pos"]] * 3 + [p["q_ang"]] * 3)
+    np.testing.assert_allclose(samples[-1].r, [p["r_pos"]] * 3 + [p["r_ang"]] * 3)
+    p["filter"] = okf.Preset.ADAPTIVE  # what PARAM_SET OKF_PRESET = 2 does in flight
+    ref = smc.hold(np.array(scenarios.PAPER_REF))
+    _, sample = loop.step(state, ref, p, sensors.NoiseModel(0.1, 0.01, 0.0, 0.0), np.random.default_rng(2))
+    assert np.all(np.abs(np.log(sample.q / samples[-1].q)) <= p["ad_rate"] * p["dt"] + 1e-12)
+
+
+def test_steady_rms_solves_the_riccati_equation_and_the_band_is_the_chi_square_one():
+    T, q, r = 0.2, 0.5 ** 2 / 3, 0.1 ** 2 / 3
+    m = okf.FilterModel(T, 0.5 * T * T, np.full(6, q), np.full(6, r))
+    xh, P = okf.initial((), 1.0)
+    for _ in range(3000):
+        xh, Pp = okf.predict(xh, P, np.zeros(6), m)
+        xh, P, _, _ = okf.update(xh, Pp, np.zeros(6), m)
+    np.testing.assert_allclose(bounds.steady_rms(T, q, r), np.sqrt(P[0, 0, 0]), rtol=1e-9)
+    lo, hi = bounds.chi2_band(1000, 2)
+    assert abs(lo - 1.877) < 0.005 and abs(hi - 2.126) < 0.005  # the issue's [1.88, 2.13]
+    assert bounds.matched_rms(T, scenarios.SCENARIOS["4.1"].noise) == [None] * 6
