@@ -93,18 +93,27 @@ def summarise(per_run: dict[str, list]) -> dict[str, object]:
 DOF_NAMES = ("x", "y", "z", "phi", "theta", "psi")
 RECOVERY_BIN_S = 1.0
 RECOVERY_FACTOR = 1.1
+STEADY_AFTER_S = 10.0
+"""The bound is a steady-state figure: bound_summary judges t in [last noise change + this, end]
+(4.1, 4.2: [20, 40] s, as the tracking window; qstep: [30, 40] s), past the switch-on transient."""
+
+
+def steady_from(noise, proc_from_s: float | None) -> float:
+    """Start (s) of the steady window: STEADY_AFTER_S after the last change of the noise."""
+    return max(noise.start_s, proc_from_s or 0.0) + STEADY_AFTER_S
 
 
 def bound_summary(tr: Trace, T: float, noise, proc_from_s: float | None = None) -> dict[str, object]:
-    """The filter against its bound, per DOF (m, rad): achieved RMS over runs and the noisy
-    window, the RMS the filter predicts (sitl.bounds.predicted_rms on the Q, R it used), the
+    """The filter against its bound, per DOF (m, rad): achieved RMS over runs and the steady
+    window (`steady_from`), the RMS the filter predicts (sitl.bounds.predicted_rms on the Q, R it used), the
     matched bound (None where the scenario has no process or measurement noise), NEES / NIS means
     with their chi-square 95 % bands for the number of runs. With proc_from_s (a process noise
     step): the time after the step from which the 1-s ensemble RMS of every position DOF stays
     within RECOVERY_FACTOR of the matched bound (None if never)."""
     from sitl import bounds
 
-    noisy = _window(tr.t, 10.0, 40.0)
+    lo = steady_from(noise, proc_from_s)
+    noisy = _window(tr.t, lo, float(tr.t[-1]))
     with np.errstate(all="ignore"):
         err = tr.est[:, noisy, 0:6] - tr.truth[:, noisy, 0:6]
         achieved = np.sqrt(np.mean(err ** 2, axis=(0, 1)))
@@ -130,6 +139,7 @@ def bound_summary(tr: Trace, T: float, noise, proc_from_s: float | None = None) 
         "nis": {"mean": _json_number(np.mean(nis)), "per_dof": [_json_number(v) for v in np.mean(nis, axis=(0, 1))],
                 "band95": list(bounds.chi2_band(runs, 1))},
         "runs": runs,
+        "window_s": [lo, float(tr.t[-1])],
     }
     if proc_from_s is not None:
         out["recovery_s"] = recovery_time(tr, T, matched, proc_from_s)

@@ -20,7 +20,7 @@ from typing import Mapping, NamedTuple
 import numpy as np
 
 from sitl.kernels import (AD_DP00, AD_DP01, AD_DP11, AD_DX0, AD_DX1, AD_HIST, AD_INFO, AD_LOG_Q, AD_M2, AD_M2_W,
-                          AD_M2S, AD_M2S_W, AD_R, AD_U1, AD_Y1, AD_Y2, N_AD)
+                          AD_M2S, AD_M2S_W, AD_NIS, AD_R, AD_U1, AD_Y1, AD_Y2, N_AD)
 
 
 class Preset(enum.IntEnum):
@@ -126,7 +126,8 @@ class AdaptSettings(NamedTuple):
     lam_q, lam_r, lam_rs: forgetting factors 1 - T / window of Q's information, R's average and
     R's short average (window / RESTART_SHARE); jump: the ratio between the two that restarts both
     at the newest sample; gate: the NIS above which ln Q rises by `step`, the largest change of
-    ln Q in one period (rate T); ln Q's floor and ceiling, R's floor and ceiling.
+    ln Q in one period (rate T); nis_high: the short-average NIS above which Q's information
+    forgets with lam_rs; ln Q's floor and ceiling, R's floors (positions, angles) and ceiling.
     """
 
     on: bool
@@ -135,10 +136,12 @@ class AdaptSettings(NamedTuple):
     lam_rs: float
     jump: float
     gate: float
+    nis_high: float
     step: float
     lnq_min: float
     lnq_max: float
-    r_min: float
+    r_min_pos: float
+    r_min_ang: float
     r_max: float
 
 
@@ -150,8 +153,10 @@ def adapt_settings(p: Mapping[str, float], T: float) -> AdaptSettings:
     """The settings of the adaptive preset (on when OKF_PRESET = adaptive)."""
     win_r = p["ad_win_r"]
     return AdaptSettings(int(p["filter"]) == Preset.ADAPTIVE, _forget(T, p["ad_win_q"]), _forget(T, win_r),
-                         _forget(T, win_r / RESTART_SHARE), p["ad_jump"], p["ad_gate"], p["ad_rate"] * T,
-                         math.log(p["ad_q_min"]), math.log(p["ad_q_max"]), p["ad_r_min"], p["ad_r_max"])
+                         _forget(T, win_r / RESTART_SHARE), p["ad_jump"], p["ad_gate"], p["ad_nis_high"],
+                         p["ad_rate"] * T,
+                         math.log(p["ad_q_min"]), math.log(p["ad_q_max"]), p["ad_r_min_pos"], p["ad_r_min_ang"],
+                         p["ad_r_max"])
 
 
 def _forget(T: float, window_s: float) -> float:
@@ -165,6 +170,7 @@ def initial_adaptive(batch_shape: tuple[int, ...], m: FilterModel) -> np.ndarray
     ad = np.zeros(batch_shape + (6, N_AD))
     ad[..., AD_LOG_Q] = np.log(m.Q)
     ad[..., AD_R] = m.R
+    ad[..., AD_NIS] = 1.0
     return ad
 
 
@@ -196,6 +202,10 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         g = -1/2 [(1 - nu^2 / S) dS / S + 2 nu dnu / S],   I = lam_q I + 1/2 (dS / S)^2 + dnu^2 / S,
         theta += clip(g / I, -step, step), or + step when nu^2 > gate S (an innovation the model
         cannot explain: Q is too small), then between ln Q's floor and ceiling.
+    Two guards for transients: while R's average is younger than its short window (the start,
+    a restart), theta holds (R is not known yet, a large innovation says nothing about Q); when
+    the short average of nu^2 / S (forgetting lam_rs) exceeds nis_high, the information forgets
+    with lam_rs instead of lam_q, so that Q rises within about the short window after a step.
     A non-finite measurement (or sensitivity) is not used. With a fixed preset the state carries
     the packed Q and R and no sensitivities.
     """
@@ -226,10 +236,13 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
             out[..., AD_LOG_Q] = np.log(m.Q)
             out[..., AD_R] = m.R
             out[..., AD_DX0:AD_INFO + 1] = 0.0
+            out[..., AD_NIS] = 1.0
             return out
         m2 = out[..., AD_M2]
-        r_new = _clip(np.maximum(m2 - T * T * T * T * m.Q / 2.0, m2 / 2.0) / 6.0, settings.r_min, settings.r_max)
+        r_min = np.array([settings.r_min_pos] * 3 + [settings.r_min_ang] * 3)
+        r_new = _clip(np.maximum(m2 - T * T * T * T * m.Q / 2.0, m2 / 2.0) / 6.0, r_min, settings.r_max)
         out[..., AD_R] = np.where(out[..., AD_M2_W] > 0.0, r_new, ad[..., AD_R])
+        young = out[..., AD_M2_W] * (1.0 - settings.lam_rs) < 1.0
         # Q: recursive maximum likelihood of ln Q
         q = m.Q
         dxp0, dxp1 = ad[..., AD_DX0] + T * ad[..., AD_DX1], ad[..., AD_DX1]
@@ -245,10 +258,13 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         n01 = d01 - (k1 * d00 + k0 * d01) + k0 * k1 * ds
         n11 = d11 - 2.0 * k1 * d01 + k1 * k1 * ds
         grad = -0.5 * ((1.0 - v * v / S) * ds / S + 2.0 * v * dnu / S)
-        info = settings.lam_q * ad[..., AD_INFO] + 0.5 * (ds / S) * (ds / S) + dnu * dnu / S
+        nis = settings.lam_rs * ad[..., AD_NIS] + (1.0 - settings.lam_rs) * (v * v / S)
+        lam = np.where(nis > settings.nis_high, settings.lam_rs, settings.lam_q)
+        info = lam * ad[..., AD_INFO] + 0.5 * (ds / S) * (ds / S) + dnu * dnu / S
         step = np.where(info > 0.0, grad / info, 0.0)
         step = np.where(v * v > settings.gate * S, settings.step, step)
-        ok = finite & np.isfinite(step) & np.isfinite(info) & np.isfinite(n0 + n1 + n00 + n01 + n11)
+        step = np.where(young, 0.0, step)
+        ok = finite & np.isfinite(step) & np.isfinite(info + nis) & np.isfinite(n0 + n1 + n00 + n01 + n11)
         step = _clip(step, -settings.step, settings.step)
         lnq = np.where(ok, ad[..., AD_LOG_Q] + step, ad[..., AD_LOG_Q])
         out[..., AD_LOG_Q] = _clip(lnq, settings.lnq_min, settings.lnq_max)
@@ -257,6 +273,7 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         for col, new, old in zip((AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11), (n0, n1, n00, n01, n11), predicted):
             out[..., col] = np.where(ok, new, old)
         out[..., AD_INFO] = np.where(ok, info, ad[..., AD_INFO])
+        out[..., AD_NIS] = np.where(ok, nis, ad[..., AD_NIS])
     return out
 
 

@@ -142,7 +142,7 @@ OKF = (
 )
 
 ADAPTIVE = (
-    _p("ad_win_q", "OKF_AD_WIN_Q", 3.0, "s", 0.05, 600.0, "docs/paper.md",
+    _p("ad_win_q", "OKF_AD_WIN_Q", 10.0, "s", 0.05, 600.0, "docs/paper.md",
        "adaptive: memory of the recursive maximum-likelihood estimate of Q (forgetting 1 - T / window)"),
     _p("ad_win_r", "OKF_AD_WIN_R", 5.0, "s", 0.05, 600.0, "docs/paper.md",
        "adaptive: memory of the second-difference covariance matching of R"),
@@ -150,14 +150,18 @@ ADAPTIVE = (
        "adaptive: R's average restarts at the newest sample when its short (window / 5) average differs from it by this factor"),
     _p("ad_gate", "OKF_AD_GATE", 25.0, "-", 4.0, 1e6, "docs/paper.md",
        "adaptive: an innovation with nu^2 / S above this raises ln Q at the largest rate (the model is short)"),
-    _p("ad_rate", "OKF_AD_RATE", 20.0, "1/s", 0.01, 100.0, "docs/paper.md",
+    _p("ad_nis_high", "OKF_AD_NIS_HI", 2.0, "-", 1.0, 1e6, "docs/paper.md",
+       "adaptive: when the short (R window / 5) average of nu^2 / S exceeds this, Q's information forgets over that short window"),
+    _p("ad_rate", "OKF_AD_RATE", 5.0, "1/s", 0.01, 100.0, "docs/paper.md",
        "adaptive: largest change of ln Q per second (a step is at most rate T)"),
     _p("ad_q_min", "OKF_AD_Q_MIN", 3e-3, "(m/s^2)^2 | (rad/s^2)^2", 1e-12, 1e3, "docs/paper.md",
        "adaptive: floor of the estimated Q (the per-DOF model is never exact: the tuned floor)"),
     _p("ad_q_max", "OKF_AD_Q_MAX", 1e3, "(m/s^2)^2 | (rad/s^2)^2", 1e-12, 1e6, "docs/paper.md",
        "adaptive: ceiling of the estimated Q"),
-    _p("ad_r_min", "OKF_AD_R_MIN", 1e-10, "m^2 | rad^2", 1e-15, 1e3, "docs/paper.md",
-       "adaptive: floor of the estimated R (R never reaches 0)"),
+    _p("ad_r_min_pos", "OKF_AD_RMIN_POS", 1e-4, "m^2", 1e-15, 1e3, "docs/paper.md",
+       "adaptive: floor of the estimated position R (a real position sensor is never exact: 1 cm)"),
+    _p("ad_r_min_ang", "OKF_AD_RMIN_ANG", 1e-6, "rad^2", 1e-15, 1e3, "docs/paper.md",
+       "adaptive: floor of the estimated angle R (0.06 deg)"),
     _p("ad_r_max", "OKF_AD_R_MAX", 1e3, "m^2 | rad^2", 1e-15, 1e6, "docs/paper.md",
        "adaptive: ceiling of the estimated R"),
 )

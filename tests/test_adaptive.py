@@ -31,17 +31,16 @@ def test_adaptive_starts_from_one_and_finds_the_measurement_noise_and_follows_a_
     r_true = bounds.true_variances(quiet)[1]
     before = samples[int(29.0 / p["dt"])]
     np.testing.assert_allclose(before.r, r_true, rtol=0.5)  # R found within a factor 1.5
-    q_before = before.q.copy()
+    q_before, q_true = before.q.copy(), 0.5 ** 2 / 3
     q_after = np.median([s.q for s in samples[-50:]], axis=0)
-    q_true = 0.5 ** 2 / 3
-    assert np.all(q_after[3:] > 10.0 * q_before[3:])  # the angles' Q followed the step up
-    assert np.all(np.abs(np.log(q_after / q_true)) < np.log(3.0))  # every DOF within a factor 3
+    assert np.all(q_before[3:] < q_true / 2.0)  # the angles' Q well below the coming step ...
+    assert np.all(np.abs(np.log(q_after / q_true)) < np.log(3.0))  # ... followed it: every DOF within a factor 3
 
 
 @pytest.mark.parametrize("y_scale", [0.0, 1e-9, 1e6])
 def test_guards_keep_p_definite_and_q_r_within_their_bounds(y_scale):
     """Measurements that are exact, tiny or huge, with non-finite ones among them."""
-    p = _params(ad_r_min=1e-8, ad_r_max=10.0, ad_q_min=1e-4, ad_q_max=100.0)
+    p = _params(ad_r_min_pos=1e-8, ad_r_min_ang=1e-8, ad_r_max=10.0, ad_q_min=1e-4, ad_q_max=100.0)
     model = okf.model_from_params(p, p["dt"])
     settings = okf.adapt_settings(p, p["dt"])
     rng = np.random.default_rng(1)
@@ -84,3 +83,16 @@ def test_steady_rms_solves_the_riccati_equation_and_the_band_is_the_chi_square_o
     lo, hi = bounds.chi2_band(1000, 2)
     assert abs(lo - 1.877) < 0.005 and abs(hi - 2.126) < 0.005  # the issue's [1.88, 2.13]
     assert bounds.matched_rms(T, scenarios.SCENARIOS["4.1"].noise) == [None] * 6
+
+
+def test_noise_switching_on_after_exact_measurements_does_not_throw_q_up():
+    """Exact measurements until 10 s, then 4.2's noise: R stays at its floor (never 0) before, Q
+    holds while R's average restarts, so Q stays near the truth instead of running to the ceiling."""
+    p = _params()
+    noise = scenarios.SCENARIOS["4.2"].noise
+    _, samples = _fly(p, lambda t: noise, 25.0)
+    k_on = int(round(noise.start_s / p["dt"]))
+    np.testing.assert_allclose(samples[k_on - 1].r, [p["ad_r_min_pos"]] * 3 + [p["ad_r_min_ang"]] * 3)
+    q_true = bounds.true_variances(noise)[0]
+    q_after = np.array([s.q for s in samples[k_on:]])
+    assert np.all(q_after.max(axis=0) < 10.0 * q_true)
