@@ -61,6 +61,10 @@ class AxisStats:
     """Samples that came with a finite 2-sigma."""
     inside_two_sigma: int = 0
     """Judged samples whose |error| <= 2 sigma."""
+    sum_predicted_variance: float = 0.0
+    """Sum over judged samples of the estimator's variance (two_sigma / 2)^2."""
+    sum_judged_squared_error: float = 0.0
+    """Sum over judged samples of error^2."""
 
     @property
     def rms(self) -> float:
@@ -69,6 +73,17 @@ class AxisStats:
     @property
     def mean(self) -> float:
         return self.sum_error / self.samples if self.samples else math.nan
+
+    @property
+    def predicted_rms(self) -> float:
+        """The RMS error the estimator predicts for itself: sqrt of its mean variance over the judged
+        samples (the live filter's sigma, to set beside judged_rms)."""
+        return math.sqrt(self.sum_predicted_variance / self.judged) if self.judged else math.nan
+
+    @property
+    def judged_rms(self) -> float:
+        """The observed RMS error over the same judged samples as predicted_rms."""
+        return math.sqrt(self.sum_judged_squared_error / self.judged) if self.judged else math.nan
 
     @property
     def inside_fraction(self) -> float:
@@ -85,6 +100,8 @@ def _add_error(stats: AxisStats, error: float, two_sigma: float) -> None:
     if math.isfinite(two_sigma):
         stats.judged += 1
         stats.inside_two_sigma += magnitude <= two_sigma
+        stats.sum_predicted_variance += 0.25 * two_sigma * two_sigma
+        stats.sum_judged_squared_error += error * error
 
 
 @dataclass(slots=True)

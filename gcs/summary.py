@@ -27,6 +27,7 @@ def _axis(state: GcsState, axis: int) -> dict:
         "max_abs": _number(stats.max_abs_error) if stats.samples else None,
         "samples_with_sigma": stats.judged,
         "inside_two_sigma_fraction": _number(stats.inside_fraction),
+        "predicted_rms": _number(stats.predicted_rms),
         "last_error": _number(state.errors.last_error[axis]),
         "last_two_sigma": _number(state.errors.last_two_sigma[axis]),
     }

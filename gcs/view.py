@@ -31,10 +31,11 @@ def _axis_value(axis: int, value: float) -> float:
     return math.degrees(value) if axis in ATTITUDE_AXES else value
 
 
-COLUMNS = ("axis", "estimate", "truth", "error", "±2σ", "in 2σ", "RMS", "in 2σ %", "|error| trend")
-"""All columns of the axis table, in order."""
+COLUMNS = ("axis", "estimate", "truth", "error", "±2σ", "in 2σ", "RMS", "σ", "in 2σ %", "|error| trend")
+"""All columns of the axis table, in order. RMS: the observed RMS error, σ: the RMS the filter
+predicts for itself (root of its mean variance), both over the samples that came with a covariance."""
 NARROW_COLUMNS = ("axis", "estimate", "truth", "error", "in 2σ")
-MEDIUM_COLUMNS = COLUMNS[:7]
+MEDIUM_COLUMNS = COLUMNS[:8]
 MEDIUM_WIDTH = 70
 
 
@@ -62,7 +63,8 @@ def _axis_cells(state: GcsState, axis: int) -> dict:
         "error": fmt(_axis_value(axis, error), digits, signed=True),
         "±2σ": fmt(_axis_value(axis, two_sigma), digits),
         "in 2σ": verdict,
-        "RMS": fmt(_axis_value(axis, stats.rms), digits),
+        "RMS": fmt(_axis_value(axis, stats.judged_rms if stats.judged else stats.rms), digits),
+        "σ": fmt(_axis_value(axis, stats.predicted_rms), digits),
         "in 2σ %": "-" if not math.isfinite(share) else f"{100 * share:.0f}%",
         "|error| trend": sparkline([_axis_value(axis, e) for _, e in errors.trend[axis]], TREND_CELLS),
     }
@@ -73,7 +75,8 @@ COLUMN_GAP = 2
 
 
 def axis_table(state: GcsState, width: int) -> Group:
-    """Per axis: estimate, truth, error, filter 2-sigma, inside?, running RMS, share inside, trend.
+    """Per axis: estimate, truth, error, filter 2-sigma, inside?, running RMS beside the filter's
+    predicted sigma, share inside, trend.
 
     Narrower terminals get fewer columns (see _columns_for). Laid out here as fixed-width lines (a
     blank line, the header, a rule, six rows, a blank line) rather than by rich's Table, whose column

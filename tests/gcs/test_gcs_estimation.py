@@ -87,3 +87,20 @@ def test_trend_keeps_only_the_window():
     times = [t for t, _ in track.trend[0]]
     assert times[-1] == 29.0 and times[0] > 29.0 - estimation.TREND_WINDOW_S
     assert track.stats[0].samples == 30
+
+
+def test_predicted_sigma_is_the_root_mean_variance_over_the_samples_with_a_covariance():
+    """The filter's own sigma beside the observed RMS, both over the samples that carried a 2-sigma."""
+    track = _feed(ErrorTrack(), 0, [
+        (1.0, (1.1, 0.0, 0.0), False, (0.2, 0.2, 0.2)),   # error 0.1, sigma 0.1
+        (1.0, (1.0, 0.0, 0.0), True, None),
+        (2.0, (1.3, 0.0, 0.0), False, (0.6, 0.6, 0.6)),   # error 0.3, sigma 0.3
+        (2.0, (1.0, 0.0, 0.0), True, None),
+        (3.0, (2.0, 0.0, 0.0), False, None),               # error 1.0 without a covariance
+        (3.0, (1.0, 0.0, 0.0), True, None),
+    ])
+    north = track.stats[0]
+    assert north.predicted_rms == pytest.approx(math.sqrt((0.1 ** 2 + 0.3 ** 2) / 2))
+    assert north.judged_rms == pytest.approx(math.sqrt((0.1 ** 2 + 0.3 ** 2) / 2))
+    assert north.rms == pytest.approx(math.sqrt((0.1 ** 2 + 0.3 ** 2 + 1.0) / 3))
+    assert math.isnan(ErrorTrack().stats[0].predicted_rms)

@@ -7,7 +7,7 @@ from gcs import model
 from gcs.keys import UiState
 from gcs.mav import mavlink
 from gcs.model import GcsState, apply, tick
-from gcs.view import render
+from gcs.view import COLUMNS, render
 from sitl.mav import protocol
 from tests.gcs.gcs_wire import HOME_ALT_MM, HOME_LAT_E7, Sender
 
@@ -51,6 +51,22 @@ def test_flying_vehicle_shows_identity_axes_and_setpoint():
     north_row = next(line for line in text.splitlines() if line.strip().startswith("north m"))
     # estimate 0.790, truth 0.790 (71e-7 deg = 0.790 m), error ~0, 2 sigma 0.020, inside
     assert "0.790" in north_row and "0.020" in north_row and "yes" in north_row
+
+
+def test_the_filters_predicted_sigma_stands_beside_the_observed_rms():
+    state, vehicle = flying_state()  # ODOMETRY variance 1e-4 m^2: sigma 0.010 m
+    for i in range(20, 40):  # now a filter that says 0.050 m (variance 25e-4) and errs by 0.050 m
+        t_us = 2_000_000 + 40_000 * i
+        state = apply(state, vehicle.odometry(t_us, (0.84, 0.8, -0.8), variances=(25e-4,) * 3 + (1e-6,) * 3), 2.0)
+        state = apply(state, vehicle.hil_state(t_us, lat_e7=HOME_LAT_E7 + 71, alt_mm=HOME_ALT_MM + 800), 2.0)
+    lines = screen(state, 2.0).splitlines()
+    header = next(line for line in lines if line.strip().startswith("axis")).split()
+    assert header[header.index("RMS") + 1] == "σ"  # the predicted sigma stands beside the observed RMS
+    north = next(line for line in lines if line.strip().startswith("north m")).split()
+    cells = {title: north[COLUMNS.index(title) + 1] for title in ("RMS", "σ")}  # "north m" is two words
+    stats = state.errors.stats[0]
+    assert cells["σ"] == f"{stats.predicted_rms:.3f}" == f"{(0.5 * (1e-4 + 25e-4)) ** 0.5:.3f}"
+    assert cells["RMS"] == f"{stats.judged_rms:.3f}" != cells["σ"]
 
 
 def test_error_outside_two_sigma_is_flagged():
