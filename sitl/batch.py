@@ -11,7 +11,7 @@ from typing import Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from sitl import loop, scenarios, smc
+from sitl import loop, okf, scenarios, smc
 
 
 class SeededBatch:
@@ -94,9 +94,14 @@ class Trace(NamedTuple):
     s: np.ndarray
     ref: np.ndarray
     fault: np.ndarray
+    q: np.ndarray
+    """(runs, K, 6) the Q_i the filter held after each period (loop.Sample.q)."""
+    r: np.ndarray
+    """(runs, K, 6) the R_i the filter held after each period."""
 
 
-SAMPLE_SHAPES = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,)}
+SAMPLE_SHAPES = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,),
+                 "q": (6,), "r": (6,)}
 """The per-period, per-run fields `run` records, and their shapes."""
 TRACE_BYTES_PER_PERIOD_RUN = 8 * sum(int(np.prod(shape)) for shape in SAMPLE_SHAPES.values())
 """Bytes of trace one run holds per period (float64)."""
@@ -104,9 +109,9 @@ TRACE_BYTES_PER_PERIOD_RUN = 8 * sum(int(np.prod(shape)) for shape in SAMPLE_SHA
 
 def scenario_params(base: Mapping[str, float], scenario: scenarios.Scenario) -> dict[str, float]:
     """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise
-    (and Q's floor from OKF_Q_FLOOR)."""
+    (and Q's floor from OKF_Q_FLOOR); the paper's and the adaptive preset know nothing of it."""
     p = dict(base)
-    if p["filter"]:
+    if int(p["filter"]) == okf.Preset.TUNED:
         p.update(scenarios.tuned_filter(scenario.noise, p["q_floor"]))
     return p
 
@@ -127,19 +132,24 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
         rows = {name: np.empty((K,) + shape) for name, shape in SAMPLE_SHAPES.items()}
         truth_acc = np.empty((K, 6))
         for k in range(K):
-            record = loop.Sample(0.0, *(rows[name][k] for name in fields), truth_acc[k])
-            state, sample = loop.step(state, ref, p, scenario.noise, rng, record=record)
+            record = loop.Sample(0.0, truth_acc=truth_acc[k], **{name: rows[name][k] for name in fields})
+            state, sample = loop.step(state, ref, p, scenarios.noise_at(scenario, k * p["dt"]), rng, record=record)
             t[k] = sample.t
             if progress is not None:
                 progress(k)
-        return Trace(t, *(rows[name][None] for name in fields), ref_pos, np.reshape(state.fault, (n,)))
+        return _trace(t, {name: rows[name][None] for name in fields}, ref_pos, state)
     t = np.empty(K)
     out = {name: np.empty((K, n) + shape) for name, shape in SAMPLE_SHAPES.items()}  # time-major: contiguous writes
     for k in range(K):
-        state, sample = loop.step(state, ref, p, scenario.noise, rng)
+        state, sample = loop.step(state, ref, p, scenarios.noise_at(scenario, k * p["dt"]), rng)
         t[k] = sample.t
         for name in fields:
             out[name][k] = getattr(sample, name)
         if progress is not None:
             progress(k)
-    return Trace(t, *(out[name].swapaxes(0, 1) for name in fields), ref_pos, np.reshape(state.fault, (n,)))
+    return _trace(t, {name: out[name].swapaxes(0, 1) for name in fields}, ref_pos, state)
+
+
+def _trace(t: np.ndarray, traced: dict[str, np.ndarray], ref_pos: np.ndarray, state: loop.VehicleState) -> Trace:
+    """The Trace of (runs, K, ...) histories by field name, the reference and the final state."""
+    return Trace(t=t, ref=ref_pos, fault=np.reshape(state.fault, (ref_pos.shape[0],)), **traced)

@@ -5,6 +5,13 @@
     sitl-batch montecarlo --runs 100000 --scenario 4.2 --workers 2 --out out/mc-4.2
     sitl-batch sweep --param OKF_Q_FLOOR=1e-3,3e-3,1e-2 --runs 200 --scenario 4.2 --out out/sweep
 
+    sitl-batch compare --runs 200 --scenario 4.2 --out docs/figures/presets/4.2
+
+metrics.json of a paper or compare run carries, beside the figures of merit, "bound": per DOF the
+achieved estimate RMS, the RMS the filter's own steady-state Riccati solution predicts, the matched
+bound (true noise), NEES and NIS with their chi-square 95 % bands (sitl.metrics.bound_summary);
+bound.png draws them.
+
 montecarlo and sweep run their seeds in chunks (--chunk runs each), in this process, on a local
 dask cluster (--workers W) or on a running one (--scheduler tcp://host:8786): docs/campaigns.md.
 """
@@ -24,7 +31,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from rich.console import Console  # noqa: E402
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn  # noqa: E402
 
-from sitl import batch, campaign, metrics, params, scenarios, sweep  # noqa: E402
+from sitl import batch, campaign, metrics, okf, params, scenarios, sweep  # noqa: E402
 
 log = logging.getLogger("sitl.batch")
 
@@ -96,6 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="start a local dask cluster of W worker processes (needs the cluster extra)")
     where.add_argument("--scheduler", metavar="ADDRESS",
                        help="use the running dask scheduler at ADDRESS, e.g. tcp://host:8786")
+    cmp_ = sub.add_parser("compare", parents=[common], help="the three filter presets on the same seeds")
+    cmp_.add_argument("--runs", type=_positive_int("--runs", 100000), default=20)
     sub.add_parser("montecarlo", parents=[common, many],
                    help="N seeds in vectorised chunks: metrics.json and montecarlo.png")
     sw = sub.add_parser("sweep", parents=[common, many],
@@ -189,13 +198,34 @@ def _sweep(args, scenario, seeds: range, title: str) -> None:
     log.info("wrote %s", ", ".join(str(p) for p in written + [args.out / "table.md"]))
 
 
+def _compare(args, scenario) -> int:
+    """Every filter preset on seeds seed..seed+runs-1, in this process: metrics.json
+    {preset: summary with its bound} and bound.png."""
+    from sitl import figures
+
+    seeds = list(range(args.seed, args.seed + args.runs))
+    result, bound = {}, {}
+    for preset in params.BY_SYMBOL["filter"].choices:
+        args.filter = preset
+        trace = _run_with_progress(_params(args), scenario, seeds, f"{preset} {scenario.name} x{args.runs}")
+        result[preset] = metrics.summarise(metrics.compute(trace))
+        result[preset]["bound"] = bound[preset] = metrics.bound_summary(trace, args.dt, scenario.noise,
+                                                                          scenario.proc_from_s)
+    result["config"] = {"scenario": scenario.name, "dt": args.dt, "seeds": [seeds[0], seeds[-1]],
+                        "controller": args.controller, "rotors": args.rotors, "okf_b": args.okf_b}
+    figures.write_bound_figure(bound, args.out, f"scenario {scenario.name}, T = {args.dt:g} s, {args.runs} runs")
+    (args.out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
+    log.info("wrote %s", args.out / "metrics.json")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     args = build_parser().parse_args(argv)
     try:
         p = _params(args)
         if args.command == "sweep":
-            sweep.check_axes(args.param, tuned=bool(p["filter"]))
+            sweep.check_axes(args.param, tuned=int(p["filter"]) == okf.Preset.TUNED)
     except (ValueError, OSError) as exc:
         print(f"sitl-batch: error: {exc}", file=sys.stderr)
         return 2
@@ -213,10 +243,14 @@ def main(argv: list[str] | None = None) -> int:
 
         result = {k: v[0] for k, v in metrics.compute(trace).items()}
         figures.write_run_figures(trace, args.out, title)
+        result["bound"] = metrics.bound_summary(trace, args.dt, scenario.noise, scenario.proc_from_s)
+        figures.write_bound_figure({args.filter: result["bound"]}, args.out, title)
         result["config"] = _config(args, scenario, seeds)
         (args.out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
         log.info("wrote %s", args.out / "metrics.json")
         return 0
+    if args.command == "compare":
+        return _compare(args, scenario)
     seeds = range(args.seed, args.seed + args.runs)
     try:
         (_montecarlo if args.command == "montecarlo" else _sweep)(args, scenario, seeds, title)
