@@ -310,9 +310,17 @@ def test_mavproxy_signing_setup_keys_and_flies_the_vehicle(signing_session, tmp_
 def test_unsigned_mavproxy_cannot_arm_a_signing_vehicle(signing_session):
     sitl, mp = signing_session("--signing-key", SIGNING_PASSPHRASE)
     wait_connected(mp)  # MAVProxy reads signed telemetry without the key (it does not check it)
-    mark = mp.send("arm throttle")
-    mp.wait_for(r"Dropped unsigned msg 76", STEP_TIMEOUT_S, since=mark)
-    assert not mp.matching(r"COMMAND_ACK: COMPONENT_ARM_DISARM", since=mark)
+    first = mp.mark()
+    for _ in range(5):  # the vehicle reports one dropped frame per cause per second: MAVProxy's
+        mark = mp.send("arm throttle")  # unsigned heartbeats may take the second, so ask again
+        try:
+            mp.wait_for(r"Dropped unsigned msg 76", 2.0, since=mark)
+            break
+        except TimeoutError:
+            continue
+    else:
+        raise AssertionError("the vehicle never reported dropping the unsigned COMMAND_LONG (76)")
+    assert not mp.matching(r"COMMAND_ACK: COMPONENT_ARM_DISARM", since=first)
     mp.command("status HEARTBEAT", r"HEARTBEAT \{type : 2, autopilot : 12, base_mode : 1,")
     # with the key (locally only: `signing key`), the same command is carried out
     mp.command(f"signing key {SIGNING_PASSPHRASE}", r"Setup signing key")
