@@ -76,19 +76,26 @@ class Reading(NamedTuple):
     warning: BatteryWarning
 
 
-def rotor_power_w(thrust_n: np.ndarray, p: Mapping[str, float]) -> float:
+def rotor_power_w(thrust_n, p: Mapping[str, float]) -> float:
     """Step 1: electrical power (W) of rotors giving thrusts F_i (N, (4,)); negative thrust counts
-    as none."""
+    as none. (Plain floats: it runs every period of every vehicle.)"""
     area = math.pi * p["bat_rotor_r"] ** 2
-    f = np.maximum(np.asarray(thrust_n, dtype=float), 0.0)
-    return float(np.sum(f ** 1.5)) / math.sqrt(2.0 * AIR_DENSITY_KG_M3 * area) / p["bat_eta"]
+    total = sum(f ** 1.5 for f in np.asarray(thrust_n, dtype=float).tolist() if f > 0.0)
+    return total / math.sqrt(2.0 * AIR_DENSITY_KG_M3 * area) / p["bat_eta"]
+
+
+def _ocv_shape(s: float) -> float:
+    """g(s): OCV_SHAPE interpolated linearly, s in [0, 1]."""
+    for (x0, g0), (x1, g1) in zip(OCV_SHAPE, OCV_SHAPE[1:]):
+        if s <= x1:
+            return g0 + (g1 - g0) * (s - x0) / (x1 - x0)
+    return OCV_SHAPE[-1][1]
 
 
 def open_circuit_cell_v(soc: float, p: Mapping[str, float]) -> float:
     """Step 2: V_oc(s) per cell (V), s clamped to [0, 1]."""
     s = min(max(soc, 0.0), 1.0)
-    shape = float(np.interp(s, [x for x, _ in OCV_SHAPE], [g for _, g in OCV_SHAPE]))
-    return p["bat_v_empty"] + (p["bat_v_charged"] - p["bat_v_empty"]) * shape
+    return p["bat_v_empty"] + (p["bat_v_charged"] - p["bat_v_empty"]) * _ocv_shape(s)
 
 
 def pack_current_a(power_w: float, v_oc: float, n_cells: int, r_cell_ohm: float) -> float:
@@ -126,18 +133,30 @@ def warning_level(soc: float, p: Mapping[str, float]) -> BatteryWarning:
 def discharge(state: BatteryState, thrust_n: np.ndarray, period_s: float,
               p: Mapping[str, float]) -> tuple[BatteryState, Reading]:
     """Steps 1-4 for one period of rotor thrusts thrust_n (N, (4,)) lasting period_s (s)."""
+    after, voltage, current = discharged(state, thrust_n, period_s, p)
+    return after, reading(after, voltage, current, p)
+
+
+def discharged(state: BatteryState, thrust_n: np.ndarray, period_s: float,
+               p: Mapping[str, float]) -> tuple[BatteryState, float, float]:
+    """`discharge` without building the Reading: (state after, terminal voltage V, current A).
+    The vehicle runs this every period and builds the reading only when it is read."""
     n = int(p["bat_n_cells"])
+    r = p["bat_r_internal"]
     v_oc = open_circuit_cell_v(state_of_charge(state, p), p)
-    power = rotor_power_w(thrust_n, p)
-    current = pack_current_a(power, v_oc, n, p["bat_r_internal"])
-    voltage = n * (v_oc - current * p["bat_r_internal"])
+    current = pack_current_a(rotor_power_w(thrust_n, p), v_oc, n, r)
+    voltage = n * (v_oc - current * r)
     drawn = current * period_s * p["bat_drain_mult"]
     charge = state.charge_c + drawn
-    energy = state.energy_j + voltage * drawn
-    after = BatteryState(charge, energy, state.warning)
-    soc = state_of_charge(after, p)
-    after = after._replace(warning=max(state.warning, warning_level(soc, p)))
-    return after, reading(after, voltage, current, p)
+    soc = min(max(1.0 - charge / capacity_c(p), 0.0), 1.0)
+    warning = max(state.warning, warning_level(soc, p))
+    return BatteryState(charge, state.energy_j + voltage * drawn, warning), voltage, current
+
+
+def reading_after(state: BatteryState, load: tuple[float, float] | None, p: Mapping[str, float]) -> Reading:
+    """The reading of `state` under load = (terminal voltage V, current A) of the last period
+    (`discharged`), or unloaded when load is None."""
+    return idle_reading(state, p) if load is None else reading(state, *load, p)
 
 
 def idle_reading(state: BatteryState, p: Mapping[str, float]) -> Reading:

@@ -194,7 +194,8 @@ class Vehicle:
         """What the mission executor asked for last (MISSION only)."""
         self.battery = battery.BatteryState()
         """The battery (a reboot puts in a full one, as a restarted PX4 SITL)."""
-        self.battery_reading = battery.idle_reading(self.battery, self.p)
+        self.battery_load: tuple[float, float] | None = None
+        """(terminal voltage V, current A) of the last period, None before the first."""
         self.battery_announced = battery.BatteryWarning.NONE
         """The worst battery level already announced (and acted on)."""
 
@@ -232,6 +233,11 @@ class Vehicle:
         if self.mode == Mode.LAND or self._mission_landing:
             return self.on_ground
         return bool(self.ref.pos[2] <= GROUND_REF_M and self.state.xh[2, 0] < GROUND_REF_M + ARRIVED_M)
+
+    @property
+    def battery_reading(self) -> battery.Reading:
+        """The battery's reading after the last period (unloaded before the first)."""
+        return battery.reading_after(self.battery, self.battery_load, self.p)
 
     def truth_accelerations(self) -> np.ndarray:
         """The true accelerations (6,) at the last sample: Eqs. 1-2 on the truth, with the
@@ -416,7 +422,8 @@ class Vehicle:
         self.state, sample = loop.step(self.state, self.ref, self.p, self.noise(), self.rng, self.armed)
         self.last_sample = sample
         thrust_n = self.p["b"] * self.state.omega ** 2  # Eq. 3 per rotor: F_i = b Omega_i^2
-        self.battery, self.battery_reading = battery.discharge(self.battery, thrust_n, self.p["dt"], self.p)
+        self.battery, *load = battery.discharged(self.battery, thrust_n, self.p["dt"], self.p)
+        self.battery_load = tuple(load)
         breach = envelope_breach(self.state.x)
         if breach is not None:
             self._crash(breach, sample.truth)

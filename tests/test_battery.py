@@ -103,3 +103,11 @@ def test_warning_levels_follow_the_thresholds(p):
     assert battery.warning_level(0.14, p) is BatteryWarning.LOW
     assert battery.warning_level(0.06, p) is BatteryWarning.CRITICAL
     assert battery.warning_level(0.01, p) is BatteryWarning.EMERGENCY
+
+
+def test_the_voltage_curve_is_the_piecewise_linear_shape_numpy_interpolates():
+    p = params.defaults()
+    xs, gs = [x for x, _ in battery.OCV_SHAPE], [g for _, g in battery.OCV_SHAPE]
+    for soc in np.linspace(-0.1, 1.1, 97):
+        want = p["bat_v_empty"] + (p["bat_v_charged"] - p["bat_v_empty"]) * np.interp(min(max(soc, 0), 1), xs, gs)
+        assert abs(battery.open_circuit_cell_v(float(soc), p) - want) < 1e-12

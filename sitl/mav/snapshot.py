@@ -9,7 +9,6 @@ converts only the estimate, and each conversion runs once however many streams r
 
 from __future__ import annotations
 
-from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
@@ -19,6 +18,23 @@ from sitl.mav import fields
 from sitl.vehicle import Vehicle
 
 _K = frames.KINEMATICS_LAYOUT
+
+
+class cached_property:  # noqa: N801 - used as functools.cached_property is
+    """functools.cached_property without its per-instance lock (Python 3.11 takes an RLock on
+    every first read, a measurable share of a period's telemetry): a Snapshot belongs to one
+    thread. The value is stored in the instance's __dict__, so later reads never come here."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.name = fn.__name__
+        self.__doc__ = fn.__doc__
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        value = obj.__dict__[self.name] = self.fn(obj)
+        return value
 
 
 class Kinematics(NamedTuple):
@@ -68,11 +84,15 @@ class Snapshot:
             self._truth_acc = s.truth_acc if s.truth_acc is not None else v.truth_accelerations()
             self._y, self._nu, self._S, thrust = s.y, s.nu, s.S, float(s.u[0])
         self._acc_cmd = v.state.acc_cmd
-        self.battery: battery.Reading = v.battery_reading
-        """The battery after this period (SI units; the streams scale them)."""
+        self._battery = (v.battery, v.battery_load, v.p)
         self.time_usec: int = int(round(t * 1e6))
         self.throttle_pct: float = 50.0 * thrust / (v.p["m"] * v.p["g"])
         """Collective thrust u1 as a percentage of twice the hover thrust m g."""
+
+    @cached_property
+    def battery(self) -> battery.Reading:
+        """The battery after this period (SI units; the streams scale them)."""
+        return battery.reading_after(*self._battery)
 
     @cached_property
     def estimate(self) -> Kinematics:
