@@ -61,7 +61,8 @@ class Monitor:
         self.source = source
         self.options = options
         started_s = source.clock()
-        self.state = model.GcsState(started_s=started_s, target_system=options.target_system)
+        self.state = model.GcsState(started_s=started_s, target_system=options.target_system,
+                                    signing=bool(getattr(source, "signing", False)))
         self.fleet = fleet.FleetView(started_s)
         """Every vehicle on the link, by system id (the fleet table, the summary's sections)."""
         self.focused_in_fleet = False

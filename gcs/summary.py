@@ -9,6 +9,7 @@ import math
 from gcs import linkstats
 from gcs.estimation import AXES, AXIS_UNITS
 from gcs.fleet import FleetView
+from gcs.missionstate import has_mission
 from gcs.model import GcsState
 from gcs.names import enum_name
 from gcs.viewparts import distance_m
@@ -28,6 +29,7 @@ def _axis(state: GcsState, axis: int) -> dict:
         "max_abs": _number(stats.max_abs_error) if stats.samples else None,
         "samples_with_sigma": stats.judged,
         "inside_two_sigma_fraction": _number(stats.inside_fraction),
+        "predicted_rms": _number(stats.predicted_rms),
         "last_error": _number(state.errors.last_error[axis]),
         "last_two_sigma": _number(state.errors.last_two_sigma[axis]),
     }
@@ -57,7 +59,19 @@ def _link(state: GcsState, now_s: float) -> dict:
         "messages_per_type": dict(sorted(link.counts.items())),
         "rates_hz": {name: round(rate, 2) for name, rate in sorted(link.rates_hz.items())},
         "bytes_per_s": link.bytes_per_s,
+        "signing": state.signing, "signed": link.signed, "unsigned_dropped": link.unsigned_dropped,
+        "bad_signature_dropped": link.bad_signature_dropped, "vehicle_dropped_frames": link.vehicle_dropped,
     }
+
+
+def _battery(state: GcsState) -> dict | None:
+    b = state.battery
+    if b is None:
+        return None
+    return {"voltage_v": _number(b.voltage_v), "current_a": _number(b.current_a),
+            "remaining_percent": _number(b.remaining_pct), "consumed_mah": _number(b.consumed_mah),
+            "time_left_s": _number(b.time_left_s),
+            "charge_state": enum_name("MAV_BATTERY_CHARGE_STATE", b.charge_state) if b.charge_state else None}
 
 
 def _final(state: GcsState) -> dict:
@@ -81,6 +95,24 @@ def _commands(state: GcsState) -> list[dict]:
             for r in state.commands]
 
 
+def _mission(state: GcsState) -> dict | None:
+    """The mission of --mission: its upload, where it is, and each item reached (time after start,
+    miss distance of the estimate in m)."""
+    mission = state.mission
+    if not has_mission(mission):
+        return None
+    return {
+        "items": len(mission.items),
+        "upload": mission.upload,
+        "current": mission.current,
+        "total": mission.total,
+        "state": None if mission.mission_state is None else enum_name("MISSION_STATE", mission.mission_state),
+        "reached": [{"seq": r.seq,
+                     "command": enum_name("MAV_CMD", mission.items[r.seq].command) if r.seq < len(mission.items) else None,
+                     "time_s": r.time_s - state.started_s, "miss_m": _number(r.miss_m)} for r in mission.reached],
+    }
+
+
 def _section(state: GcsState, now_s: float, setpoints_sent: int) -> dict:
     """What is known of one vehicle: identity, sources, error per axis, link, final, commands."""
     return {
@@ -89,6 +121,7 @@ def _section(state: GcsState, now_s: float, setpoints_sent: int) -> dict:
         "truth_source": state.truth_source or None,
         "error": {AXES[axis]: _axis(state, axis) for axis in range(len(AXES))},
         "link": _link(state, now_s),
+        "battery": _battery(state),
         "final": _final(state),
         "setpoints_sent": setpoints_sent,
         "commands": _commands(state),
@@ -101,6 +134,7 @@ def build_summary(state: GcsState, now_s: float, setpoints_sent: int, connect: s
         "connect": connect,
         "duration_s": now_s - state.started_s,
         **_section(state, now_s, setpoints_sent),
+        "mission": _mission(state),
         "statustext": [{"severity": enum_name("MAV_SEVERITY", t.severity), "text": t.text,
                         "received_s": t.received_s - state.started_s} for t in state.statustext],
     }

@@ -1,7 +1,7 @@
 """render(state, ui, now_s, ...) -> a rich renderable of the whole screen. Pure: no terminal, no clock.
 
-Top to bottom: status lines, the help panel (when asked for), the estimate-against-truth table,
-setpoint and link panels, commands, vehicle messages, the footer (notice, command line, keys). The
+Top to bottom: status lines, the battery, the help panel (when asked for), the estimate-against-truth
+table, setpoint and link panels, commands, vehicle messages, the footer (notice, command line, keys). The
 status lines and the footer always show; a small terminal gets the sections that fit, in that order,
 and narrower tables; it never fails. Angles are shown in degrees,
 positions in metres (the model keeps radians).
@@ -17,9 +17,10 @@ from rich.text import Text
 
 from gcs.estimation import ATTITUDE_AXES, AXES, TREND_WINDOW_S
 from gcs.keys import KEY_HELP, UiState
+from gcs.missionview import mission_lines
 from gcs.model import GcsState
 from gcs.names import enum_name
-from gcs.viewparts import commands_lines, fmt, link_lines, setpoint_lines, sparkline, status_lines
+from gcs.viewparts import battery_line, commands_lines, fmt, link_lines, setpoint_lines, sparkline, status_lines
 
 WIDE_COLUMNS = 100
 """At least this many columns show the trend and the in-2-sigma share."""
@@ -31,10 +32,11 @@ def _axis_value(axis: int, value: float) -> float:
     return math.degrees(value) if axis in ATTITUDE_AXES else value
 
 
-COLUMNS = ("axis", "estimate", "truth", "error", "±2σ", "in 2σ", "RMS", "in 2σ %", "|error| trend")
-"""All columns of the axis table, in order."""
+COLUMNS = ("axis", "estimate", "truth", "error", "±2σ", "in 2σ", "RMS", "σ", "in 2σ %", "|error| trend")
+"""All columns of the axis table, in order. RMS: the observed RMS error, σ: the RMS the filter
+predicts for itself (root of its mean variance), both over the samples that came with a covariance."""
 NARROW_COLUMNS = ("axis", "estimate", "truth", "error", "in 2σ")
-MEDIUM_COLUMNS = COLUMNS[:7]
+MEDIUM_COLUMNS = COLUMNS[:8]
 MEDIUM_WIDTH = 70
 
 
@@ -62,7 +64,8 @@ def _axis_cells(state: GcsState, axis: int) -> dict:
         "error": fmt(_axis_value(axis, error), digits, signed=True),
         "±2σ": fmt(_axis_value(axis, two_sigma), digits),
         "in 2σ": verdict,
-        "RMS": fmt(_axis_value(axis, stats.rms), digits),
+        "RMS": fmt(_axis_value(axis, stats.judged_rms if stats.judged else stats.rms), digits),
+        "σ": fmt(_axis_value(axis, stats.predicted_rms), digits),
         "in 2σ %": "-" if not math.isfinite(share) else f"{100 * share:.0f}%",
         "|error| trend": sparkline([_axis_value(axis, e) for _, e in errors.trend[axis]], TREND_CELLS),
     }
@@ -73,7 +76,8 @@ COLUMN_GAP = 2
 
 
 def axis_table(state: GcsState, width: int) -> Group:
-    """Per axis: estimate, truth, error, filter 2-sigma, inside?, running RMS, share inside, trend.
+    """Per axis: estimate, truth, error, filter 2-sigma, inside?, running RMS beside the filter's
+    predicted sigma, share inside, trend.
 
     Narrower terminals get fewer columns (see _columns_for). Laid out here as fixed-width lines (a
     blank line, the header, a rule, six rows, a blank line) rather than by rich's Table, whose column
@@ -171,8 +175,15 @@ def render(state: GcsState, ui: UiState, now_s: float, width: int = 120, height:
     else:
         offer(_panel(setpoint, "setpoint"), len(setpoint) + 2)
         offer(_panel(link, "link"), len(link) + 2)
+    mission = mission_lines(state, limit=max(1, min(8, budget - 2)))
+    if mission:
+        offer(_panel(mission, "mission"), len(mission) + 2)
     commands = commands_lines(state, now_s, limit=max(1, min(6, budget - 2)))
     offer(_panel(commands, "commands"), len(commands) + 2)
+    battery = battery_line(state)
+    if battery is not None and budget >= 1:  # shown under the vehicle line, when there is room for it
+        body.insert(0, battery)
+        budget -= 1
     messages = [_line(f"{enum_name('MAV_SEVERITY', m.severity):<9} {m.text}") for m in state.statustext]
     room = min(len(messages), max(0, budget - 2), 8)
     if room:

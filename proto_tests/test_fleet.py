@@ -135,6 +135,7 @@ def test_fleet_vehicle_equals_the_single_vehicle_with_its_seed(start_fleet, star
     (["--count", "3", "--tcp", "5760"], "--tcp"),
     (["--count", "0"], "--count"),
     (["--sysid", "255"], "--sysid"),
+    (["--count", "3", "--signing-key", "a passphrase"], "--signing-key"),
 ])
 def test_a_fleet_that_cannot_be_numbered_is_a_cli_error_naming_the_flag(args, flag):
     r = run_cli(args)
@@ -171,7 +172,7 @@ def test_fleet_stream_profile_and_set_message_interval_per_vehicle(start_fleet):
     f = start_fleet(2, "--streams", "fleet")
     f.step(100)
     expected = {"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED", "SIM_STATE",
-                "HIL_STATE_QUATERNION"}
+                "HIL_STATE_QUATERNION", "MISSION_CURRENT"}  # the last: the mission protocol's own, at 1 Hz
     for sysid in (1, 2):
         types = {r.type for r in f.log if r.msg.get_srcSystem() == sysid}
         assert types == expected, types

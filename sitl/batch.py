@@ -6,11 +6,12 @@ with seeds[i], so run i of a batch is bit-identical to a single run with that se
 
 from __future__ import annotations
 
+import math
 from typing import Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from sitl import loop, scenarios, smc
+from sitl import loop, okf, scenarios, smc
 
 
 class SeededBatch:
@@ -51,6 +52,32 @@ class SeededBatch:
         return low + (high - low) * self.random(size)
 
 
+class DrawnAhead:
+    """One generator's stream drawn ahead in blocks, served call by call: random(size) gives
+    exactly what generator.random(size) would (a block of doubles is the same stream as the
+    calls it replaces), for a fraction of the per-call cost."""
+
+    BLOCK_DOUBLES = 1 << 14
+
+    def __init__(self, seed: int):
+        self.generator = np.random.default_rng(int(seed))
+        self._ahead = np.empty(0)
+        self._used = 0
+
+    def random(self, size: tuple[int, ...]) -> np.ndarray:
+        m = math.prod(size)
+        if self._used + m > self._ahead.size:
+            left = self._ahead[self._used:]
+            self._ahead = np.concatenate([left, self.generator.random(max(self.BLOCK_DOUBLES, m))])
+            self._used = 0
+        out = self._ahead[self._used:self._used + m].reshape(size)
+        self._used += m
+        return out
+
+    def uniform(self, low: float, high: float, size: tuple[int, ...]) -> np.ndarray:
+        return low + (high - low) * self.random(size)
+
+
 class Trace(NamedTuple):
     """Time histories, time on axis 1 of (runs, K, ...): see loop.Sample for the fields.
 
@@ -67,9 +94,14 @@ class Trace(NamedTuple):
     s: np.ndarray
     ref: np.ndarray
     fault: np.ndarray
+    q: np.ndarray
+    """(runs, K, 6) the Q_i the filter held after each period (loop.Sample.q)."""
+    r: np.ndarray
+    """(runs, K, 6) the R_i the filter held after each period."""
 
 
-SAMPLE_SHAPES = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,)}
+SAMPLE_SHAPES = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": (6,), "S": (6,), "u": (4,), "s": (4,),
+                 "q": (6,), "r": (6,)}
 """The per-period, per-run fields `run` records, and their shapes."""
 TRACE_BYTES_PER_PERIOD_RUN = 8 * sum(int(np.prod(shape)) for shape in SAMPLE_SHAPES.values())
 """Bytes of trace one run holds per period (float64)."""
@@ -77,9 +109,9 @@ TRACE_BYTES_PER_PERIOD_RUN = 8 * sum(int(np.prod(shape)) for shape in SAMPLE_SHA
 
 def scenario_params(base: Mapping[str, float], scenario: scenarios.Scenario) -> dict[str, float]:
     """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise
-    (and Q's floor from OKF_Q_FLOOR)."""
+    (and Q's floor from OKF_Q_FLOOR); the paper's and the adaptive preset know nothing of it."""
     p = dict(base)
-    if p["filter"]:
+    if int(p["filter"]) == okf.Preset.TUNED:
         p.update(scenarios.tuned_filter(scenario.noise, p["q_floor"]))
     return p
 
@@ -90,30 +122,34 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
     n = len(seeds)
     ref_pos = scenarios.reference(scenario, (n,))
     if n == 1:  # one vehicle: the single-vehicle path, the same kernel and the same draws
-        state, ref, rng = loop.initial_state(p), smc.hold(ref_pos[0]), np.random.default_rng(int(seeds[0]))
+        state, ref, rng = loop.initial_state(p), smc.hold(ref_pos[0]), DrawnAhead(seeds[0])
     else:
         state, ref, rng = loop.initial_state(p, (n,)), smc.hold(ref_pos), SeededBatch(seeds)
     K = scenarios.steps(scenario, p)
     fields = tuple(SAMPLE_SHAPES)
-    if n == 1:  # keep the samples as they come and stack them once: no per-period copies
-        samples = []
+    if n == 1:  # the single path writes each period's record straight into the trace: no copies
+        t = np.empty(K)
+        rows = {name: np.empty((K,) + shape) for name, shape in SAMPLE_SHAPES.items()}
+        truth_acc = np.empty((K, 6))
         for k in range(K):
-            state, sample = loop.step(state, ref, p, scenario.noise, rng)
-            samples.append(sample)
+            record = loop.Sample(0.0, truth_acc=truth_acc[k], **{name: rows[name][k] for name in fields})
+            state, sample = loop.step(state, ref, p, scenarios.noise_at(scenario, k * p["dt"]), rng, record=record)
+            t[k] = sample.t
             if progress is not None:
                 progress(k)
-        by_name = dict(zip(loop.Sample._fields, zip(*samples))) if samples else {}
-        return Trace(np.array(by_name.get("t", ()), dtype=float),
-                     *(np.stack(by_name[name])[None] if K else np.empty((1, 0) + SAMPLE_SHAPES[name])
-                       for name in fields),
-                     ref_pos, np.reshape(state.fault, (n,)))
+        return _trace(t, {name: rows[name][None] for name in fields}, ref_pos, state)
     t = np.empty(K)
     out = {name: np.empty((K, n) + shape) for name, shape in SAMPLE_SHAPES.items()}  # time-major: contiguous writes
     for k in range(K):
-        state, sample = loop.step(state, ref, p, scenario.noise, rng)
+        state, sample = loop.step(state, ref, p, scenarios.noise_at(scenario, k * p["dt"]), rng)
         t[k] = sample.t
         for name in fields:
             out[name][k] = getattr(sample, name)
         if progress is not None:
             progress(k)
-    return Trace(t, *(out[name].swapaxes(0, 1) for name in fields), ref_pos, np.reshape(state.fault, (n,)))
+    return _trace(t, {name: out[name].swapaxes(0, 1) for name in fields}, ref_pos, state)
+
+
+def _trace(t: np.ndarray, traced: dict[str, np.ndarray], ref_pos: np.ndarray, state: loop.VehicleState) -> Trace:
+    """The Trace of (runs, K, ...) histories by field name, the reference and the final state."""
+    return Trace(t=t, ref=ref_pos, fault=np.reshape(state.fault, (ref_pos.shape[0],)), **traced)

@@ -117,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--config", help="TOML file of parameter overrides (see docs/params.md)")
     parser.add_argument("--param", type=_param, action="append", metavar="NAME=VALUE",
                         help="set a parameter at start; repeatable")
+    parser.add_argument("--signing-key", metavar="KEY",
+                        help="sign the link (MAVLink 2 signing): 64 hex digits, or a passphrase hashed "
+                             "with SHA-256 as MAVProxy's 'signing setup PASSPHRASE' does")
+    parser.add_argument("--signing-store", metavar="FILE",
+                        help="keep the signing key and timestamps in FILE across restarts (created if "
+                             "missing; a key from SETUP_SIGNING is written there too)")
     parser.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default="info")
     return parser
 
@@ -219,16 +225,36 @@ def main(argv: list[str] | None = None) -> int:
         home = home_from_text(args.home) if homes is None else homes[0]
         p = _parameters(args)
         _resolve(args.target_host)
+        signing = _signing(args)
     except ValueError as exc:
         parser.error(str(exc))  # usage and the message, exit 2, as for any other bad flag
     if args.count > 1:
+        if args.signing_key is not None or args.signing_store:
+            parser.error("argument --signing-key: not with --count > 1 (a fleet's vehicles do not sign; docs/fleet.md)")
         from sitl import fleetcli
 
         return fleetcli.serve(args, p, home, sysid, *ports, homes=homes)
-    return _serve(args, p, home, sysid, *ports)
+    return _serve(args, p, home, sysid, *ports, signing)
 
 
-def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int]], tcp: list[int]) -> int:
+def _signing(args):
+    """The vehicle's signing from --signing-key / --signing-store; ValueError names the flag."""
+    from sitl.mav.signing import Signing, Store, key_from_text
+
+    key = None
+    if args.signing_key is not None:
+        try:
+            key = key_from_text(args.signing_key)
+        except ValueError as exc:
+            raise ValueError(f"argument --signing-key: {exc}") from None
+    try:
+        return Signing(key, Store(args.signing_store) if args.signing_store else None)
+    except ValueError as exc:
+        raise ValueError(f"argument --signing-store: {exc}") from None
+
+
+def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int]], tcp: list[int],
+           signing) -> int:
     import numpy as np
 
     from sitl.mav.handlers import Identity
@@ -239,7 +265,7 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
     from sitl.vehicle import Vehicle
 
     try:
-        link = open_link(udp, args.target_host, tcp, sysid, protocol.VEHICLE_COMPID)
+        link = open_link(udp, args.target_host, tcp, sysid, protocol.VEHICLE_COMPID, signing=signing)
     except LinkError as exc:
         print(f"sitl-quad: error: {exc}", file=sys.stderr)
         return 2
@@ -249,7 +275,14 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
                     StreamScheduler(protocol.STREAM_PROFILES[args.streams]))
     log.info("system %d, component %d, %s, T = %g s, home %.7f,%.7f,%g", sysid, protocol.VEHICLE_COMPID,
              args.autopilot, p["dt"], home.lat0_deg, home.lon0_deg, home.alt0_m)
-    return run(server, args, p["dt"], link.sockets, link.close)
+    if signing.enabled:
+        print("signing on")
+
+    def close() -> None:
+        signing.save()
+        link.close()
+
+    return run(server, args, p["dt"], link.sockets, close)
 
 
 def run(server, args, dt: float, sockets, close) -> int:

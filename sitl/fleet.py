@@ -4,8 +4,8 @@
 authoritative, and each `FleetVehicle` (a `sitl.vehicle.Vehicle`: its own modes, failsafes,
 parameters, setpoints and random generator) reads and writes its row through views, so no state
 is stacked or unstacked per period. A period is: every vehicle `prepare()`s (mode logic, its
-reference), one `kernels.step_fleet` call advances all rows, and the few vehicles outside the
-flight envelope crash (`check_envelope`). The kernel runs the same `kernels.vehicle_period` as a
+reference), one `kernels.step_fleet` call advances all rows, every battery discharges
+(`discharge`), and the few vehicles outside the flight envelope crash (`check_envelope`). The kernel runs the same `kernels.vehicle_period` as a
 single vehicle, and vehicle i draws its twelve uniforms per period from its own generator in the
 order `loop.step` does, so vehicle i of a fleet is bit-identical to a single vehicle with its
 seed (tests/test_fleet.py).
@@ -35,7 +35,8 @@ DRAW_BLOCK = 64
 """Periods of uniform draws taken from each generator at once: rng.random((64, 12)) gives the
 numbers 64 calls of rng.random(12) give, in the same order, for 1/64 of the Python calls."""
 
-_STATE_SHAPES = {"x": (12,), "xh": (6, 2), "P": (6, 2, 2), "acc_cmd": (6,), "omega": (4,)}
+_STATE_SHAPES = {"x": (12,), "xh": (6, 2), "P": (6, 2, 2), "acc_cmd": (6,), "omega": (4,),
+                 "ad": (6, kernels.N_AD)}
 _RECORD_SHAPES = {"y": (6,), "est": (12,), "nu": (6,), "S": (6,), "u": (4,), "s": (4,), "truth_acc": (6,)}
 
 
@@ -124,12 +125,14 @@ class Fleet:
         on = (t >= self.noise_start_s).astype(np.float64)
         cur, nxt = self._buffers[self._parity], self._buffers[1 - self._parity]
         rec = self.record
-        kernels.step_fleet(*cur.arrays(), ref_pos, ref_vel, ref_acc, armed, self._draws, on, self.amp[0],
-                           self.amp[1], self.amp[2], self.c, *nxt.arrays(), rec["y"], rec["est"], rec["nu"],
-                           rec["S"], rec["u"], rec["s"], rec["truth_acc"], self._bad)
+        kernels.step_fleet(cur.x, cur.xh, cur.P, cur.acc_cmd, cur.omega, cur.ad, ref_pos, ref_vel, ref_acc, armed,
+                           self._draws, on, self.amp[0], self.amp[1], self.amp[2], self.c, *nxt.arrays(),
+                           rec["y"], rec["est"], rec["nu"], rec["S"], rec["u"], rec["s"], rec["truth_acc"], self._bad)
         self.fault |= self._bad
         self._parity = 1 - self._parity
         self.k += 1
+        for v in vehicles:
+            v.discharge()
         for i in np.flatnonzero(outside_envelope(nxt.x)).tolist():
             vehicles[i].check_envelope()
 
@@ -192,14 +195,15 @@ class FleetVehicle(Vehicle):
     def state(self) -> loop.VehicleState:
         f = self.fleet
         if self._state_at != f.k:
-            self._state = loop.VehicleState(f.k, *self._views[f._parity], f.fault[self.index])
+            x, xh, P, acc_cmd, omega, ad = self._views[f._parity]
+            self._state = loop.VehicleState(f.k, x, xh, P, acc_cmd, omega, f.fault[self.index], ad)
             self._state_at = f.k
         return self._state
 
     @state.setter
     def state(self, s: loop.VehicleState) -> None:
         f, i = self.fleet, self.index
-        for row, value in zip(self._views[f._parity], (s.x, s.xh, s.P, s.acc_cmd, s.omega)):
+        for row, value in zip(self._views[f._parity], (s.x, s.xh, s.P, s.acc_cmd, s.omega, s.ad)):
             row[...] = value
         f.fault[i] = bool(np.any(s.fault))
         self._state_at = -1
@@ -211,9 +215,10 @@ class FleetVehicle(Vehicle):
             return None
         if self._sample_at != f.k:
             i, rec = self.index, f.record
+            q, r = loop.noise_of(f.current.ad[i])
             self._sample = loop.Sample((f.k - 1) * f.dt, f.previous.x[i], rec["y"][i], rec["est"][i],
                                        f.current.P[i], rec["nu"][i], rec["S"][i], rec["u"][i], rec["s"][i],
-                                       rec["truth_acc"][i])
+                                       rec["truth_acc"][i], q, r)
             self._sample_at = f.k
         return self._sample
 

@@ -125,8 +125,9 @@ FIXED = (
 )
 
 OKF = (
-    _opt("filter", "OKF_PRESET", 1, ("paper", "tuned"), "Sec. 4.1",
-         "paper: Q = R = P(0) = 1; tuned: Q, R from the noise model (OKF_* below)"),
+    _opt("filter", "OKF_PRESET", 1, ("paper", "tuned", "adaptive"), "Sec. 4.1",
+         "paper: Q = R = P(0) = 1; tuned: Q, R from the noise model (OKF_* below); adaptive: Q, R "
+         "estimated online per DOF, starting from 1 (OKF_AD_* below)"),
     _opt("okf_b", "OKF_B_FORM", 1, ("euler", "zoh"), "Eq. 5",
          "input matrix: Euler B = [0, T]' as Eq. 5, or exact zero-order hold [T^2/2, T]'"),
     _p("q_pos", "OKF_Q_POS", 0.003, "(m/s^2)^2", 1e-9, 1e3, "Eq. 9",
@@ -140,6 +141,31 @@ OKF = (
     _p("p0", "OKF_P0", 1.0, "m^2 | rad^2", 1e-9, 1e6, "Sec. 4.1", "initial covariance P_i(0) = p0 I"),
     _p("q_floor", "OKF_Q_FLOOR", 3e-3, "(m/s^2)^2 | (rad/s^2)^2", 1e-9, 1e3, "docs/paper.md",
        "tuned preset in sitl-batch and --paper: Q = process noise variance + this floor", live=False),
+)
+
+ADAPTIVE = (
+    _p("ad_win_q", "OKF_AD_WIN_Q", 10.0, "s", 0.05, 600.0, "docs/paper.md",
+       "adaptive: memory of the recursive maximum-likelihood estimate of Q (forgetting 1 - T / window)"),
+    _p("ad_win_r", "OKF_AD_WIN_R", 5.0, "s", 0.05, 600.0, "docs/paper.md",
+       "adaptive: memory of the second-difference covariance matching of R"),
+    _p("ad_jump", "OKF_AD_JUMP", 4.0, "-", 1.5, 1e3, "docs/paper.md",
+       "adaptive: R's average restarts at the newest sample when its short (window / 5) average differs from it by this factor"),
+    _p("ad_gate", "OKF_AD_GATE", 25.0, "-", 4.0, 1e6, "docs/paper.md",
+       "adaptive: an innovation with nu^2 / S above this raises ln Q at the largest rate (the model is short)"),
+    _p("ad_nis_high", "OKF_AD_NIS_HI", 2.0, "-", 1.0, 1e6, "docs/paper.md",
+       "adaptive: when the short (R window / 5) average of nu^2 / S exceeds this, Q's information forgets over that short window"),
+    _p("ad_rate", "OKF_AD_RATE", 5.0, "1/s", 0.01, 100.0, "docs/paper.md",
+       "adaptive: largest change of ln Q per second (a step is at most rate T)"),
+    _p("ad_q_min", "OKF_AD_Q_MIN", 3e-3, "(m/s^2)^2 | (rad/s^2)^2", 1e-12, 1e3, "docs/paper.md",
+       "adaptive: floor of the estimated Q (the per-DOF model is never exact: the tuned floor)"),
+    _p("ad_q_max", "OKF_AD_Q_MAX", 1e3, "(m/s^2)^2 | (rad/s^2)^2", 1e-12, 1e6, "docs/paper.md",
+       "adaptive: ceiling of the estimated Q"),
+    _p("ad_r_min_pos", "OKF_AD_RMIN_POS", 1e-4, "m^2", 1e-15, 1e3, "docs/paper.md",
+       "adaptive: floor of the estimated position R (a real position sensor is never exact: 1 cm)"),
+    _p("ad_r_min_ang", "OKF_AD_RMIN_ANG", 1e-6, "rad^2", 1e-15, 1e3, "docs/paper.md",
+       "adaptive: floor of the estimated angle R (0.06 deg)"),
+    _p("ad_r_max", "OKF_AD_R_MAX", 1e3, "m^2 | rad^2", 1e-15, 1e6, "docs/paper.md",
+       "adaptive: ceiling of the estimated R"),
 )
 
 OPTIONS = (
@@ -183,7 +209,40 @@ VEHICLE = (
     _p("z_vel_max_dn", "MPC_Z_VEL_MAX_DN", 1.5, "m/s", 0.5, 4.0, "PX4", "offboard: largest descent speed"),
 )
 
-PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + OPTIONS + NOISE + VEHICLE
+MISSION = (
+    _p("acc_rad", "NAV_ACC_RAD", 2.0, "m", 0.05, 200.0, "PX4",
+       "mission: horizontal acceptance radius of a waypoint whose param2 is 0 (PX4 multicopters use 2 m)"),
+    _p("alt_rad", "NAV_MC_ALT_RAD", 0.8, "m", 0.05, 10.0, "PX4", "mission: vertical acceptance radius"),
+    _p("xy_cruise", "MPC_XY_CRUISE", 2.0, "m/s", 0.5, 20.0, "PX4",
+       "mission: horizontal speed until a DO_CHANGE_SPEED (PX4's default is 5 m/s)"),
+)
+
+BATTERY = (
+    _p("bat_capacity", "BAT1_CAPACITY", 5000.0, "mAh", 50.0, 100000.0, "PX4", "battery capacity Q",
+       live=False),
+    _p("bat_n_cells", "BAT1_N_CELLS", 4, "", 1, 14, "PX4", "cells in series n (14: MAVLink's cell fields)",
+       is_int=True, live=False),
+    _p("bat_v_charged", "BAT1_V_CHARGED", 4.05, "V", 3.0, 4.4, "PX4", "full cell voltage V_charged",
+       live=False),
+    _p("bat_v_empty", "BAT1_V_EMPTY", 3.5, "V", 2.5, 4.0, "PX4", "empty cell voltage V_empty", live=False),
+    _p("bat_r_internal", "BAT1_R_INTERNAL", 0.005, "Ohm", 0.0, 0.2, "PX4",
+       "internal resistance per cell R (PX4's -1, estimate online, is not offered)", live=False),
+    _p("bat_low_thr", "BAT_LOW_THR", 0.15, "norm", 0.12, 0.5, "PX4", "state of charge below which the battery is low"),
+    _p("bat_crit_thr", "BAT_CRIT_THR", 0.07, "norm", 0.05, 0.25, "PX4",
+       "state of charge below which the battery is critical"),
+    _p("bat_emergen_thr", "BAT_EMERGEN_THR", 0.05, "norm", 0.03, 0.1, "PX4",
+       "state of charge below which the battery is an emergency"),
+    _opt("bat_act", "COM_LOW_BAT_ACT", 0, ("warning", "return", "land", "return_or_land"), "PX4",
+         "battery failsafe: warn only; return (critical and emergency); land (critical); "
+         "return at critical, land at emergency"),
+    _p("bat_rotor_r", "SIM_ROTOR_R", 0.12, "m", 0.01, 2.0, "-", "battery model: rotor radius r (disc area pi r^2)"),
+    _p("bat_eta", "SIM_BAT_ETA", 0.5, "-", 0.05, 1.0, "-",
+       "battery model: efficiency eta from electrical to ideal induced power"),
+    _p("bat_drain_mult", "SIM_BAT_MULT", 1.0, "-", 0.0, 10000.0, "-",
+       "battery model: drain multiplier k (charge drawn = k I T; 0 never drains)"),
+)
+
+PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + ADAPTIVE + OPTIONS + NOISE + VEHICLE + MISSION + BATTERY
 BY_SYMBOL: dict[str, Param] = {p.symbol: p for p in PARAMS}
 BY_MAV_NAME: dict[str, Param] = {p.mav_name: p for p in PARAMS}
 

@@ -133,9 +133,11 @@ class FleetServer:
         self.handle_incoming()
         self.fleet.step()
         t = (self.fleet.k - 1) * self.fleet.dt + 1e-9
-        for server in self.servers:  # most vehicles have nothing due in a given period
+        for server in self.servers:  # most vehicles have no stream due in a given period
             if t >= server.schedule.next_due_s or server.v.messages:
                 server.emit()
+            else:
+                server.tick_missions()
         self._periods += 1
         if self._periods % PEER_CHECK_PERIODS == 0:
             for ep in self.shared:

@@ -10,6 +10,9 @@ MAX_BACKLOG_BYTES is dropped. Each endpoint has its own MAVLink encoder (its own
 numbers). Every datagram is parsed on its own (a broken one cannot spoil the next); a TCP stream
 keeps its parser per client.
 
+Every endpoint signs and checks with the vehicle's one signing state (sitl.mav.signing), which Link
+hands to each of them: parsers check signatures against it, encoders sign with it.
+
 Nothing here blocks. An error that will not go away (a closed descriptor, errors on every
 receive) closes the endpoint with one log line and the others carry on; the ICMP errors a UDP
 socket reports after sending to a port nobody listens on are expected and ignored.
@@ -26,6 +29,7 @@ from typing import Callable, NamedTuple
 
 from sitl.mav import framing
 from sitl.mav.mavlink import mavlink
+from sitl.mav.signing import Signing
 
 log = logging.getLogger(__name__)
 
@@ -107,11 +111,17 @@ class Endpoint:
     """A quiet endpoint sends only HEARTBEAT until `spoken` (a fleet's API ports, docs/fleet.md)."""
     spoken = False
     """Someone has sent to this endpoint within the last PEER_TIMEOUT_S (UDP) or is connected."""
+    signing: Signing | None = None
+    """The vehicle's signing, set by Link: parsers check against it and `mav` signs with it."""
 
     def __init__(self, sysid: int, compid: int):
         self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
         self.bytes_sent = 0
         self.send_errors = 0
+
+    def new_parser(self) -> mavlink.MAVLink:
+        """A robust parser (checking signatures when the vehicle signs)."""
+        return self.signing.parser() if self.signing is not None else _parser()
 
     def fileno_list(self) -> list[socket.socket]:
         raise NotImplementedError
@@ -258,7 +268,7 @@ class UdpEndpoint(Endpoint):
                     self.recv_errors += 1
                     break  # a previous sendto's ICMP error surfaced here; the next datagram may be fine
                 self._heard_from(addr)
-                out.extend(_parser().parse_buffer(data) or [])
+                out.extend(self.new_parser().parse_buffer(data) or [])
         self._error_calls += 1
         if self._error_calls >= PERSISTENT_CALLS:
             self.fail("recvfrom", OSError(f"an error on every receive, {PERSISTENT_CALLS} polls in a row"))
@@ -272,10 +282,10 @@ class UdpEndpoint(Endpoint):
 class _Client:
     """One TCP client: its socket, address, stream parser and the bytes it has yet to be sent."""
 
-    def __init__(self, sock: socket.socket, addr: tuple[str, int]):
+    def __init__(self, sock: socket.socket, addr: tuple[str, int], parser: mavlink.MAVLink | None = None):
         self.sock = sock
         self.addr = addr
-        self.parser = _parser()
+        self.parser = parser if parser is not None else _parser()
         self.backlog = bytearray()
 
 
@@ -328,7 +338,7 @@ class TcpServer(Endpoint):
             conn.setblocking(False)
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, TCP_SNDBUF_BYTES)
-            self.clients[conn] = _Client(conn, addr)
+            self.clients[conn] = _Client(conn, addr, self.new_parser())
             log.info("tcp: client %s:%d", *addr)
 
     def write(self, buf: bytes) -> None:
@@ -396,10 +406,14 @@ class TcpServer(Endpoint):
 
 
 class Link:
-    """All endpoints of one vehicle."""
+    """All endpoints of one vehicle, sharing one signing state (off unless given a key)."""
 
-    def __init__(self, endpoints: list[Endpoint]):
+    def __init__(self, endpoints: list[Endpoint], signing: Signing | None = None):
         self.endpoints = endpoints
+        self.signing = signing if signing is not None else Signing()
+        for ep in endpoints:
+            ep.signing = self.signing
+            self.signing.attach(ep.mav)
 
     def open_endpoints(self) -> list[Endpoint]:
         return [ep for ep in self.endpoints if not ep.closed]
@@ -436,9 +450,9 @@ class Link:
 
 
 def open_link(udp: list[tuple[int, int]], target_host: str, tcp: list[int], sysid: int, compid: int,
-              clock: Callable[[], float] = time.monotonic) -> Link:
+              clock: Callable[[], float] = time.monotonic, signing: Signing | None = None) -> Link:
     """Open every endpoint: `udp` as (remote_port, local_port) pairs (local 0: any free port).
-    `clock` (s, monotonic) times the UDP peers' silence."""
+    `clock` (s, monotonic) times the UDP peers' silence; `signing` is shared by every endpoint."""
     endpoints: list[Endpoint] = []
     try:
         for remote_port, local_port in udp:
@@ -449,4 +463,4 @@ def open_link(udp: list[tuple[int, int]], target_host: str, tcp: list[int], sysi
         for ep in endpoints:
             ep.close()
         raise
-    return Link(endpoints)
+    return Link(endpoints, signing)

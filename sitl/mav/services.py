@@ -1,5 +1,5 @@
-"""The small services: ground-station heartbeats, the (empty) mission, FTP, PING, TIMESYNC and
-ArduPilot's REQUEST_DATA_STREAM."""
+"""The small services: ground-station heartbeats, FTP, PING, TIMESYNC, ArduPilot's
+REQUEST_DATA_STREAM and SETUP_SIGNING (the mission protocol is sitl/mav/mission.py)."""
 
 from __future__ import annotations
 
@@ -13,30 +13,14 @@ if TYPE_CHECKING:
 M = mavlink
 FTP_NAK = 129
 FTP_ERR_UNKNOWN_COMMAND = 7
+MAX_SIGNING_TIMESTAMP = 2 ** 48 - 1
+"""A signature block carries 48 bits of timestamp."""
 
 
 def on_heartbeat(ctx: "Context", endpoint, msg) -> None:
     """A ground station's heartbeat keeps the data link alive (NAV_DLL_ACT, COM_DL_LOSS_T)."""
     if msg.type == M.MAV_TYPE_GCS:
         ctx.v.gcs_heartbeat()
-
-
-def on_mission_request_list(ctx: "Context", endpoint, msg) -> None:
-    ctx.reply(endpoint, ctx.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
-                                                     getattr(msg, "mission_type", 0)))
-
-
-def on_mission_count(ctx: "Context", endpoint, msg) -> None:
-    result = M.MAV_MISSION_ACCEPTED if msg.count == 0 else M.MAV_MISSION_UNSUPPORTED
-    if msg.count:
-        ctx.v.notice("mission", 4, "Missions are not supported")
-    ctx.reply(endpoint, ctx.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result,
-                                                   getattr(msg, "mission_type", 0)))
-
-
-def on_mission_clear_all(ctx: "Context", endpoint, msg) -> None:
-    ctx.reply(endpoint, ctx.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
-                                                   M.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0)))
 
 
 def on_file_transfer_protocol(ctx: "Context", endpoint, msg) -> None:
@@ -72,14 +56,25 @@ def on_request_data_stream(ctx: "Context", endpoint, msg) -> None:
     ctx.schedule.request_data_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
 
 
+def on_setup_signing(ctx: "Context", endpoint, msg) -> None:
+    """A new signing key for every link, refused while armed (as ArduPilot); all-zero key and
+    timestamp turn signing off. While signing, only a frame signed with the current key gets here."""
+    if ctx.v.armed:
+        ctx.v.say(4, "Won't setup signing when armed")
+        return
+    if msg.initial_timestamp > MAX_SIGNING_TIMESTAMP:
+        ctx.v.say(4, "Signing setup refused: timestamp beyond 48 bits")
+        return
+    ctx.signing.set_key(bytes(msg.secret_key), msg.initial_timestamp)
+    ctx.v.say(6, "Signing enabled" if ctx.signing.enabled else "Signing disabled")
+
+
 HANDLERS = {
     "HEARTBEAT": on_heartbeat,
-    "MISSION_REQUEST_LIST": on_mission_request_list,
-    "MISSION_COUNT": on_mission_count,
-    "MISSION_CLEAR_ALL": on_mission_clear_all,
     "FILE_TRANSFER_PROTOCOL": on_file_transfer_protocol,
     "PING": on_ping,
     "TIMESYNC": on_timesync,
     "REQUEST_DATA_STREAM": on_request_data_stream,
+    "SETUP_SIGNING": on_setup_signing,
 }
 """Message type -> handler(ctx, endpoint, msg)."""
