@@ -173,3 +173,67 @@ def reading(state: BatteryState, voltage_v: float, current_a: float, p: Mapping[
     time_left = left_c / drain_a if drain_a >= MIN_CURRENT_FOR_ESTIMATE_A else math.nan
     return Reading(voltage_v, voltage_v / n, current_a, soc, state.charge_c / COULOMB_PER_MAH,
                    state.energy_j, time_left, n, state.warning)
+
+
+class RowParams(NamedTuple):
+    """The parameters `discharged_rows` reads, one entry per vehicle of a fleet ((n,) arrays)."""
+
+    b: np.ndarray
+    rotor_r: np.ndarray
+    eta: np.ndarray
+    n_cells: np.ndarray
+    r_internal: np.ndarray
+    drain_mult: np.ndarray
+    capacity_c: np.ndarray
+    v_empty: np.ndarray
+    v_charged: np.ndarray
+    emergen_thr: np.ndarray
+    crit_thr: np.ndarray
+    low_thr: np.ndarray
+
+
+ROW_SYMBOLS = ("b", "bat_rotor_r", "bat_eta", "bat_n_cells", "bat_r_internal", "bat_drain_mult", "bat_capacity",
+               "bat_v_empty", "bat_v_charged", "bat_emergen_thr", "bat_crit_thr", "bat_low_thr")
+"""The parameters of RowParams, in its order (bat_capacity in mAh; RowParams holds coulombs)."""
+
+
+def row_values(p: Mapping[str, float]) -> list[float]:
+    """One vehicle's entries of RowParams (a fleet refreshes a row when its parameters change)."""
+    values = [float(p[s]) for s in ROW_SYMBOLS]
+    values[3] = float(int(values[3]))
+    values[6] = capacity_c(p)
+    return values
+
+
+def discharged_rows(charge_c: np.ndarray, energy_j: np.ndarray, warning: np.ndarray, omega: np.ndarray,
+                    period_s: float, rp: RowParams) -> tuple[np.ndarray, ...]:
+    """`discharged` for every vehicle of a fleet at once: rows of charge_c (C), energy_j (J),
+    warning (int levels), rotor speeds omega (n, 4) (rad/s; F_i = b Omega_i^2). Returns (charge,
+    energy, warning, terminal voltage V, current A), each (n,). The same steps 1-4 in the same
+    order of operations (tests/test_fleet.py pins it to `discharged`)."""
+    thrust = rp.b[:, None] * (omega * omega)  # Eq. 3 per rotor
+    lifted = np.where(thrust > 0.0, thrust, 0.0) ** 1.5
+    total = ((lifted[:, 0] + lifted[:, 1]) + lifted[:, 2]) + lifted[:, 3]  # step 1
+    power = total / np.sqrt(2.0 * AIR_DENSITY_KG_M3 * (math.pi * rp.rotor_r ** 2)) / rp.eta
+    soc = np.minimum(np.maximum(1.0 - charge_c / rp.capacity_c, 0.0), 1.0)  # step 2
+    g = np.full(soc.shape, OCV_SHAPE[-1][1])
+    done = np.zeros(soc.shape, dtype=bool)
+    for (x0, g0), (x1, g1) in zip(OCV_SHAPE, OCV_SHAPE[1:]):
+        here = ~done & (soc <= x1)
+        g = np.where(here, g0 + (g1 - g0) * (soc - x0) / (x1 - x0), g)
+        done |= here
+    v_oc = rp.v_empty + (rp.v_charged - rp.v_empty) * g
+    n, r = rp.n_cells, rp.r_internal  # step 3
+    with np.errstate(divide="ignore", invalid="ignore"):
+        disc = v_oc * v_oc - 4.0 * r * power / n
+        resistive = (v_oc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
+        ideal = power / (n * v_oc)
+    current = np.where((power <= 0.0) | (v_oc <= 0.0), 0.0, np.where(r <= 0.0, ideal, resistive))
+    voltage = n * (v_oc - current * r)  # step 4
+    drawn = current * period_s * rp.drain_mult
+    charge = charge_c + drawn
+    soc_after = np.minimum(np.maximum(1.0 - charge / rp.capacity_c, 0.0), 1.0)
+    level = np.where(soc_after < rp.emergen_thr, int(BatteryWarning.EMERGENCY),
+                     np.where(soc_after < rp.crit_thr, int(BatteryWarning.CRITICAL),
+                              np.where(soc_after < rp.low_thr, int(BatteryWarning.LOW), int(BatteryWarning.NONE))))
+    return charge, energy_j + voltage * drawn, np.maximum(warning, level), voltage, current

@@ -4,8 +4,9 @@
 authoritative, and each `FleetVehicle` (a `sitl.vehicle.Vehicle`: its own modes, failsafes,
 parameters, setpoints and random generator) reads and writes its row through views, so no state
 is stacked or unstacked per period. A period is: every vehicle `prepare()`s (mode logic, its
-reference), one `kernels.step_fleet` call advances all rows, every battery discharges
-(`discharge`), and the few vehicles outside the flight envelope crash (`check_envelope`). The kernel runs the same `kernels.vehicle_period` as a
+reference), one `kernels.step_fleet` call advances all rows, every battery discharges at once
+(`battery.discharged_rows`), and the few vehicles outside the flight envelope crash
+(`check_envelope`). The kernel runs the same `kernels.vehicle_period` as a
 single vehicle, and vehicle i draws its twelve uniforms per period from its own generator in the
 order `loop.step` does, so vehicle i of a fleet is bit-identical to a single vehicle with its
 seed (tests/test_fleet.py).
@@ -25,7 +26,7 @@ from typing import Sequence
 
 import numpy as np
 
-from sitl import kernels, loop, packing
+from sitl import battery, kernels, loop, packing
 from sitl import vehicle as vehicle_mod
 from sitl.vehicle import Vehicle
 
@@ -79,6 +80,16 @@ class Fleet:
         self.amp = np.zeros((3, n))
         """Rows: measurement half-widths of position (m) and angle (rad), process noise (m/s^2, rad/s^2)."""
         self.c = np.zeros((n, kernels.N_PACKED))
+        self.bat_params = np.zeros((len(battery.ROW_SYMBOLS), n))
+        """Rows of battery.RowParams, one column per vehicle."""
+        self.bat_charge_c, self.bat_energy_j = np.zeros(n), np.zeros(n)
+        self.bat_warning = np.zeros(n, dtype=np.int64)
+        self.bat_levels = [battery.BatteryWarning.NONE] * n
+        """bat_warning as BatteryWarning, kept up to date when a level changes."""
+        self.bat_load = np.zeros((2, n))
+        """Terminal voltage (V) and current (A) of the last period, per vehicle."""
+        self.bat_loaded = np.zeros(n, dtype=bool)
+        """False until a vehicle's first period after start or reboot (its reading is then unloaded)."""
         self.record = {name: np.zeros((n,) + shape) for name, shape in _RECORD_SHAPES.items()}
         self._bad = np.zeros(n, dtype=bool)
         self._blocks = np.zeros((n, DRAW_BLOCK, 12))
@@ -131,10 +142,20 @@ class Fleet:
         self.fault |= self._bad
         self._parity = 1 - self._parity
         self.k += 1
-        for v in vehicles:
-            v.discharge()
+        self._discharge()
         for i in np.flatnonzero(outside_envelope(nxt.x)).tolist():
             vehicles[i].check_envelope()
+
+    def _discharge(self) -> None:
+        """Every battery after this period's step, at once (battery.discharged_rows)."""
+        charge, energy, warning, voltage, current = battery.discharged_rows(
+            self.bat_charge_c, self.bat_energy_j, self.bat_warning, self.current.omega, self.dt,
+            battery.RowParams(*self.bat_params))
+        for i in np.flatnonzero(warning != self.bat_warning).tolist():
+            self.bat_levels[i] = battery.BatteryWarning(int(warning[i]))
+        self.bat_charge_c, self.bat_energy_j, self.bat_warning = charge, energy, warning
+        self.bat_load[0], self.bat_load[1] = voltage, current
+        self.bat_loaded[:] = True
 
     def _draw(self) -> None:
         """This period's twelve uniforms per vehicle, from each vehicle's own generator."""
@@ -150,6 +171,7 @@ class Fleet:
         for i in rows:
             v = self.vehicles[i]
             self.c[i] = packing.packed(v.p)
+            self.bat_params[:, i] = battery.row_values(v.p)
             noise = v.noise()
             self.noise_start_s[i] = noise.start_s
             self.amp[:, i] = noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc
@@ -188,6 +210,8 @@ class FleetVehicle(Vehicle):
         self._sample_at = -1
         self._sample = None
         self._no_sample_at = 0
+        self._battery_at = -1
+        self._battery = None
         """The fleet's k at which last_sample was set to None (a reset): None until the next step."""
         super().__init__(p, rng, paper)
 
@@ -231,6 +255,37 @@ class FleetVehicle(Vehicle):
     @property
     def t(self) -> float:
         return self.fleet.k * self.p["dt"]
+
+    @property
+    def battery(self) -> battery.BatteryState:
+        f, i = self.fleet, self.index
+        if self._battery_at != f.k:
+            self._battery = battery.BatteryState(float(f.bat_charge_c[i]), float(f.bat_energy_j[i]),
+                                                 battery.BatteryWarning(int(f.bat_warning[i])))
+            self._battery_at = f.k
+        return self._battery
+
+    @battery.setter
+    def battery(self, state: battery.BatteryState) -> None:
+        f, i = self.fleet, self.index
+        f.bat_charge_c[i], f.bat_energy_j[i], f.bat_warning[i] = state.charge_c, state.energy_j, int(state.warning)
+        f.bat_levels[i] = battery.BatteryWarning(state.warning)
+        self._battery_at = -1
+
+    @property
+    def battery_warning(self) -> battery.BatteryWarning:
+        return self.fleet.bat_levels[self.index]
+
+    @property
+    def battery_load(self) -> tuple[float, float] | None:
+        f, i = self.fleet, self.index
+        return (float(f.bat_load[0, i]), float(f.bat_load[1, i])) if f.bat_loaded[i] else None
+
+    @battery_load.setter
+    def battery_load(self, load: tuple[float, float] | None) -> None:
+        if load is not None:
+            raise ValueError("a fleet vehicle's battery load is the fleet's (Fleet._discharge)")
+        self.fleet.bat_loaded[self.index] = False
 
     @property
     def controller_fault(self) -> bool:

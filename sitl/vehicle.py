@@ -247,6 +247,11 @@ class Vehicle:
         return bool(self.ref.pos[2] <= GROUND_REF_M and self.state.xh[2, 0] < GROUND_REF_M + ARRIVED_M)
 
     @property
+    def battery_warning(self) -> battery.BatteryWarning:
+        """The worst battery level reached (read by the failsafes every period)."""
+        return self.battery.warning
+
+    @property
     def battery_reading(self) -> battery.Reading:
         """The battery's reading after the last period (unloaded before the first)."""
         return battery.reading_after(self.battery, self.battery_load, self.p)
@@ -490,9 +495,10 @@ class Vehicle:
                 and self.gcs_heartbeat_t is not None and self.t - self.gcs_heartbeat_t > self.p["dl_loss_t"]:
             self.gcs_lost = True
             self.say(4, f"Failsafe: data link lost, {self._act(link_action)}")
-        if self.battery.warning > self.battery_announced:
-            self.battery_announced = self.battery.warning
-            self._battery_failsafe(self.battery.warning)
+        warning = self.battery_warning
+        if warning > self.battery_announced:
+            self.battery_announced = warning
+            self._battery_failsafe(warning)
 
     def _battery_failsafe(self, level: battery.BatteryWarning) -> None:
         """PX4's battery failsafe: LOW warns; CRITICAL and EMERGENCY act on COM_LOW_BAT_ACT (never

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sitl import fleet, params, vehicle
+from sitl import battery, fleet, params, vehicle
 from sitl.vehicle import Mode, Setpoint, Vehicle
 
 PERIODS = 260
@@ -24,6 +24,11 @@ def _script(v: Vehicle, k: int, which: int) -> None:
         v.offboard()
     if which == 1 and 3 < k < 150:
         v.setpoint(Setpoint(np.array([1.0, -0.5, 1.0]), np.full(3, np.nan)))
+    if which == 3 and k == 10:  # a battery that empties within the run: its failsafes act
+        v.p["bat_capacity"], v.p["bat_drain_mult"] = 50.0, 500.0
+        v.params_changed()
+        v.arm()
+        v.takeoff(2.0)
     if which == 2 and k == 40:
         v.p["noise_pos"] = 0.3  # a live parameter change on one vehicle only
         v.params_changed()
@@ -49,9 +54,15 @@ def test_fleet_vehicles_are_bit_identical_to_single_vehicles_with_their_seeds():
             np.testing.assert_array_equal(fv.last_sample.truth, sv.last_sample.truth)
             np.testing.assert_array_equal(fv.last_sample.P, sv.last_sample.P)
             assert fv.mode == sv.mode and fv.armed == sv.armed
+            assert fv.battery.warning == sv.battery.warning
+            np.testing.assert_allclose(fv.battery[:2], sv.battery[:2], rtol=1e-13, atol=1e-12)
+            np.testing.assert_allclose(fv.battery_load, sv.battery_load, rtol=1e-13)
     modes = [v.mode for v in fl.vehicles]
-    assert modes[0] == Mode.HOLD and modes[3] == Mode.READY
-    assert fl.vehicles[0].state.x[2] > 1.0 and fl.vehicles[3].state.x[2] == 0.0  # none moved on another's
+    assert modes[0] == Mode.HOLD and fl.vehicles[0].state.x[2] > 1.0
+    assert fl.vehicles[3].battery.warning == battery.BatteryWarning.EMERGENCY
+    assert fl.vehicles[1].battery.warning == battery.BatteryWarning.NONE  # none drained by another's battery
+    assert [m for _, m in fl.vehicles[3].messages if "battery" in m.lower()] == \
+        [m for _, m in singles[3].messages if "battery" in m.lower()] != []
     assert not np.array_equal(fl.vehicles[2].last_sample.y, fl.vehicles[3].last_sample.y)
 
 
@@ -93,3 +104,23 @@ def test_a_fleet_needs_one_control_period():
 
 def test_grid_offsets():
     assert fleet.grid_offsets_m(5, 5.0) == [(0.0, 0.0), (0.0, 5.0), (0.0, 10.0), (5.0, 0.0), (5.0, 5.0)]
+
+
+def test_discharged_rows_is_discharged_per_vehicle():
+    rng = np.random.default_rng(3)
+    n = 300
+    ps = [_params(bat_r_internal=r, bat_capacity=cap, bat_drain_mult=k)
+          for r, cap, k in zip(rng.choice([0.0, 0.005, 0.2], n), rng.uniform(500, 8000, n), rng.uniform(1, 50, n))]
+    charge = np.array([rng.uniform(0, 0.99) * battery.capacity_c(p) for p in ps])
+    energy = rng.uniform(0, 1e5, n)
+    warning = rng.integers(0, 4, n)
+    omega = rng.uniform(0, 1500, (n, 4)) * (rng.random((n, 4)) > 0.1)
+    rp = battery.RowParams(*np.array([battery.row_values(p) for p in ps]).T)
+    got = battery.discharged_rows(charge, energy, warning, omega, 0.02, rp)
+    for i, p in enumerate(ps):
+        state = battery.BatteryState(charge[i], energy[i], battery.BatteryWarning(int(warning[i])))
+        after, voltage, current = battery.discharged(state, p["b"] * omega[i] ** 2, 0.02, p)
+        np.testing.assert_allclose([got[0][i], got[1][i], got[3][i], got[4][i]],
+                                   [after.charge_c, after.energy_j, voltage, current], rtol=1e-13, atol=1e-12)
+        assert got[2][i] == int(after.warning)
+    assert len(set(got[2].tolist())) > 1
