@@ -184,3 +184,34 @@ def test_fleet_stream_profile_and_set_message_interval_per_vehicle(start_fleet):
     odometry = {r.msg.get_srcSystem() for r in f.log if r.type == "ODOMETRY" and r.k > k0}
     assert odometry == {2}
     assert 45 <= len([r for r in f.log if r.type == "ODOMETRY"]) <= 51  # 25 Hz for 2 s
+
+
+def test_one_vehicle_of_a_fleet_flies_a_mission_the_others_report_none(start_fleet):
+    import mission_client as mc
+
+    f = start_fleet(3)
+    f.step(5)
+    f.sysid = 2  # the mission client addresses vehicle_client.Vehicle.sysid: here vehicle 2
+    home = f.from_system(2, "HOME_POSITION")
+    home = (home[-1].latitude / 1e7, home[-1].longitude / 1e7, home[-1].altitude / 1e3) if home else None
+    if home is None:
+        f.command_long(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        f.step(2)
+        h = f.from_system(2, "HOME_POSITION")[-1]
+        home = (h.latitude / 1e7, h.longitude / 1e7, h.altitude / 1e3)
+    items = [mc.Item(mavlink.MAV_CMD_NAV_TAKEOFF, z=1.5), mc.waypoint_ned(home, 2.0, 0.0, 1.5),
+             mc.waypoint_ned(home, 2.0, 2.0, 1.5)]
+    ack, _ = mc.upload(f, items)
+    assert ack.type == mavlink.MAV_MISSION_ACCEPTED and ack.get_srcSystem() == 2
+    assert f.arm() == mavlink.MAV_RESULT_ACCEPTED
+    assert mc.start(f) == mavlink.MAV_RESULT_ACCEPTED
+    f.advance(15.0)
+    reached = [m.seq for m in f.from_system(2, "MISSION_ITEM_REACHED")]
+    assert sorted(set(reached)) == [0, 1, 2]
+    for sysid in (1, 3):
+        current = f.from_system(sysid, "MISSION_CURRENT")
+        assert len(current) >= 14 and all(m.total == 0xFFFF for m in current)  # 1 Hz, no mission
+        assert not f.from_system(sysid, "MISSION_ITEM_REACHED")
+        assert abs(f.from_system(sysid, "LOCAL_POSITION_NED")[-1].z) < 0.05
+    lp = f.from_system(2, "LOCAL_POSITION_NED")[-1]
+    assert math.hypot(lp.x - 2.0, lp.y - 2.0) < 0.5

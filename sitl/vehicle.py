@@ -556,7 +556,7 @@ class Vehicle:
 
     def _progress(self) -> None:
         mode = self.mode
-        if mode not in (Mode.TAKEOFF, Mode.LAND, Mode.RETURN):
+        if mode not in (Mode.TAKEOFF, Mode.LAND, Mode.MISSION, Mode.RETURN):
             return
         est = self.estimate
         if mode == Mode.TAKEOFF and self.armed and abs(est[2] - self.target.pos_m[2]) < ARRIVED_M:

@@ -27,6 +27,7 @@ from sitl.mav.handlers import Identity
 from sitl.mav.link import Endpoint, Link, LinkError, UdpEndpoint
 from sitl.mav.scheduler import StreamScheduler
 from sitl.mav.server import Server
+from sitl.vehicle import Mode
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +85,10 @@ class FleetServer:
                 self._selector.register(sock, selectors.EVENT_READ, (ep, server))
         self._sockets = tuple(key.fileobj for key in self._selector.get_map().values())
         self._periods = 0
+        self._modes = [s.v.mode for s in servers]
+        """Each vehicle's mode when its mission protocol last ticked."""
+        self._touched: set[int] = set()
+        """id() of the Servers whose handlers ran since the last period (their mission may have changed)."""
 
     def sockets(self) -> tuple:
         """The sockets to wait on (the same tuple object while none has closed)."""
@@ -107,6 +112,7 @@ class FleetServer:
                 for target in self._targets(msg):
                     target.handlers.handle(self._channels[id(target)][ep], msg)
                     touched[id(target)] = target
+        self._touched.update(touched)
         for server in touched.values():
             if server.v.messages:
                 server.flush_statustext()
@@ -133,11 +139,17 @@ class FleetServer:
         self.handle_incoming()
         self.fleet.step()
         t = (self.fleet.k - 1) * self.fleet.dt + 1e-9
-        for server in self.servers:  # most vehicles have no stream due in a given period
-            if t >= server.schedule.next_due_s or server.v.messages:
+        modes, touched = self._modes, self._touched
+        for i, server in enumerate(self.servers):  # most vehicles have nothing due in a given period
+            v = server.v
+            if t >= server.schedule.next_due_s or v.messages:
                 server.emit()
-            else:
+            elif self._mission_may_change(i, server, t):
                 server.tick_missions()
+            else:
+                continue
+            modes[i] = v.mode
+        touched.clear()
         self._periods += 1
         if self._periods % PEER_CHECK_PERIODS == 0:
             for ep in self.shared:
@@ -145,6 +157,16 @@ class FleetServer:
             for ep in self.apis:
                 ep.flush()
         self.send_pending()
+
+    def _mission_may_change(self, i: int, server: Server, t: float) -> bool:
+        """Whether vehicle i's mission protocol has anything to do this period (Server.tick_missions):
+        MISSION_CURRENT due, a transfer in progress, or what MISSION_CURRENT reports may have changed
+        (in AUTO.MISSION, a mode change, a message handled since its last tick). The mission and
+        the mode change only so, so an idle vehicle's mission is not looked at every period."""
+        missions = server.handlers.ctx.missions
+        mode = server.v.mode
+        return (t >= missions.next_current_s or missions.transferring or mode is Mode.MISSION
+                or mode is not self._modes[i] or id(server) in self._touched)
 
     def send_pending(self) -> None:
         for ep in self.shared:

@@ -241,6 +241,16 @@ class MissionProtocol:
                                            *w.params, w.x * scale, w.y * scale, w.z, M.MAV_MISSION_TYPE_MISSION)
 
     # ----- each period -------------------------------------------------------------------------------
+    @property
+    def next_current_s(self) -> float:
+        """Simulated time (s) at which MISSION_CURRENT is next due unless something changes first."""
+        return self._next_current_s
+
+    @property
+    def transferring(self) -> bool:
+        """An upload or a download is in progress (tick() times it out or retries)."""
+        return self.upload is not None or self.download is not None
+
     def tick(self, ctx: "Context") -> None:
         """Retries and timeouts of the transfers; MISSION_CURRENT and MISSION_ITEM_REACHED."""
         now = ctx.v.t
