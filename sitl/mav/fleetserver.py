@@ -86,7 +86,13 @@ class FleetServer:
         self._sockets = tuple(key.fileobj for key in self._selector.get_map().values())
         self._periods = 0
         self._modes = [s.v.mode for s in servers]
-        """Each vehicle's mode when its mission protocol last ticked."""
+        """Each vehicle's mode when its mission protocol last ticked. An idle vehicle's mission
+        protocol (Server.tick_missions) is not looked at every period: only when MISSION_CURRENT
+        is due (_mission_due), a transfer is in progress or it is in AUTO.MISSION (_mission_busy),
+        its mode changed, or a message was handled for it (_touched), which are the only ways
+        what MISSION_CURRENT reports can change."""
+        self._mission_due = [0.0] * len(servers)
+        self._mission_busy = [False] * len(servers)
         self._touched: set[int] = set()
         """id() of the Servers whose handlers ran since the last period (their mission may have changed)."""
 
@@ -139,16 +145,18 @@ class FleetServer:
         self.handle_incoming()
         self.fleet.step()
         t = (self.fleet.k - 1) * self.fleet.dt + 1e-9
-        modes, touched = self._modes, self._touched
+        modes, touched, mission_due, busy = self._modes, self._touched, self._mission_due, self._mission_busy
         for i, server in enumerate(self.servers):  # most vehicles have nothing due in a given period
             v = server.v
             if t >= server.schedule.next_due_s or v.messages:
                 server.emit()
-            elif self._mission_may_change(i, server, t):
-                server.tick_missions()
+            elif t >= mission_due[i] or busy[i] or v.mode is not modes[i] or id(server) in touched:
+                server.tick_missions()  # what MISSION_CURRENT reports may have changed (see below)
             else:
                 continue
-            modes[i] = v.mode
+            missions = server.handlers.ctx.missions
+            modes[i], mission_due[i] = v.mode, missions.next_current_s
+            busy[i] = missions.transferring or v.mode is Mode.MISSION
         touched.clear()
         self._periods += 1
         if self._periods % PEER_CHECK_PERIODS == 0:
@@ -157,16 +165,6 @@ class FleetServer:
             for ep in self.apis:
                 ep.flush()
         self.send_pending()
-
-    def _mission_may_change(self, i: int, server: Server, t: float) -> bool:
-        """Whether vehicle i's mission protocol has anything to do this period (Server.tick_missions):
-        MISSION_CURRENT due, a transfer in progress, or what MISSION_CURRENT reports may have changed
-        (in AUTO.MISSION, a mode change, a message handled since its last tick). The mission and
-        the mode change only so, so an idle vehicle's mission is not looked at every period."""
-        missions = server.handlers.ctx.missions
-        mode = server.v.mode
-        return (t >= missions.next_current_s or missions.transferring or mode is Mode.MISSION
-                or mode is not self._modes[i] or id(server) in self._touched)
 
     def send_pending(self) -> None:
         for ep in self.shared:
