@@ -454,6 +454,15 @@ def vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, arme
 
 
 @njit(**JIT)
+def noise_of(ad, q, r):
+    """Q = exp(ln Q) and R held in the estimator states ad (n, 6, N_AD), into q, r (n, 6)."""
+    for i in range(ad.shape[0]):
+        for j in range(6):
+            q[i, j] = math.exp(ad[i, j, AD_LOG_Q])
+            r[i, j] = ad[i, j, AD_R]
+
+
+@njit(**JIT)
 def step_one(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
              amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc):
     """vehicle_period for one vehicle (arrays without a batch axis)."""

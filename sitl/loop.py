@@ -133,17 +133,17 @@ def _step_one(s, ref, c, noise, draws, on, armed, t, record=None):
     y, est, nu, S, u, sliding, truth_acc = rec
     ad = out[5]
     nxt = VehicleState(s.k + 1, *out[:5], s.fault | bad, ad)
-    q, r = _noise_of(ad)
-    if record is not None:
-        record.q[:] = q
-        record.r[:] = r
-        q, r = record.q, record.r
+    q, r = (np.empty(6), np.empty(6)) if record is None else (record.q, record.r)
+    kernels.noise_of(ad[None], q[None], r[None])
     return nxt, Sample(t, truth, y, est, out[2], nu, S, u, sliding, truth_acc, q, r)
 
 
 def _noise_of(ad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(Q, R) (..., 6) held in the estimator's state."""
-    return np.exp(ad[..., kernels.AD_LOG_Q]), ad[..., kernels.AD_R].copy()
+    """(Q, R) (..., 6) held in the estimator's state (kernels.noise_of)."""
+    batch = ad.shape[:-2]
+    q, r = np.empty(batch + (6,)), np.empty(batch + (6,))
+    kernels.noise_of(np.ascontiguousarray(ad).reshape(-1, 6, kernels.N_AD), q.reshape(-1, 6), r.reshape(-1, 6))
+    return q, r
 
 
 def _step_batch(s, ref, c, noise, rng, on, armed, t, batch):
