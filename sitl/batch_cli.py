@@ -7,7 +7,7 @@
 
     sitl-batch compare --runs 200 --scenario 4.2 --out docs/figures/presets/4.2
 
-metrics.json of a paper or compare run carries, beside the figures of merit, "bound": per DOF the
+metrics.json of a paper, compare or montecarlo run carries, beside the figures of merit, "bound": per DOF the
 achieved estimate RMS, the RMS the filter's own steady-state Riccati solution predicts, the matched
 bound (true noise), NEES and NIS with their chi-square 95 % bands (sitl.metrics.bound_summary);
 bound.png draws them.
@@ -177,6 +177,10 @@ def _montecarlo(args, scenario, seeds: range, title: str) -> None:
     from sitl import figures
 
     figures.write_spread_figure(cell.spread, args.out, title, runs=len(seeds))
+    if cell.bound is not None:
+        from sitl import bound_sums
+
+        result["bound"] = bound_sums.summary(cell.bound, args.dt, scenario.noise, scenario.proc_from_s)
     result["config"] = _config(args, scenario, seeds)
     (args.out / "metrics.json").write_text(json.dumps(result, indent=2) + "\n")
     log.info("wrote %s", args.out / "metrics.json")

@@ -23,7 +23,7 @@ from typing import Callable, Iterator, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from sitl import batch, metrics, scenarios
+from sitl import batch, bound_sums, metrics, scenarios
 
 log = logging.getLogger("sitl.campaign")
 
@@ -74,6 +74,8 @@ class ChunkResult(NamedTuple):
     chunk: Chunk
     per_run: dict[str, np.ndarray]
     spread: object | None = None
+    bound: bound_sums.BoundSums | None = None
+    """The chunk's additive pieces of the bound block (bound_sums.of_trace)."""
 
 
 class CellResult(NamedTuple):
@@ -83,6 +85,8 @@ class CellResult(NamedTuple):
     params: dict[str, float]
     per_run: dict[str, np.ndarray]
     spread: object | None
+    bound: bound_sums.BoundSums | None = None
+    """The chunks' bound sums added in seed order: bound_sums.summary gives the bound block."""
 
 
 def default_chunk(runs: int, periods: int, workers: int | None = None) -> int:
@@ -113,18 +117,20 @@ def plan(cells: int, seeds: range, size: int) -> Iterator[Chunk]:
 
 
 def run_chunk(p: Mapping[str, float], scenario_name: str, chunk: Chunk, spread: bool = False) -> ChunkResult:
-    """The task: one vectorised batch of the chunk's seeds, reduced to per-run metrics.
+    """The task: one vectorised batch of the chunk's seeds, reduced to per-run metrics and the
+    additive sums of the bound block (bound_sums.of_trace).
 
     A run that diverges is a result (stable False, NaN metrics), not an error."""
     scenario = scenarios.SCENARIOS[scenario_name]
     trace = batch.run(p, scenario, list(chunk.seeds))
     per_run = {k: np.asarray(v, dtype=bool if k == "stable" else float) for k, v in metrics.compute(trace).items()}
+    sums = bound_sums.of_trace(trace, p["dt"], scenario.noise, scenario.proc_from_s)
     shown = None
     if spread:
         from sitl import figures
 
         shown = figures.spread(trace, SPREAD_RUNS)
-    return ChunkResult(chunk, per_run, shown)
+    return ChunkResult(chunk, per_run, shown, sums)
 
 
 class _Collector:
@@ -134,6 +140,7 @@ class _Collector:
         self.runs = runs
         self.per_run: list[dict[str, np.ndarray] | None] = [None] * cells
         self.spread: list[object | None] = [None] * cells
+        self.bound: list[dict[int, bound_sums.BoundSums]] = [{} for _ in range(cells)]
 
     def add(self, result: ChunkResult) -> int:
         c = result.chunk
@@ -144,7 +151,16 @@ class _Collector:
             store[k][c.start:c.start + len(c.seeds)] = v
         if result.spread is not None:
             self.spread[c.cell] = result.spread
+        if result.bound is not None:
+            self.bound[c.cell][c.start] = result.bound
         return len(c.seeds)
+
+    def bound_of(self, cell: int) -> bound_sums.BoundSums | None:
+        """The cell's bound sums, chunks added in seed order (None if a chunk sent none)."""
+        parts = self.bound[cell]
+        if not parts or sum(p.nees_run.size for p in parts.values()) != self.runs:
+            return None
+        return bound_sums.combine([parts[k] for k in sorted(parts)])
 
 
 def run_cells(cells: Sequence[Mapping[str, float]], scenario_name: str, seeds: range, size: int,
@@ -172,7 +188,7 @@ def run_cells(cells: Sequence[Mapping[str, float]], scenario_name: str, seeds: r
                 on_runs(n)
     else:
         _run_on_cluster(client, chunks, submit_args, collect, on_runs, in_flight, task)
-    return [CellResult(args[i], collect.per_run[i], collect.spread[i]) for i in range(len(cells))]
+    return [CellResult(args[i], collect.per_run[i], collect.spread[i], collect.bound_of(i)) for i in range(len(cells))]
 
 
 def _run_on_cluster(client, chunks, submit_args, collect, on_runs, in_flight, task) -> None:

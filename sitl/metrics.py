@@ -117,73 +117,9 @@ def quantiles(per_run: Mapping[str, Sequence], levels: Sequence[float] = (0.05, 
     return _summary(per_run, stats)
 
 
-DOF_NAMES = ("x", "y", "z", "phi", "theta", "psi")
-RECOVERY_BIN_S = 1.0
-RECOVERY_FACTOR = 1.1
-STEADY_AFTER_S = 10.0
-"""The bound is a steady-state figure: bound_summary judges t in [last noise change + this, end]
-(4.1, 4.2: [20, 40] s, as the tracking window; qstep: [30, 40] s), past the switch-on transient."""
-
-
-def steady_from(noise, proc_from_s: float | None) -> float:
-    """Start (s) of the steady window: STEADY_AFTER_S after the last change of the noise."""
-    return max(noise.start_s, proc_from_s or 0.0) + STEADY_AFTER_S
-
-
 def bound_summary(tr: Trace, T: float, noise, proc_from_s: float | None = None) -> dict[str, object]:
-    """The filter against its bound, per DOF (m, rad): achieved RMS over runs and the steady
-    window (`steady_from`), the RMS the filter predicts (sitl.bounds.predicted_rms on the Q, R it used), the
-    matched bound (None where the scenario has no process or measurement noise), NEES / NIS means
-    with their chi-square 95 % bands for the number of runs. With proc_from_s (a process noise
-    step): the time after the step from which the 1-s ensemble RMS of every position DOF stays
-    within RECOVERY_FACTOR of the matched bound (None if never)."""
-    from sitl import bounds
+    """The filter against its bound, per DOF (m, rad), over the steady window: see
+    sitl.bound_sums.summary (a campaign in chunks adds the chunks' sums to the same block)."""
+    from sitl import bound_sums
 
-    lo = steady_from(noise, proc_from_s)
-    noisy = _window(tr.t, lo, float(tr.t[-1]))
-    with np.errstate(all="ignore"):
-        err = tr.est[:, noisy, 0:6] - tr.truth[:, noisy, 0:6]
-        achieved = np.sqrt(np.mean(err ** 2, axis=(0, 1)))
-        Q = np.exp(np.mean(np.log(tr.q[:, noisy]), axis=1))
-        R = np.exp(np.mean(np.log(tr.r[:, noisy]), axis=1))
-        err_state = np.stack([tr.est[:, noisy, 0:6] - tr.truth[:, noisy, 0:6],
-                              tr.est[:, noisy, 6:12] - tr.truth[:, noisy, 6:12]], axis=-1)
-        nees = okf.nees(err_state, tr.P[:, noisy])
-        nis = okf.nis(tr.nu[:, noisy], tr.S[:, noisy])
-    runs = tr.truth.shape[0]
-    matched = bounds.matched_rms(T, noise)
-    out: dict[str, object] = {
-        "dof": list(DOF_NAMES),
-        "achieved_rms": [_json_number(v) for v in achieved],
-        "predicted_rms": [_json_number(v) for v in bounds.predicted_rms(T, Q, R)],
-        "matched_rms": matched,
-        "achieved_over_matched": [None if m is None else _json_number(a / m) for a, m in zip(achieved, matched)],
-        "q_used": [_json_number(v) for v in np.median(Q, axis=0)],
-        "r_used": [_json_number(v) for v in np.median(R, axis=0)],
-        "nees": {"mean": _json_number(np.mean(nees)), "per_dof": [_json_number(v) for v in np.mean(nees, axis=(0, 1))],
-                 "median_of_runs": _json_number(np.median(np.mean(nees, axis=(1, 2)))),
-                 "band95": list(bounds.chi2_band(runs, 2))},
-        "nis": {"mean": _json_number(np.mean(nis)), "per_dof": [_json_number(v) for v in np.mean(nis, axis=(0, 1))],
-                "band95": list(bounds.chi2_band(runs, 1))},
-        "runs": runs,
-        "window_s": [lo, float(tr.t[-1])],
-    }
-    if proc_from_s is not None:
-        out["recovery_s"] = recovery_time(tr, T, matched, proc_from_s)
-    return out
-
-
-def recovery_time(tr: Trace, T: float, matched: list, after_s: float) -> float | None:
-    """Seconds after `after_s` from which every 1-s bin's ensemble RMS of each position DOF stays
-    within RECOVERY_FACTOR times its matched bound (None when it never does)."""
-    per_bin = max(1, int(round(RECOVERY_BIN_S / T)))
-    start = int(np.searchsorted(tr.t, after_s - 1e-9))
-    ok = []
-    for k in range(start, tr.t.size - per_bin + 1, per_bin):
-        with np.errstate(all="ignore"):
-            rms = np.sqrt(np.mean((tr.est[:, k:k + per_bin, 0:3] - tr.truth[:, k:k + per_bin, 0:3]) ** 2, axis=(0, 1)))
-        ok.append(all(m is not None and r <= RECOVERY_FACTOR * m for r, m in zip(rms, matched[:3])))
-    for i in range(len(ok)):
-        if all(ok[i:]):
-            return float(i * per_bin * T)
-    return None
+    return bound_sums.summary(bound_sums.of_trace(tr, T, noise, proc_from_s), T, noise, proc_from_s)

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from sitl import batch, batch_cli, campaign, metrics, params, scenarios
+from sitl import batch, batch_cli, bound_sums, campaign, metrics, params, scenarios
 
 distributed = pytest.importorskip("distributed", reason="needs the cluster extra (dask[distributed])")
 
@@ -191,3 +191,64 @@ def test_montecarlo_on_workers_writes_the_same_metrics_json_as_in_process(tmp_pa
     here = (tmp_path / "here" / "metrics.json").read_text()
     assert here == (tmp_path / "cluster" / "metrics.json").read_text()
     assert json.loads(here)["runs"] == 9 and (tmp_path / "cluster" / "montecarlo.png").exists()
+
+
+def _assert_close_block(got, want, rel=1e-9):
+    """Two bound blocks equal up to floating rounding (None where the other is None)."""
+    if isinstance(want, dict):
+        assert got.keys() == want.keys()
+        for k in want:
+            _assert_close_block(got[k], want[k], rel)
+    elif isinstance(want, list):
+        assert len(got) == len(want)
+        for g, w in zip(got, want):
+            _assert_close_block(g, w, rel)
+    elif isinstance(want, float):
+        assert got == pytest.approx(want, rel=rel, abs=0.0)
+    else:
+        assert got == want
+
+
+@pytest.mark.parametrize("size", [2, 5])
+def test_chunked_bound_sums_give_the_bound_block_of_one_batch(size):
+    """A process noise step (recovery bins) and the adaptive preset (Q, R vary per run)."""
+    scenario = scenarios.SCENARIOS["qstep"]
+    p = batch.scenario_params(params.with_overrides(params.defaults(), {"dt": 0.2, "filter": "adaptive"}), scenario)
+    seeds = range(3, 10)
+    (cell,) = campaign.run_cells([p], "qstep", seeds, size)
+    got = bound_sums.summary(cell.bound, 0.2, scenario.noise, scenario.proc_from_s)
+    want = metrics.bound_summary(batch.run(p, scenario, list(seeds)), 0.2, scenario.noise, scenario.proc_from_s)
+    _assert_close_block(got, want)
+    assert got["runs"] == 7 and got["recovery_bins"] and got["nees"]["mean"] > 0.0
+
+
+def test_bound_sums_of_a_run_do_not_depend_on_its_chunk():
+    """Run 4's per-run rows are the same bits in a chunk of 1 and in a chunk of 6."""
+    p, scenario = _params(filter="adaptive"), scenarios.SCENARIOS[SCENARIO]
+    alone = bound_sums.of_trace(batch.run(p, scenario, [4]), 0.2, scenario.noise)
+    among = bound_sums.of_trace(batch.run(p, scenario, [1, 2, 3, 4, 5, 6]), 0.2, scenario.noise)
+    for field in ("nees_run", "log_q_run", "log_r_run"):
+        assert np.array_equal(getattr(alone, field)[0], getattr(among, field)[3]), field
+
+
+def test_bound_block_matches_the_direct_formulas_on_one_batch():
+    """achieved RMS and NEES mean as plain numpy over runs and the steady window [20, 40] s."""
+    p, scenario = _params(), scenarios.SCENARIOS[SCENARIO]
+    tr = batch.run(p, scenario, [0, 1, 2])
+    block = metrics.bound_summary(tr, 0.2, scenario.noise)
+    keep = tr.t >= 20.0 - 1e-9
+    err = tr.est[:, keep, 0:6] - tr.truth[:, keep, 0:6]
+    assert block["achieved_rms"] == pytest.approx(np.sqrt(np.mean(err ** 2, axis=(0, 1))), rel=1e-12)
+    e = np.stack([err, tr.est[:, keep, 6:12] - tr.truth[:, keep, 6:12]], axis=-1)
+    from sitl import okf
+
+    assert block["nees"]["mean"] == pytest.approx(float(np.mean(okf.nees(e, tr.P[:, keep]))), rel=1e-12)
+
+
+def test_montecarlo_metrics_json_carries_the_bound_block(tmp_path):
+    args = ["montecarlo", "--scenario", "qstep", "--filter", "adaptive", "--runs", "5", "--chunk", "2",
+            "--out", str(tmp_path)]
+    assert batch_cli.main(args) == 0
+    block = json.loads((tmp_path / "metrics.json").read_text())["bound"]
+    assert block["runs"] == 5 and block["window_s"][0] == 30.0
+    assert len(block["recovery_bins"]) >= 19 and all(v > 0 for v in block["achieved_rms"])
