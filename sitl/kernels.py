@@ -38,20 +38,22 @@ JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 them, smc.attitude_gains); Q0..Q0+5 and R0..R0+5 are the filter's Q_i and R_i (Eqs. 9-10)."""
 R0 = Q0 + 6
 (AD_ON, AD_LAM_Q, AD_LAM_R, AD_LAM_RS, AD_JUMP, AD_GATE, AD_NIS_HIGH, AD_STEP, AD_LNQ_MIN, AD_LNQ_MAX,
- AD_R_MIN_POS, AD_R_MIN_ANG, AD_R_MAX) = range(R0 + 6, R0 + 19)
+ AD_R_MIN_POS, AD_R_MIN_ANG, AD_R_MAX, AD_DRIFT) = range(R0 + 6, R0 + 20)
 """The adaptive preset's settings (sitl.okf.AdaptSettings, in that order): on (1.0 / 0.0), the
 forgetting factors 1 - T / window of Q, of R and of R's short average, the restart ratio, the NIS
-gate, the short-average NIS above which Q's information forgets fast, the largest step of ln Q, ln Q's floor and ceiling, R's floors (positions, angles) and ceiling."""
-N_PACKED = AD_R_MAX + 1
+gate, the short-average NIS above which Q's information forgets fast, the largest step of ln Q, ln Q's floor and ceiling, R's floors (positions, angles) and ceiling, the drift score above which
+Q's information forgets fast."""
+N_PACKED = AD_DRIFT + 1
 
 # ----- the adaptive noise estimator's state: columns of `ad` (6, N_AD), one row per DOF -----------
 (AD_LOG_Q, AD_R, AD_M2, AD_M2_W, AD_M2S, AD_M2S_W, AD_Y1, AD_Y2, AD_U1, AD_HIST,
- AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO, AD_NIS) = range(17)
-N_AD = 17
+ AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO, AD_NIS, AD_GRAD_S, AD_INFO_S) = range(19)
+N_AD = 19
 """ln Q and R the filter uses next period; the long and short weighted averages of the squared
 second difference m^2 and their weight sums; y(k-1), y(k-2), u(k-2) and how many of the last
 measurements were finite (0..2); d x(k|k) / d ln Q, d P(k|k) / d ln Q (p00, p01, p11); the
-Fisher information of ln Q with forgetting; the short average of nu^2 / S (see sitl.okf.adapt)."""
+Fisher information of ln Q with forgetting; the short averages of nu^2 / S, of the score of ln Q
+and of its one-sample information (see sitl.okf.adapt)."""
 
 # ----- the plant, Eqs. 1-3 -----------------------------------------------------------------------
 
@@ -258,7 +260,7 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
         ad_out[i, AD_U1] = acc[i]
         if c[AD_ON] == 0.0:  # a fixed preset: carry its Q, R, no sensitivities
             ad_out[i, AD_LOG_Q], ad_out[i, AD_R] = math.log(c[Q0 + i]), c[R0 + i]
-            for j in (AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO):
+            for j in (AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO, AD_GRAD_S, AD_INFO_S):
                 ad_out[i, j] = 0.0
             ad_out[i, AD_NIS] = 1.0
             continue
@@ -284,20 +286,27 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
             n01 = d01 - (k1 * d00 + k0 * d01) + k0 * k1 * ds
             n11 = d11 - 2.0 * k1 * d01 + k1 * k1 * ds
             grad = -0.5 * ((1.0 - v * v / s) * ds / s + 2.0 * v * dnu / s)
-            nis = c[AD_LAM_RS] * ad[i, AD_NIS] + (1.0 - c[AD_LAM_RS]) * (v * v / s)
-            lam = c[AD_LAM_RS] if nis > c[AD_NIS_HIGH] else c[AD_LAM_Q]  # S too small of late: forget fast
-            info = lam * ad[i, AD_INFO] + 0.5 * (ds / s) * (ds / s) + dnu * dnu / s
+            ls = c[AD_LAM_RS]
+            nis = ls * ad[i, AD_NIS] + (1.0 - ls) * (v * v / s)
+            one = 0.5 * (ds / s) * (ds / s) + dnu * dnu / s  # this sample's information
+            grad_s = ls * ad[i, AD_GRAD_S] + (1.0 - ls) * grad
+            info_s = ls * ad[i, AD_INFO_S] + (1.0 - ls) * one
+            drift = grad_s * grad_s * (1.0 + ls) > c[AD_DRIFT] * c[AD_DRIFT] * info_s * (1.0 - ls)
+            lam = ls if nis > c[AD_NIS_HIGH] or drift else c[AD_LAM_Q]  # S too small, or ln Q off: forget fast
+            info = lam * ad[i, AD_INFO] + one
             step = grad / info if info > 0.0 else 0.0
             if v * v > c[AD_GATE] * s:  # far outside what the model allows: Q is too small
                 step = c[AD_STEP]
             if young:
                 step = 0.0
-            if math.isfinite(step) and math.isfinite(info + nis) and math.isfinite(n0 + n1 + n00 + n01 + n11):
+            if (math.isfinite(step) and math.isfinite(info + nis + grad_s + info_s)
+                    and math.isfinite(n0 + n1 + n00 + n01 + n11)):
                 step = _clip(step, -c[AD_STEP], c[AD_STEP])
                 ad_out[i, AD_LOG_Q] = _clip(ad[i, AD_LOG_Q] + step, c[AD_LNQ_MIN], c[AD_LNQ_MAX])
                 ad_out[i, AD_DX0], ad_out[i, AD_DX1] = n0, n1
                 ad_out[i, AD_DP00], ad_out[i, AD_DP01], ad_out[i, AD_DP11] = n00, n01, n11
                 ad_out[i, AD_INFO], ad_out[i, AD_NIS] = info, nis
+                ad_out[i, AD_GRAD_S], ad_out[i, AD_INFO_S] = grad_s, info_s
                 continue
         if not math.isfinite(dxp0 + dxp1 + d00 + d01 + d11):  # a non-finite sensitivity restarts it
             dxp0 = dxp1 = d00 = d01 = d11 = 0.0

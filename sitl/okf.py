@@ -20,7 +20,7 @@ from typing import Mapping, NamedTuple
 import numpy as np
 
 from sitl.kernels import (AD_DP00, AD_DP01, AD_DP11, AD_DX0, AD_DX1, AD_HIST, AD_INFO, AD_LOG_Q, AD_M2, AD_M2_W,
-                          AD_M2S, AD_M2S_W, AD_NIS, AD_R, AD_U1, AD_Y1, AD_Y2, N_AD)
+                          AD_GRAD_S, AD_INFO_S, AD_M2S, AD_M2S_W, AD_NIS, AD_R, AD_U1, AD_Y1, AD_Y2, N_AD)
 
 
 class Preset(enum.IntEnum):
@@ -143,6 +143,7 @@ class AdaptSettings(NamedTuple):
     r_min_pos: float
     r_min_ang: float
     r_max: float
+    drift: float
 
 
 RESTART_SHARE = 5.0
@@ -156,7 +157,7 @@ def adapt_settings(p: Mapping[str, float], T: float) -> AdaptSettings:
                          _forget(T, win_r / RESTART_SHARE), p["ad_jump"], p["ad_gate"], p["ad_nis_high"],
                          p["ad_rate"] * T,
                          math.log(p["ad_q_min"]), math.log(p["ad_q_max"]), p["ad_r_min_pos"], p["ad_r_min_ang"],
-                         p["ad_r_max"])
+                         p["ad_r_max"], p["ad_drift"])
 
 
 def _forget(T: float, window_s: float) -> float:
@@ -204,8 +205,11 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         cannot explain: Q is too small), then between ln Q's floor and ceiling.
     Two guards for transients: while R's average is younger than its short window (the start,
     a restart), theta holds (R is not known yet, a large innovation says nothing about Q); when
-    the short average of nu^2 / S (forgetting lam_rs) exceeds nis_high, the information forgets
-    with lam_rs instead of lam_q, so that Q rises within about the short window after a step.
+    the short average of nu^2 / S (forgetting lam_rs) exceeds nis_high, or the short average of the
+    score g is far from 0 for its information (ln Q is off: g_s^2 (1 + lam_rs) > drift^2 I_s
+    (1 - lam_rs), g_s and I_s the short averages of g and of one sample's information, z > drift
+    for a z-score of the average), the information forgets with lam_rs instead of lam_q, so that
+    Q moves within about the short window after a step, at any T.
     A non-finite measurement (or sensitivity) is not used. With a fixed preset the state carries
     the packed Q and R and no sensitivities.
     """
@@ -236,6 +240,7 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
             out[..., AD_LOG_Q] = np.log(m.Q)
             out[..., AD_R] = m.R
             out[..., AD_DX0:AD_INFO + 1] = 0.0
+            out[..., AD_GRAD_S] = out[..., AD_INFO_S] = 0.0
             out[..., AD_NIS] = 1.0
             return out
         m2 = out[..., AD_M2]
@@ -258,13 +263,19 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         n01 = d01 - (k1 * d00 + k0 * d01) + k0 * k1 * ds
         n11 = d11 - 2.0 * k1 * d01 + k1 * k1 * ds
         grad = -0.5 * ((1.0 - v * v / S) * ds / S + 2.0 * v * dnu / S)
-        nis = settings.lam_rs * ad[..., AD_NIS] + (1.0 - settings.lam_rs) * (v * v / S)
-        lam = np.where(nis > settings.nis_high, settings.lam_rs, settings.lam_q)
-        info = lam * ad[..., AD_INFO] + 0.5 * (ds / S) * (ds / S) + dnu * dnu / S
+        ls = settings.lam_rs
+        nis = ls * ad[..., AD_NIS] + (1.0 - ls) * (v * v / S)
+        one = 0.5 * (ds / S) * (ds / S) + dnu * dnu / S
+        grad_s = ls * ad[..., AD_GRAD_S] + (1.0 - ls) * grad
+        info_s = ls * ad[..., AD_INFO_S] + (1.0 - ls) * one
+        drift = grad_s * grad_s * (1.0 + ls) > settings.drift * settings.drift * info_s * (1.0 - ls)
+        lam = np.where((nis > settings.nis_high) | drift, ls, settings.lam_q)
+        info = lam * ad[..., AD_INFO] + one
         step = np.where(info > 0.0, grad / info, 0.0)
         step = np.where(v * v > settings.gate * S, settings.step, step)
         step = np.where(young, 0.0, step)
-        ok = finite & np.isfinite(step) & np.isfinite(info + nis) & np.isfinite(n0 + n1 + n00 + n01 + n11)
+        ok = (finite & np.isfinite(step) & np.isfinite(info + nis + grad_s + info_s)
+              & np.isfinite(n0 + n1 + n00 + n01 + n11))
         step = _clip(step, -settings.step, settings.step)
         lnq = np.where(ok, ad[..., AD_LOG_Q] + step, ad[..., AD_LOG_Q])
         out[..., AD_LOG_Q] = _clip(lnq, settings.lnq_min, settings.lnq_max)
@@ -274,6 +285,8 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
             out[..., col] = np.where(ok, new, old)
         out[..., AD_INFO] = np.where(ok, info, ad[..., AD_INFO])
         out[..., AD_NIS] = np.where(ok, nis, ad[..., AD_NIS])
+        out[..., AD_GRAD_S] = np.where(ok, grad_s, ad[..., AD_GRAD_S])
+        out[..., AD_INFO_S] = np.where(ok, info_s, ad[..., AD_INFO_S])
     return out
 
 

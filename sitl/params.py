@@ -166,6 +166,8 @@ ADAPTIVE = (
        "adaptive: floor of the estimated angle R (0.06 deg)"),
     _p("ad_r_max", "OKF_AD_R_MAX", 1e3, "m^2 | rad^2", 1e-15, 1e6, "docs/paper.md",
        "adaptive: ceiling of the estimated R"),
+    _p("ad_drift", "OKF_AD_DRIFT", 3.0, "-", 0.5, 1e6, "docs/paper.md",
+       "adaptive: when the short (R window / 5) average of ln Q's score exceeds this many of its sigmas, Q's information forgets over that short window"),
 )
 
 OPTIONS = (
