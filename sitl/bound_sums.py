@@ -16,6 +16,7 @@ import numpy as np
 
 from sitl import bounds, okf
 from sitl.batch import Trace
+from sitl.metrics import _json_number
 from sitl.sensors import NoiseModel
 
 DOF_NAMES = ("x", "y", "z", "phi", "theta", "psi")
@@ -102,11 +103,6 @@ def combine(parts: Sequence[BoundSums]) -> BoundSums:
                      *(np.sum([getattr(p, f) for p in parts], axis=0) for f in ("sq_err", "nees", "nis")),
                      *(np.concatenate([getattr(p, f) for p in parts]) for f in ("nees_run", "log_q_run", "log_r_run")),
                      np.sum([p.bin_sq_err for p in parts], axis=0), np.sum([p.bin_samples for p in parts], axis=0))
-
-
-def _json_number(v):
-    """JSON has no NaN or infinity: those become None."""
-    return float(v) if np.isfinite(v) else None
 
 
 def summary(s: BoundSums, T: float, noise: NoiseModel, proc_from_s: float | None = None) -> dict[str, object]:
