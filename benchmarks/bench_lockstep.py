@@ -82,12 +82,8 @@ def one_round(periods: int) -> tuple[float, int]:
         elapsed = time.perf_counter() - start
         return elapsed, listener.datagrams - before
     finally:
-        proc.stdin.close()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        proc.stdin.close()  # end of input: sitl-quad --lockstep stops
+        bench_start.reap(proc)
         listener.close()
 
 

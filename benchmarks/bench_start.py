@@ -54,12 +54,17 @@ def first_heartbeat_s(cache_dir: str) -> float:
         raise RuntimeError(f"no HEARTBEAT within {TIMEOUT_S} s")
     finally:
         proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        reap(proc)
         sock.close()
+
+
+def reap(proc: subprocess.Popen) -> None:
+    """Wait for the process this benchmark started to end (killed after 10 s)."""
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
 
 
 def measure(warm: int) -> dict[str, object]:
