@@ -119,11 +119,11 @@ def local_position_ned_cov(s: Snapshot, st: Status, mav) -> object:
     """Per axis the filter's [position, velocity] covariance; axes are filtered independently
     (off-axis terms 0); the acceleration rows are not estimated (NaN)."""
     e = s.estimate
-    cov = [0.0 if j < 6 else float("nan") for i in range(9) for j in range(i, 9)]
-    for axis in range(3):
-        cov[_tri9(axis, axis)] = f32(s.pose_var_ned[axis])
-        cov[_tri9(axis + 3, axis + 3)] = f32(s.vel_var_ned[axis])
-        cov[_tri9(axis, axis + 3)] = f32(s.pos_vel_cov_ned[axis])
+    cov = list(_COV9_ZERO)
+    for axis, (pp, vv, pv) in enumerate(_COV9_AXES):
+        cov[pp] = f32(s.pose_var_ned[axis])
+        cov[vv] = f32(s.vel_var_ned[axis])
+        cov[pv] = f32(s.pos_vel_cov_ned[axis])
     return mav.local_position_ned_cov_encode(
         s.time_usec, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, *e.pos_ned_m, *e.vel_ned_m_s,
         *e.acc_ned_m_s2, cov)
@@ -132,6 +132,13 @@ def local_position_ned_cov(s: Snapshot, st: Status, mav) -> object:
 def _tri9(i: int, j: int) -> int:
     """Index of (i, j), i <= j, in the row-major upper triangle of a 9 x 9 matrix."""
     return i * 9 - i * (i - 1) // 2 + (j - i)
+
+
+_COV9_ZERO = tuple(0.0 if j < 6 else math.nan for i in range(9) for j in range(i, 9))
+"""LOCAL_POSITION_NED_COV's triangle before the filter's terms go in: 0 off-axis, NaN for the
+acceleration rows (not estimated)."""
+_COV9_AXES = tuple((_tri9(a, a), _tri9(a + 3, a + 3), _tri9(a, a + 3)) for a in range(3))
+"""Per NED axis: where its position variance, velocity variance and their covariance go."""
 
 
 def estimator_status(s: Snapshot, st: Status, mav) -> object:
