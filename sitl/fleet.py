@@ -92,6 +92,8 @@ class Fleet:
         """False until a vehicle's first period after start or reboot (its reading is then unloaded)."""
         self.record = {name: np.zeros((n,) + shape) for name, shape in _RECORD_SHAPES.items()}
         self._bad = np.zeros(n, dtype=bool)
+        self._q, self._r = np.zeros((n, 6)), np.zeros((n, 6))
+        self._noise_at = -1
         self._blocks = np.zeros((n, DRAW_BLOCK, 12))
         self._draws = np.zeros((n, 12))
         self._drawn = DRAW_BLOCK
@@ -145,6 +147,14 @@ class Fleet:
         self._discharge()
         for i in np.flatnonzero(outside_envelope(nxt.x)).tolist():
             vehicles[i].check_envelope()
+
+    def held_noise(self) -> tuple[np.ndarray, np.ndarray]:
+        """(Q, R) (n, 6) every estimator holds after the last step (kernels.noise_of, once per
+        period, when a sample is first read)."""
+        if self._noise_at != self.k:
+            kernels.noise_of(self.current.ad, self._q, self._r)
+            self._noise_at = self.k
+        return self._q, self._r
 
     def _discharge(self) -> None:
         """Every battery after this period's step, at once (battery.discharged_rows)."""
@@ -239,7 +249,8 @@ class FleetVehicle(Vehicle):
             return None
         if self._sample_at != f.k:
             i, rec = self.index, f.record
-            q, r = loop.noise_of(f.current.ad[i])
+            q, r = f.held_noise()
+            q, r = q[i], r[i]
             self._sample = loop.Sample((f.k - 1) * f.dt, f.previous.x[i], rec["y"][i], rec["est"][i],
                                        f.current.P[i], rec["nu"][i], rec["S"][i], rec["u"][i], rec["s"][i],
                                        rec["truth_acc"][i], q, r)

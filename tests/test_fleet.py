@@ -53,6 +53,8 @@ def test_fleet_vehicles_are_bit_identical_to_single_vehicles_with_their_seeds():
             np.testing.assert_array_equal(fv.last_sample.est, sv.last_sample.est)
             np.testing.assert_array_equal(fv.last_sample.truth, sv.last_sample.truth)
             np.testing.assert_array_equal(fv.last_sample.P, sv.last_sample.P)
+            np.testing.assert_array_equal(fv.last_sample.q, sv.last_sample.q)
+            np.testing.assert_array_equal(fv.last_sample.r, sv.last_sample.r)
             assert fv.mode == sv.mode and fv.armed == sv.armed
             assert fv.battery.warning == sv.battery.warning
             np.testing.assert_allclose(fv.battery[:2], sv.battery[:2], rtol=1e-13, atol=1e-12)
