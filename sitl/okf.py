@@ -126,7 +126,7 @@ class AdaptSettings(NamedTuple):
     lam_q, lam_r, lam_rs: forgetting factors 1 - T / window of Q's information, R's average and
     R's short average (window / RESTART_SHARE); jump: the ratio between the two that restarts both
     at the newest sample; gate: the NIS above which ln Q rises by `step`, the largest change of
-    ln Q in one period (rate T); nis_high: the short-average NIS above which Q's information
+    ln Q in one period (rate sqrt(T), see `adapt`); nis_high: the short-average NIS above which Q's information
     forgets with lam_rs; ln Q's floor and ceiling, R's floors (positions, angles) and ceiling.
     """
 
@@ -155,7 +155,7 @@ def adapt_settings(p: Mapping[str, float], T: float) -> AdaptSettings:
     win_r = p["ad_win_r"]
     return AdaptSettings(int(p["filter"]) == Preset.ADAPTIVE, _forget(T, p["ad_win_q"]), _forget(T, win_r),
                          _forget(T, win_r / RESTART_SHARE), p["ad_jump"], p["ad_gate"], p["ad_nis_high"],
-                         p["ad_rate"] * T,
+                         p["ad_rate"] * math.sqrt(T),
                          math.log(p["ad_q_min"]), math.log(p["ad_q_max"]), p["ad_r_min_pos"], p["ad_r_min_ang"],
                          p["ad_r_max"], p["ad_drift"])
 
@@ -203,6 +203,12 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         g = -1/2 [(1 - nu^2 / S) dS / S + 2 nu dnu / S],   I = lam_q I + 1/2 (dS / S)^2 + dnu^2 / S,
         theta += clip(g / I, -step, step), or + step when nu^2 > gate S (an innovation the model
         cannot explain: Q is too small), then between ln Q's floor and ceiling.
+    step = rate sqrt(T), not rate T: one sample's information is proportional to T (the
+    information per second about ln Q is the same at any T), so with I over a window of fixed
+    seconds the steps g / I are a random walk whose noise per step grows as sqrt(T). A clip at
+    rate T bites a share of that noise that grows as T falls, and a symmetric clip of a noisy step
+    keeps little of its mean: at T = 0.01 s ln Q rose about 5 times slower per second than at
+    0.2 s. A clip at rate sqrt(T) cuts the same share at any T.
     Two guards for transients: while R's average is younger than its short window (the start,
     a restart), theta holds (R is not known yet, a large innovation says nothing about Q); when
     the short average of nu^2 / S (forgetting lam_rs) exceeds nis_high, or the short average of the

@@ -154,8 +154,9 @@ ADAPTIVE = (
        "adaptive: an innovation with nu^2 / S above this raises ln Q at the largest rate (the model is short)"),
     _p("ad_nis_high", "OKF_AD_NIS_HI", 2.0, "-", 1.0, 1e6, "docs/paper.md",
        "adaptive: when the short (R window / 5) average of nu^2 / S exceeds this, Q's information forgets over that short window"),
-    _p("ad_rate", "OKF_AD_RATE", 5.0, "1/s", 0.01, 100.0, "docs/paper.md",
-       "adaptive: largest change of ln Q per second (a step is at most rate T)"),
+    _p("ad_rate", "OKF_AD_RATE", 2.236, "1/sqrt(s)", 0.01, 100.0, "docs/paper.md",
+       "adaptive: a step of ln Q is at most rate sqrt(T) (the steps' noise grows as sqrt(T): the clip bites "
+       "the same share of it at any T; 1 per period at T = 0.2 s)"),
     _p("ad_q_min", "OKF_AD_Q_MIN", 3e-3, "(m/s^2)^2 | (rad/s^2)^2", 1e-12, 1e3, "docs/paper.md",
        "adaptive: floor of the estimated Q (the per-DOF model is never exact: the tuned floor)"),
     _p("ad_q_max", "OKF_AD_Q_MAX", 1e3, "(m/s^2)^2 | (rad/s^2)^2", 1e-12, 1e6, "docs/paper.md",
