@@ -124,7 +124,7 @@ class AdaptSettings(NamedTuple):
     """The adaptive estimator's constants for one period T (from OKF_AD_*, see sitl.params).
 
     lam_q, lam_r, lam_rs: forgetting factors 1 - T / window of Q's information, R's average and
-    R's short average (window / RESTART_SHARE); jump: the ratio between the two that restarts both
+    R's short average (`short_window_s`); jump: the ratio between the two that restarts both
     at the newest sample; gate: the NIS above which ln Q rises by `step`, the largest change of
     ln Q in one period (rate sqrt(T), see `adapt`); nis_high: the short-average NIS above which Q's information
     forgets with lam_rs; ln Q's floor and ceiling, R's floors (positions, angles) and ceiling.
@@ -147,14 +147,25 @@ class AdaptSettings(NamedTuple):
 
 
 RESTART_SHARE = 5.0
-"""R's short average remembers window / RESTART_SHARE."""
+"""R's short average remembers window / RESTART_SHARE (at least OKF_AD_SHORT_N periods)."""
+
+
+def short_window_s(p: Mapping[str, float], T: float) -> float:
+    """The memory (s) of the short averages: R window / RESTART_SHARE, and at least OKF_AD_SHORT_N
+    periods (nu^2 / S and m^2 are one number a period: an average of n scatters by about
+    sqrt(2 / n), so at T = 0.2 s the 1-s window holds 5). The default 5 keeps 1 s at T <= 0.2 s.
+    10 (2 s at 0.2 s) was measured in docs/paper.md: fewer chance triggers of the guards, qstep's
+    recovery 7 -> 2 s, but mostly because ln Q then falls more slowly from its start at 1 (at
+    20 s it is 0.36 of the true Q, not at its floor), which costs 4.1 about 4 % of position RMS
+    and biases the angles' R low by up to 2 (R subtracts T^4 Q / 2 with that Q)."""
+    return max(p["ad_win_r"] / RESTART_SHARE, p["ad_short_n"] * T)
 
 
 def adapt_settings(p: Mapping[str, float], T: float) -> AdaptSettings:
     """The settings of the adaptive preset (on when OKF_PRESET = adaptive)."""
     win_r = p["ad_win_r"]
     return AdaptSettings(int(p["filter"]) == Preset.ADAPTIVE, _forget(T, p["ad_win_q"]), _forget(T, win_r),
-                         _forget(T, win_r / RESTART_SHARE), p["ad_jump"], p["ad_gate"], p["ad_nis_high"],
+                         _forget(T, short_window_s(p, T)), p["ad_jump"], p["ad_gate"], p["ad_nis_high"],
                          p["ad_rate"] * math.sqrt(T),
                          math.log(p["ad_q_min"]), math.log(p["ad_q_max"]), p["ad_r_min_pos"], p["ad_r_min_ang"],
                          p["ad_r_max"], p["ad_drift"])

@@ -149,11 +149,11 @@ ADAPTIVE = (
     _p("ad_win_r", "OKF_AD_WIN_R", 5.0, "s", 0.05, 600.0, "docs/paper.md",
        "adaptive: memory of the second-difference covariance matching of R"),
     _p("ad_jump", "OKF_AD_JUMP", 4.0, "-", 1.5, 1e3, "docs/paper.md",
-       "adaptive: R's average restarts at the newest sample when its short (window / 5) average differs from it by this factor"),
+       "adaptive: R's average restarts at the newest sample when its short (window / 5, at least OKF_AD_SHORT_N periods) average differs from it by this factor"),
     _p("ad_gate", "OKF_AD_GATE", 25.0, "-", 4.0, 1e6, "docs/paper.md",
        "adaptive: an innovation with nu^2 / S above this raises ln Q at the largest rate (the model is short)"),
     _p("ad_nis_high", "OKF_AD_NIS_HI", 2.0, "-", 1.0, 1e6, "docs/paper.md",
-       "adaptive: when the short (R window / 5) average of nu^2 / S exceeds this, Q's information forgets over that short window"),
+       "adaptive: when the short (OKF_AD_SHORT_N) average of nu^2 / S exceeds this, Q's information forgets over that short window"),
     _p("ad_rate", "OKF_AD_RATE", 2.236, "1/sqrt(s)", 0.01, 100.0, "docs/paper.md",
        "adaptive: a step of ln Q is at most rate sqrt(T) (the steps' noise grows as sqrt(T): the clip bites "
        "the same share of it at any T; 1 per period at T = 0.2 s)"),
@@ -168,7 +168,10 @@ ADAPTIVE = (
     _p("ad_r_max", "OKF_AD_R_MAX", 1e3, "m^2 | rad^2", 1e-15, 1e6, "docs/paper.md",
        "adaptive: ceiling of the estimated R"),
     _p("ad_drift", "OKF_AD_DRIFT", 3.0, "-", 0.5, 1e6, "docs/paper.md",
-       "adaptive: when the short (R window / 5) average of ln Q's score exceeds this many of its sigmas, Q's information forgets over that short window"),
+       "adaptive: when the short (OKF_AD_SHORT_N) average of ln Q's score exceeds this many of its sigmas, Q's information forgets over that short window"),
+    _p("ad_short_n", "OKF_AD_SHORT_N", 5.0, "periods", 2.0, 1e4, "docs/paper.md",
+       "adaptive: the short averages (R's restart test, the NIS and score guards) remember the longer of R window / 5 "
+       "and this many periods (nu^2 / S is one number a period: an average of n scatters by about sqrt(2 / n))"),
 )
 
 OPTIONS = (

@@ -69,7 +69,7 @@ def test_a_fixed_preset_carries_its_own_q_and_r_and_switching_to_adaptive_contin
     p["filter"] = okf.Preset.ADAPTIVE  # what PARAM_SET OKF_PRESET = 2 does in flight
     ref = smc.hold(np.array(scenarios.PAPER_REF))
     _, sample = loop.step(state, ref, p, sensors.NoiseModel(0.1, 0.01, 0.0, 0.0), np.random.default_rng(2))
-    assert np.all(np.abs(np.log(sample.q / samples[-1].q)) <= p["ad_rate"] * p["dt"] + 1e-12)
+    assert np.all(np.abs(np.log(sample.q / samples[-1].q)) <= p["ad_rate"] * np.sqrt(p["dt"]) + 1e-12)
 
 
 def test_steady_rms_solves_the_riccati_equation_and_the_band_is_the_chi_square_one():

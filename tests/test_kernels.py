@@ -123,7 +123,7 @@ def test_controller_equals_the_reference(form, dt):
 
 @pytest.mark.parametrize("over", [{}, {"ground": 1}, {"controller": "paper", "filter": "paper"},
                                   {"rotor_clip": "clip", "okf_b": "euler", "dt": 0.05},
-                                  {"filter": "adaptive"}, {"filter": "adaptive", "dt": 0.01, "ad_rate": 50.0},
+                                  {"filter": "adaptive"}, {"filter": "adaptive", "dt": 0.01, "ad_rate": 5.0},
                                   {"filter": "adaptive", "okf_b": "euler", "ground": 1, "ad_win_q": 0.5}])
 def test_one_period_equals_the_reference_period(over):
     """Each period from the same state: the compiled step and the numpy step agree to 1e-12."""
