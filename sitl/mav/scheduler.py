@@ -36,6 +36,13 @@ class StreamScheduler:
         self.next_due = {name: phase_s for name in self.rates_hz}
         self._earliest = 0.0
         """No message is due before this simulated time (s): most periods end at this test."""
+        self._active: list[tuple[str, float]] = []
+        """(name, interval s) of every message whose rate is not 0, in rates_hz's order."""
+        self._activate()
+
+    def _activate(self) -> None:
+        self._active = [(name, 1.0 / rate) for name, rate in self.rates_hz.items() if rate > 0.0]
+        self._earliest = 0.0  # looked at again at the next period
 
     @property
     def next_due_s(self) -> float:
@@ -47,19 +54,22 @@ class StreamScheduler:
         if t + 1e-9 < self._earliest:
             return []
         out = []
-        for name, rate in self.rates_hz.items():
-            if rate <= 0.0 or t + 1e-9 < self.next_due[name]:
-                continue
-            out.append(name)
-            interval = 1.0 / rate
-            nxt = self.next_due[name] + interval
-            self.next_due[name] = nxt if nxt > t - interval else t + interval
-        self._earliest = min((self.next_due[n] for n, r in self.rates_hz.items() if r > 0.0), default=math.inf)
+        next_due = self.next_due
+        earliest = math.inf
+        for name, interval in self._active:
+            due_s = next_due[name]
+            if t + 1e-9 >= due_s:
+                out.append(name)
+                nxt = due_s + interval
+                due_s = next_due[name] = nxt if nxt > t - interval else t + interval
+            if due_s < earliest:
+                earliest = due_s
+        self._earliest = earliest
         return out
 
     def set_rate(self, name: str, rate_hz: float) -> None:
         self.rates_hz[name] = max(0.0, rate_hz)
-        self._earliest = 0.0  # looked at again at the next period
+        self._activate()
 
     def reset(self, name: str) -> None:
         self.set_rate(name, self.defaults[name])

@@ -59,14 +59,15 @@ class Server:
         px4 = self.ident.autopilot == M.MAV_AUTOPILOT_PX4
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0)
         custom = (modes.PX4_MODES if px4 else modes.GENERIC_MODES)[v.mode]
+        fault, crashed = v.controller_fault, bool(v.crashed)
         system_status = M.MAV_STATE_ACTIVE if v.armed else M.MAV_STATE_STANDBY
-        if v.controller_fault:
+        if fault:
             system_status = M.MAV_STATE_CRITICAL
-        if v.crashed:
+        if crashed:
             system_status = M.MAV_STATE_EMERGENCY
         return streams.Status(base, custom, system_status, M.MAV_TYPE_QUADROTOR, self.ident.autopilot,
-                              self.landed_state(), self.snapshot().time_usec // 1000, bool(v.crashed),
-                              v.controller_fault, self.handlers.dropped_frames)
+                              self.landed_state(), self.snapshot().time_usec // 1000, crashed, fault,
+                              self.handlers.dropped_frames)
 
     def landed_state(self) -> int:
         v = self.v

@@ -67,49 +67,65 @@ def _kinematics(x: np.ndarray, acc6: np.ndarray, home: frames.Home) -> Kinematic
 class Snapshot:
     """Everything the streams send for one period (attributes as below, computed when first read).
 
-    Holds the vehicle's immutable records of this period (sample, state, reference), so a field
-    read later in the period has the value it would have had at once.
+    Reads the vehicle's records of this period (sample, state, reference) when a field is first
+    asked for: the server takes a new snapshot every period after the step, and the streams read
+    it before anything else changes the vehicle.
     """
 
     def __init__(self, v: Vehicle, home: frames.Home):
-        s = v.last_sample
         self.home = home
-        self._ref = v.ref
-        self._P = v.state.P
+        self._v = v
+        self.time_usec: int = int(round(v.last_sample_t * 1e6))
+
+    @cached_property
+    def _record(self) -> tuple:
+        """What this period's sample gives the streams: (truth x, truth accelerations, estimate,
+        measurement y, innovation nu, its variance S, collective thrust u1), read on first use
+        (a fleet vehicle's sample is a set of views built when asked for)."""
+        v = self._v
+        s = v.last_sample
         if s is None:
-            self._truth_x, self._truth_acc, self._est_x, t = v.state.x, np.zeros(6), v.estimate, 0.0
-            self._y, self._nu, self._S, thrust = v.state.x[0:6], None, None, 0.0
-        else:
-            self._truth_x, self._est_x, t = s.truth, s.est, s.t
-            self._truth_acc = s.truth_acc if s.truth_acc is not None else v.truth_accelerations()
-            self._y, self._nu, self._S, thrust = s.y, s.nu, s.S, float(s.u[0])
-        self._acc_cmd = v.state.acc_cmd
-        self._battery = (v.battery, v.battery_load, v.p)
-        self.time_usec: int = int(round(t * 1e6))
-        self.throttle_pct: float = 50.0 * thrust / (v.p["m"] * v.p["g"])
+            return v.state.x, np.zeros(6), v.estimate, v.state.x[0:6], None, None, 0.0
+        truth_acc = s.truth_acc if s.truth_acc is not None else v.truth_accelerations()
+        return s.truth, truth_acc, s.est, s.y, s.nu, s.S, float(s.u[0])
+
+    @cached_property
+    def _P(self) -> np.ndarray:
+        return self._v.state.P
+
+    @cached_property
+    def _ref(self):
+        return self._v.ref
+
+    @cached_property
+    def throttle_pct(self) -> float:
         """Collective thrust u1 as a percentage of twice the hover thrust m g."""
+        p = self._v.p
+        return 50.0 * self._record[6] / (p["m"] * p["g"])
 
     @cached_property
     def battery(self) -> battery.Reading:
         """The battery after this period (SI units; the streams scale them)."""
-        return battery.reading_after(*self._battery)
+        v = self._v
+        return battery.reading_after(v.battery, v.battery_load, v.p)
 
     @cached_property
     def estimate(self) -> Kinematics:
         """The filter's estimate x(k|k), with the accelerations the command implies."""
-        return _kinematics(self._est_x, self._acc_cmd, self.home)
+        return _kinematics(self._record[2], self._v.state.acc_cmd, self.home)
 
     @cached_property
     def truth(self) -> Kinematics:
         """The plant's true state, with its accelerations (Eqs. 1-2, process noise not included)."""
-        return _kinematics(self._truth_x, self._truth_acc, self.home)
+        return _kinematics(self._record[0], self._record[1], self.home)
 
     @cached_property
     def measured(self) -> Kinematics:
         """The measurement (positions, angles; rates zero): what a GPS and an AHRS would report.
         A measurement that was not finite is reported as the truth."""
+        truth_x, y_m = self._record[0], self._record[3]
         y = np.zeros(12)
-        y[0:6] = np.where(np.isfinite(self._y), self._y, self._truth_x[0:6])
+        y[0:6] = np.where(np.isfinite(y_m), y_m, truth_x[0:6])
         return _kinematics(y, np.zeros(6), self.home)
 
     @cached_property
@@ -143,9 +159,10 @@ class Snapshot:
     @cached_property
     def nis(self) -> np.ndarray:
         """(6,) normalised innovation squared per DOF (north, east, down, roll, pitch, yaw)."""
-        if self._nu is None:
+        nu, S = self._record[4], self._record[5]
+        if nu is None:
             return np.zeros(6)
-        return np.nan_to_num(self._nu * self._nu / self._S)
+        return np.nan_to_num(nu * nu / S)
 
     @cached_property
     def _target(self) -> tuple[list[float], list[float], float]:
