@@ -472,6 +472,14 @@ def noise_of(ad, q, r):
 
 
 @njit(**JIT)
+def noise_of_one(ad, q, r):
+    """noise_of for one estimator state ad (6, N_AD) into q, r (6,)."""
+    for j in range(6):
+        q[j] = math.exp(ad[j, AD_LOG_Q])
+        r[j] = ad[j, AD_R]
+
+
+@njit(**JIT)
 def step_one(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
              amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc):
     """vehicle_period for one vehicle (arrays without a batch axis)."""

@@ -132,9 +132,9 @@ def _step_one(s, ref, c, noise, draws, on, armed, t, record=None):
                            *out, *rec)
     y, est, nu, S, u, sliding, truth_acc = rec
     ad = out[5]
-    nxt = VehicleState(s.k + 1, *out[:5], s.fault | bad, ad)
+    nxt = VehicleState(s.k + 1, *out[:5], np.True_ if bad else s.fault, ad)  # sticky; no numpy op per period
     q, r = (np.empty(6), np.empty(6)) if record is None else (record.q, record.r)
-    kernels.noise_of(ad[None], q[None], r[None])
+    kernels.noise_of_one(ad, q, r)
     return nxt, Sample(t, truth, y, est, out[2], nu, S, u, sliding, truth_acc, q, r)
 
 
