@@ -8,7 +8,7 @@ import struct
 
 import pytest
 
-from vehicle_client import GCS_COMPID, GCS_SYSID, mavlink
+from vehicle_client import GCS_COMPID, GCS_SYSID, drain_socket, mavlink
 
 UNKNOWN_COMMANDS = (31000, 31010, 42424, 9999)
 
@@ -207,14 +207,7 @@ def test_replies_go_to_whoever_sent_the_request(vehicle):
             other.sendto(msg.pack(enc), v.vehicle_addr)
             enc.seq += 1
         v.step(3)
-        parser = dialect.MAVLink(None)
-        got = []
-        while True:
-            try:
-                data = other.recv(65535)
-            except BlockingIOError:
-                break
-            got += parser.parse_buffer(data) or []
+        got = drain_socket(other, dialect.MAVLink(None))
         types = {m.get_type() for m in got}
         for want in ("PING", "COMMAND_ACK", "AUTOPILOT_VERSION", "PARAM_VALUE"):
             assert want in types, f"the second client got no {want} (got {sorted(types)})"

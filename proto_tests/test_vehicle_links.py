@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from vehicle_client import GCS_COMPID, GCS_SYSID, free_port, mavlink, run_cli
+from vehicle_client import GCS_COMPID, GCS_SYSID, drain_socket, free_port, mavlink, run_cli
 
 DROP_LINE = "not reading"
 MAX_STEPS = 4000
@@ -128,14 +128,7 @@ def test_300_udp_senders_do_not_starve_a_new_one(start_vehicle):
                                           mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
         newcomer.sendto(request.pack(mav), v.vehicle_addr)
         v.step(60)
-        parser = mavlink.MAVLink(None)
-        got = []
-        while True:
-            try:
-                data = newcomer.recv(65535)
-            except BlockingIOError:
-                break
-            got.extend(parser.parse_buffer(data) or [])
+        got = drain_socket(newcomer, mavlink.MAVLink(None))
         types = {m.get_type() for m in got}
         assert "COMMAND_ACK" in types and "AUTOPILOT_VERSION" in types, \
             f"the 301st sender got no answer (types {sorted(types)})"

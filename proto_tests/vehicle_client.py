@@ -98,6 +98,18 @@ def run_cli(args: list[str], timeout: float = 30.0, stdin_text: str = "quit\n") 
                           timeout=timeout, cwd=REPO, env=child_env())
 
 
+def drain_socket(sock: socket.socket, parser) -> list:
+    """Every message waiting on a non-blocking UDP socket now, parsed with `parser` (a pymavlink
+    MAVLink object: its dialect decides what it decodes)."""
+    got: list = []
+    while True:
+        try:
+            data = sock.recv(65535)
+        except BlockingIOError:
+            return got
+        got.extend(parser.parse_buffer(data) or [])
+
+
 def ned_from_geodetic(lat_deg: float, lon_deg: float, alt_m: float,
                       home: tuple[float, float, float]) -> tuple[float, float, float]:
     """Flat-earth NED (m) of a geodetic point about home (lat0_deg, lon0_deg, alt0_m), R = 6378137."""

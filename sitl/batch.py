@@ -27,13 +27,23 @@ class SeededBatch:
     """About how many draws are held ahead for the whole batch (32 MB)."""
 
     def __init__(self, seeds: Sequence[int]):
-        self.generators = [np.random.default_rng(int(s)) for s in seeds]
+        self._start([np.random.default_rng(int(s)) for s in seeds])
+
+    @classmethod
+    def of_generators(cls, generators: Sequence[np.random.Generator]) -> "SeededBatch":
+        """Over generators that already exist (a fleet's vehicles' own): row i is generators[i]."""
+        out = cls.__new__(cls)
+        out._start(list(generators))
+        return out
+
+    def _start(self, generators: list[np.random.Generator]) -> None:
+        self.generators = generators
         self._ahead = np.empty((len(self.generators), max(64, self.BUFFER_DOUBLES // max(1, len(self.generators)))))
         self._used = self._ahead.shape[1]
 
     def random(self, size: tuple[int, ...]) -> np.ndarray:
         """Draws in [0, 1) of shape `size`, whose first axis is the batch axis."""
-        m = int(np.prod(size[1:], dtype=int))
+        m = math.prod(size[1:])
         width = self._ahead.shape[1]
         if m > width:
             return np.stack([g.random(size[1:]) for g in self.generators])
@@ -55,7 +65,9 @@ class SeededBatch:
 class DrawnAhead:
     """One generator's stream drawn ahead in blocks, served call by call: random(size) gives
     exactly what generator.random(size) would (a block of doubles is the same stream as the
-    calls it replaces), for a fraction of the per-call cost."""
+    calls it replaces), for a fraction of the per-call cost. SeededBatch of one generator would
+    do the same with a batch axis to add and strip and a copy per call; this serves views of
+    blocks it never overwrites (a new block is a new array), at half the cost per period."""
 
     BLOCK_DOUBLES = 1 << 14
 

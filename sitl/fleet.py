@@ -26,15 +26,11 @@ from typing import Sequence
 
 import numpy as np
 
-from sitl import battery, kernels, loop, packing
+from sitl import batch, battery, kernels, loop, packing
 from sitl import vehicle as vehicle_mod
 from sitl.vehicle import Vehicle
 
 log = logging.getLogger(__name__)
-
-DRAW_BLOCK = 64
-"""Periods of uniform draws taken from each generator at once: rng.random((64, 12)) gives the
-numbers 64 calls of rng.random(12) give, in the same order, for 1/64 of the Python calls."""
 
 _STATE_SHAPES = {"x": (12,), "xh": (6, 2), "P": (6, 2, 2), "acc_cmd": (6,), "omega": (4,),
                  "ad": (6, kernels.N_AD)}
@@ -94,16 +90,15 @@ class Fleet:
         self._bad = np.zeros(n, dtype=bool)
         self._q, self._r = np.zeros((n, 6)), np.zeros((n, 6))
         self._noise_at = -1
-        self._blocks = np.zeros((n, DRAW_BLOCK, 12))
         self._draws = np.zeros((n, 12))
-        self._drawn = DRAW_BLOCK
-        """Periods of the current block already used (DRAW_BLOCK: draw the next block first)."""
         self._refs: list = [None] * n
         self._noise: list = [None] * n
         self._stale: set[int] = set(range(n))
         self.vehicles: list[FleetVehicle] = []
         for i, (p, rng) in enumerate(zip(ps, rngs)):
             self.vehicles.append(FleetVehicle(self, i, p, rng, None if papers is None else papers[i]))
+        self._uniforms = batch.SeededBatch.of_generators([v.rng for v in self.vehicles])
+        """Each vehicle's generator drawn ahead in blocks, served in order (as a Monte Carlo batch)."""
 
     # ----- the rows the vehicles see --------------------------------------------------------------
     @property
@@ -168,14 +163,9 @@ class Fleet:
         self.bat_loaded[:] = True
 
     def _draw(self) -> None:
-        """This period's twelve uniforms per vehicle, from each vehicle's own generator."""
-        j = self._drawn
-        if j == DRAW_BLOCK:
-            for i, v in enumerate(self.vehicles):
-                self._blocks[i] = v.rng.random((DRAW_BLOCK, 12))
-            j = 0
-        np.copyto(self._draws, self._blocks[:, j])
-        self._drawn = j + 1
+        """This period's twelve uniforms per vehicle, from each vehicle's own generator: the
+        numbers twelve calls of rng.random(12) would give a single vehicle, in the same order."""
+        self._draws = self._uniforms.random((len(self.vehicles), 12))
 
     def _refresh(self, rows) -> None:
         for i in rows:
