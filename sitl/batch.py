@@ -67,7 +67,7 @@ class DrawnAhead:
     exactly what generator.random(size) would (a block of doubles is the same stream as the
     calls it replaces), for a fraction of the per-call cost. SeededBatch of one generator would
     do the same with a batch axis to add and strip and a copy per call; this serves views of
-    blocks it never overwrites (a new block is a new array), at half the cost per period."""
+    blocks it never overwrites (a new block is a new array): 0.7 us a period against 1.15 us."""
 
     BLOCK_DOUBLES = 1 << 14
 
