@@ -71,7 +71,7 @@ class _EagerSnapshot(snapshot.Snapshot):
 
     def __init__(self, v, home):
         super().__init__(v, home)
-        for name in ("estimate", "truth", "measured", "pose_cov_21", "vel_cov_21", "pos_vel_cov_ned", "nis",
+        for name in ("estimate", "truth", "measured", "pose_cov_21", "vel_cov_21", "pos_vel_cov_45", "nis",
                      "target_pos_ned_m"):
             getattr(self, name)
 

@@ -31,6 +31,7 @@ import math
 from typing import Mapping, NamedTuple
 
 import numpy as np
+from numba import njit
 
 AIR_DENSITY_KG_M3 = 1.225
 """rho: ISA sea-level air density (kg/m^3)."""
@@ -38,6 +39,7 @@ COULOMB_PER_MAH = 3.6
 OCV_SHAPE = ((0.0, 0.0), (0.05, 0.25), (0.15, 0.42), (0.5, 0.6), (0.85, 0.8), (1.0, 1.0))
 """(state of charge s, g(s)): the normalised open-circuit voltage of a LiPo cell, steep near
 empty and full and flat in between (V_oc = V_empty + (V_charged - V_empty) g(s))."""
+_JIT = dict(cache=True, nogil=True)
 MIN_CURRENT_FOR_ESTIMATE_A = 0.1
 """Below this current the time remaining is unknown (reported as 0, MAVLink's "not known")."""
 
@@ -78,15 +80,26 @@ class Reading(NamedTuple):
 
 def rotor_power_w(thrust_n, p: Mapping[str, float]) -> float:
     """Step 1: electrical power (W) of rotors giving thrusts F_i (N, (4,)); negative thrust counts
-    as none. (Plain floats: it runs every period of every vehicle.)"""
-    area = math.pi * p["bat_rotor_r"] ** 2
-    total = sum(f ** 1.5 for f in np.asarray(thrust_n, dtype=float).tolist() if f > 0.0)
-    return total / math.sqrt(2.0 * AIR_DENSITY_KG_M3 * area) / p["bat_eta"]
+    as none."""
+    f = np.asarray(thrust_n, dtype=float).tolist()
+    return _rotor_power_w(f[0], f[1], f[2], f[3], p["bat_rotor_r"], p["bat_eta"])
 
 
-def _ocv_shape(s: float) -> float:
+@njit(**_JIT)
+def _rotor_power_w(f0, f1, f2, f3, rotor_r, eta):
+    total = 0.0  # summed in rotor order, as sum() of the F_i^(3/2) that are positive
+    for f in (f0, f1, f2, f3):
+        if f > 0.0:
+            total += f ** 1.5
+    return total / math.sqrt(2.0 * AIR_DENSITY_KG_M3 * (math.pi * rotor_r ** 2)) / eta
+
+
+@njit(**_JIT)
+def _ocv_shape(s):
     """g(s): OCV_SHAPE interpolated linearly, s in [0, 1]."""
-    for (x0, g0), (x1, g1) in zip(OCV_SHAPE, OCV_SHAPE[1:]):
+    for i in range(len(OCV_SHAPE) - 1):
+        x0, g0 = OCV_SHAPE[i]
+        x1, g1 = OCV_SHAPE[i + 1]
         if s <= x1:
             return g0 + (g1 - g0) * (s - x0) / (x1 - x0)
     return OCV_SHAPE[-1][1]
@@ -94,13 +107,23 @@ def _ocv_shape(s: float) -> float:
 
 def open_circuit_cell_v(soc: float, p: Mapping[str, float]) -> float:
     """Step 2: V_oc(s) per cell (V), s clamped to [0, 1]."""
+    return _open_circuit_cell_v(float(soc), p["bat_v_empty"], p["bat_v_charged"])
+
+
+@njit(**_JIT)
+def _open_circuit_cell_v(soc, v_empty, v_charged):
     s = min(max(soc, 0.0), 1.0)
-    return p["bat_v_empty"] + (p["bat_v_charged"] - p["bat_v_empty"]) * _ocv_shape(s)
+    return v_empty + (v_charged - v_empty) * _ocv_shape(s)
 
 
 def pack_current_a(power_w: float, v_oc: float, n_cells: int, r_cell_ohm: float) -> float:
     """Step 3: the current (A) that delivers power_w from n cells of open-circuit voltage v_oc (V)
     and internal resistance r_cell_ohm (Ohm) each."""
+    return _pack_current_a(float(power_w), float(v_oc), float(n_cells), float(r_cell_ohm))
+
+
+@njit(**_JIT)
+def _pack_current_a(power_w, v_oc, n_cells, r_cell_ohm):
     if power_w <= 0.0 or v_oc <= 0.0:
         return 0.0
     if r_cell_ohm <= 0.0:
@@ -140,17 +163,73 @@ def discharge(state: BatteryState, thrust_n: np.ndarray, period_s: float,
 def discharged(state: BatteryState, thrust_n: np.ndarray, period_s: float,
                p: Mapping[str, float]) -> tuple[BatteryState, float, float]:
     """`discharge` without building the Reading: (state after, terminal voltage V, current A).
-    The vehicle runs this every period and builds the reading only when it is read."""
-    n = int(p["bat_n_cells"])
-    r = p["bat_r_internal"]
-    v_oc = open_circuit_cell_v(state_of_charge(state, p), p)
-    current = pack_current_a(rotor_power_w(thrust_n, p), v_oc, n, r)
+    The vehicle runs this every period (`discharged_by_rotors`) and builds the reading only when
+    it is read."""
+    f = np.asarray(thrust_n, dtype=float).tolist()
+    out = _discharged(state.charge_c, state.energy_j, int(state.warning), f[0], f[1], f[2], f[3], period_s,
+                      row_array(p), 0)
+    return _state_after(state, out), out[3], out[4]
+
+
+def discharged_by_rotors(state: BatteryState, omega: np.ndarray, period_s: float,
+                         row: np.ndarray) -> tuple[BatteryState, float, float]:
+    """`discharged` for rotor speeds omega (4,) (rad/s; F_i = b Omega_i^2, Eq. 3) and the
+    parameters as `row_array` gives them: one compiled call, the per-period path."""
+    return _after_rotors(state, _discharged_by_rotors(state.charge_c, state.energy_j, int(state.warning), omega,
+                                                       period_s, row))
+
+
+def _after_rotors(state, out):
+    return _state_after(state, out), out[3], out[4]
+
+
+def _state_after(state: BatteryState, out) -> BatteryState:
+    warning = state.warning if out[2] == state.warning else BatteryWarning(out[2])
+    return BatteryState(out[0], out[1], warning)
+
+
+_ROW_B, _ROW_ROTOR_R, _ROW_ETA, _ROW_N_CELLS, _ROW_R, _ROW_DRAIN, _ROW_CAPACITY_C, _ROW_V_EMPTY, _ROW_V_CHARGED, \
+    _ROW_EMERGEN, _ROW_CRIT, _ROW_LOW = range(12)
+
+
+@njit(**_JIT)
+def _discharged(charge_c, energy_j, warning, f0, f1, f2, f3, period_s, rp, col):
+    """Steps 1-4 for thrusts f0..f3 (N) with the parameters of column col of rp (ROW_SYMBOLS
+    rows, one column per vehicle): (charge C, energy J, warning level, voltage V, current A)."""
+    n, r = rp[_ROW_N_CELLS, col], rp[_ROW_R, col]
+    capacity = rp[_ROW_CAPACITY_C, col]
+    v_oc = _open_circuit_cell_v(min(max(1.0 - charge_c / capacity, 0.0), 1.0), rp[_ROW_V_EMPTY, col],
+                                rp[_ROW_V_CHARGED, col])
+    current = _pack_current_a(_rotor_power_w(f0, f1, f2, f3, rp[_ROW_ROTOR_R, col], rp[_ROW_ETA, col]), v_oc, n, r)
     voltage = n * (v_oc - current * r)
-    drawn = current * period_s * p["bat_drain_mult"]
-    charge = state.charge_c + drawn
-    soc = min(max(1.0 - charge / capacity_c(p), 0.0), 1.0)
-    warning = max(state.warning, warning_level(soc, p))
-    return BatteryState(charge, state.energy_j + voltage * drawn, warning), voltage, current
+    drawn = current * period_s * rp[_ROW_DRAIN, col]
+    charge = charge_c + drawn
+    soc = min(max(1.0 - charge / capacity, 0.0), 1.0)
+    if soc < rp[_ROW_EMERGEN, col]:
+        level = 3
+    elif soc < rp[_ROW_CRIT, col]:
+        level = 2
+    elif soc < rp[_ROW_LOW, col]:
+        level = 1
+    else:
+        level = 0
+    return charge, energy_j + voltage * drawn, max(warning, level), voltage, current
+
+
+@njit(**_JIT)
+def _discharged_by_rotors(charge_c, energy_j, warning, omega, period_s, row):
+    b = row[_ROW_B, 0]
+    return _discharged(charge_c, energy_j, warning, b * omega[0] ** 2, b * omega[1] ** 2, b * omega[2] ** 2,
+                       b * omega[3] ** 2, period_s, row, 0)
+
+
+@njit(**_JIT)
+def _discharged_rows(charge_c, energy_j, warning, omega, period_s, rp, charge, energy, level, voltage, current):
+    for i in range(charge_c.shape[0]):
+        b = rp[_ROW_B, i]
+        charge[i], energy[i], level[i], voltage[i], current[i] = _discharged(
+            charge_c[i], energy_j[i], warning[i], b * omega[i, 0] ** 2, b * omega[i, 1] ** 2, b * omega[i, 2] ** 2,
+            b * omega[i, 3] ** 2, period_s, rp, i)
 
 
 def reading_after(state: BatteryState, load: tuple[float, float] | None, p: Mapping[str, float]) -> Reading:
@@ -175,65 +254,35 @@ def reading(state: BatteryState, voltage_v: float, current_a: float, p: Mapping[
                    state.energy_j, time_left, n, state.warning)
 
 
-class RowParams(NamedTuple):
-    """The parameters `discharged_rows` reads, one entry per vehicle of a fleet ((n,) arrays)."""
-
-    b: np.ndarray
-    rotor_r: np.ndarray
-    eta: np.ndarray
-    n_cells: np.ndarray
-    r_internal: np.ndarray
-    drain_mult: np.ndarray
-    capacity_c: np.ndarray
-    v_empty: np.ndarray
-    v_charged: np.ndarray
-    emergen_thr: np.ndarray
-    crit_thr: np.ndarray
-    low_thr: np.ndarray
-
-
 ROW_SYMBOLS = ("b", "bat_rotor_r", "bat_eta", "bat_n_cells", "bat_r_internal", "bat_drain_mult", "bat_capacity",
                "bat_v_empty", "bat_v_charged", "bat_emergen_thr", "bat_crit_thr", "bat_low_thr")
-"""The parameters of RowParams, in its order (bat_capacity in mAh; RowParams holds coulombs)."""
+"""The parameters the discharge reads, in the order of `row_values` (bat_capacity in mAh there
+becomes coulombs)."""
 
 
 def row_values(p: Mapping[str, float]) -> list[float]:
-    """One vehicle's entries of RowParams (a fleet refreshes a row when its parameters change)."""
+    """One vehicle's parameters for the discharge, in ROW_SYMBOLS order (a fleet keeps them as
+    the columns of a (12, n) array and refreshes one when that vehicle's parameters change)."""
     values = [float(p[s]) for s in ROW_SYMBOLS]
     values[3] = float(int(values[3]))
     values[6] = capacity_c(p)
     return values
 
 
+def row_array(p: Mapping[str, float]) -> np.ndarray:
+    """row_values as a (12, 1) column: what `discharged_by_rotors` takes."""
+    return np.array(row_values(p)).reshape(len(ROW_SYMBOLS), 1)
+
+
 def discharged_rows(charge_c: np.ndarray, energy_j: np.ndarray, warning: np.ndarray, omega: np.ndarray,
-                    period_s: float, rp: RowParams) -> tuple[np.ndarray, ...]:
+                    period_s: float, rp: np.ndarray) -> tuple[np.ndarray, ...]:
     """`discharged` for every vehicle of a fleet at once: rows of charge_c (C), energy_j (J),
-    warning (int levels), rotor speeds omega (n, 4) (rad/s; F_i = b Omega_i^2). Returns (charge,
-    energy, warning, terminal voltage V, current A), each (n,). The same steps 1-4 in the same
-    order of operations (tests/test_fleet.py pins it to `discharged`)."""
-    thrust = rp.b[:, None] * (omega * omega)  # Eq. 3 per rotor
-    lifted = np.where(thrust > 0.0, thrust, 0.0) ** 1.5
-    total = ((lifted[:, 0] + lifted[:, 1]) + lifted[:, 2]) + lifted[:, 3]  # step 1
-    power = total / np.sqrt(2.0 * AIR_DENSITY_KG_M3 * (math.pi * rp.rotor_r ** 2)) / rp.eta
-    soc = np.minimum(np.maximum(1.0 - charge_c / rp.capacity_c, 0.0), 1.0)  # step 2
-    g = np.full(soc.shape, OCV_SHAPE[-1][1])
-    done = np.zeros(soc.shape, dtype=bool)
-    for (x0, g0), (x1, g1) in zip(OCV_SHAPE, OCV_SHAPE[1:]):
-        here = ~done & (soc <= x1)
-        g = np.where(here, g0 + (g1 - g0) * (soc - x0) / (x1 - x0), g)
-        done |= here
-    v_oc = rp.v_empty + (rp.v_charged - rp.v_empty) * g
-    n, r = rp.n_cells, rp.r_internal  # step 3
-    with np.errstate(divide="ignore", invalid="ignore"):
-        disc = v_oc * v_oc - 4.0 * r * power / n
-        resistive = (v_oc - np.sqrt(np.maximum(disc, 0.0))) / (2.0 * r)
-        ideal = power / (n * v_oc)
-    current = np.where((power <= 0.0) | (v_oc <= 0.0), 0.0, np.where(r <= 0.0, ideal, resistive))
-    voltage = n * (v_oc - current * r)  # step 4
-    drawn = current * period_s * rp.drain_mult
-    charge = charge_c + drawn
-    soc_after = np.minimum(np.maximum(1.0 - charge / rp.capacity_c, 0.0), 1.0)
-    level = np.where(soc_after < rp.emergen_thr, int(BatteryWarning.EMERGENCY),
-                     np.where(soc_after < rp.crit_thr, int(BatteryWarning.CRITICAL),
-                              np.where(soc_after < rp.low_thr, int(BatteryWarning.LOW), int(BatteryWarning.NONE))))
-    return charge, energy_j + voltage * drawn, np.maximum(warning, level), voltage, current
+    warning (int levels), rotor speeds omega (n, 4) (rad/s; F_i = b Omega_i^2), rp (12, n) the
+    columns of row_values. Returns (charge, energy, warning, terminal voltage V, current A), each
+    (n,): the same compiled steps as one vehicle's, bit for bit."""
+    n = charge_c.shape[0]
+    out = (np.empty(n), np.empty(n), np.empty(n, dtype=np.int64), np.empty(n), np.empty(n))
+    _discharged_rows(np.ascontiguousarray(charge_c, dtype=np.float64), np.ascontiguousarray(energy_j, dtype=np.float64),
+                     np.ascontiguousarray(warning, dtype=np.int64), np.ascontiguousarray(omega, dtype=np.float64),
+                     float(period_s), np.ascontiguousarray(rp, dtype=np.float64), *out)
+    return out

@@ -77,7 +77,7 @@ class Fleet:
         """Rows: measurement half-widths of position (m) and angle (rad), process noise (m/s^2, rad/s^2)."""
         self.c = np.zeros((n, kernels.N_PACKED))
         self.bat_params = np.zeros((len(battery.ROW_SYMBOLS), n))
-        """Rows of battery.RowParams, one column per vehicle."""
+        """battery.row_values of each vehicle, one column per vehicle."""
         self.bat_charge_c, self.bat_energy_j = np.zeros(n), np.zeros(n)
         self.bat_warning = np.zeros(n, dtype=np.int64)
         self.bat_levels = [battery.BatteryWarning.NONE] * n
@@ -154,8 +154,7 @@ class Fleet:
     def _discharge(self) -> None:
         """Every battery after this period's step, at once (battery.discharged_rows)."""
         charge, energy, warning, voltage, current = battery.discharged_rows(
-            self.bat_charge_c, self.bat_energy_j, self.bat_warning, self.current.omega, self.dt,
-            battery.RowParams(*self.bat_params))
+            self.bat_charge_c, self.bat_energy_j, self.bat_warning, self.current.omega, self.dt, self.bat_params)
         for i in np.flatnonzero(warning != self.bat_warning).tolist():
             self.bat_levels[i] = battery.BatteryWarning(int(warning[i]))
         self.bat_charge_c, self.bat_energy_j, self.bat_warning = charge, energy, warning

@@ -160,6 +160,18 @@ def variances_ned_from_dof_cov(P) -> tuple[np.ndarray, np.ndarray]:
     return P[..., 0, 0].copy(), P[..., 1, 1].copy()
 
 
+@njit(cache=True, nogil=True)
+def dof_covariances_ned_into(P, pose_var, vel_var, pos_vel):
+    """variances_ned_from_dof_cov for one vehicle's P (6, 2, 2), compiled, into pose_var (6,)
+    and vel_var (6,), and pos_vel (3,): the covariance of each NED position with its own velocity
+    (m^2/s; the signs of a flipped axis cancel). tests/test_frames_fast.py pins it."""
+    for i in range(6):
+        pose_var[i] = P[i, 0, 0]
+        vel_var[i] = P[i, 1, 1]
+    for i in range(3):
+        pos_vel[i] = P[i, 0, 1]
+
+
 def upper_triangle_21(diag6) -> np.ndarray:
     """MAVLink's 21-element row-major upper triangle (..., 21) of the 6x6 matrix diag(diag6).
 
@@ -172,8 +184,9 @@ def upper_triangle_21(diag6) -> np.ndarray:
     return out
 
 
-_TRIU_DIAGONAL = np.array([0, 6, 11, 15, 18, 20])
+TRIU21_DIAGONAL = (0, 6, 11, 15, 18, 20)
 """Where the diagonal of a 6x6 matrix sits in its 21-element row-major upper triangle."""
+_TRIU_DIAGONAL = np.array(TRIU21_DIAGONAL)
 
 
 class Home(NamedTuple):
@@ -248,13 +261,15 @@ def kinematics_ned_one(x: np.ndarray, acc6: np.ndarray, home) -> np.ndarray:
     """
     out = np.empty(22)
     lat0, lon0, alt0 = home
-    _kinematics_one(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(acc6, dtype=np.float64),
-                    float(lat0), float(lon0), float(alt0), out)
+    kinematics_ned_into(np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(acc6, dtype=np.float64),
+                        float(lat0), float(lon0), float(alt0), out)
     return out
 
 
 @njit(cache=True, error_model="numpy", nogil=True)
-def _kinematics_one(x, acc6, lat0, lon0, alt0, out):
+def kinematics_ned_into(x, acc6, lat0, lon0, alt0, out):
+    """kinematics_ned_one's compiled body: writes the (22,) vector into out (for other kernels,
+    e.g. the snapshot's telemetry, to call)."""
     out[0], out[1], out[2] = x[0], -x[1], -x[2]  # pos_ned = D pos
     out[3], out[4], out[5] = x[6], -x[7], -x[8]  # vel_ned = D vel
     out[6], out[7], out[8] = acc6[0], -acc6[1], -acc6[2]

@@ -77,11 +77,13 @@ class WallClock:
 
 
 class Periodic(Protocol):
-    """What the pacing drives (sitl.mav.server.Server)."""
+    """What the pacing drives (sitl.mav.server.Server, sitl.mav.fleetserver.FleetServer)."""
 
-    def period(self) -> None: ...
+    def period(self, send: bool = True) -> None: ...
 
-    def handle_incoming(self) -> int: ...
+    def handle_incoming(self, send: bool = True) -> int: ...
+
+    def send_pending(self) -> None: ...
 
 
 def run_paced(server: Periodic, clock: Clock, period_s: float, speed: float, sockets: Callable[[], list],
@@ -113,7 +115,11 @@ def run_paced(server: Periodic, clock: Clock, period_s: float, speed: float, soc
 
 def run_lockstep(server: Periodic, commands: TextIO, out: TextIO, period_s: float) -> int:
     """Advance only when told: `step N` runs N periods and answers `stepped K t=SECONDS`;
-    `quit` (or end of input) stops. Returns the number of periods run."""
+    `quit` (or end of input) stops. Returns the number of periods run.
+
+    The frames of the N periods leave in full datagrams as they fill and the rest when the step
+    ends, before its answer (docs/protocol.md): every frame is on the wire when `stepped` is
+    read, and a fast run pays one send per ~1400 bytes instead of one per period."""
     k = 0
     for line in commands:
         words = line.split()
@@ -128,7 +134,8 @@ def run_lockstep(server: Periodic, commands: TextIO, out: TextIO, period_s: floa
                 n = -1
             if n >= 0:
                 for _ in range(n):
-                    server.period()
+                    server.period(send=False)
+                server.send_pending()
                 k += n
                 out.write(f"stepped {k} t={k * period_s:.6f}\n")
                 out.flush()

@@ -21,6 +21,7 @@ from __future__ import annotations
 import enum
 import logging
 import math
+import operator
 from collections import deque
 from typing import NamedTuple
 
@@ -138,6 +139,9 @@ class Refused(Exception):
     """A command the vehicle will not carry out now; the message says why."""
 
 
+_battery_key = operator.itemgetter(*battery.ROW_SYMBOLS)
+
+
 def envelope_breach(x: np.ndarray) -> str | None:
     """Why the plant state x (12,) (paper frame) is outside the flight envelope, or None."""
     xs = x.tolist()
@@ -201,6 +205,10 @@ class Vehicle:
         """What the mission executor asked for last (MISSION only)."""
         self.battery = battery.BatteryState()
         """The battery (a reboot puts in a full one, as a restarted PX4 SITL)."""
+        self._battery_row_key: tuple | None = None
+        """The values of battery.ROW_SYMBOLS that _battery_row was built from (a PARAM_SET is
+        seen at the next period, as sitl.packing does)."""
+        self._battery_row = battery.row_array(self.p)
         self.battery_load: tuple[float, float] | None = None
         """(terminal voltage V, current A) of the last period, None before the first."""
         self.battery_announced = battery.BatteryWarning.NONE
@@ -225,7 +233,7 @@ class Vehicle:
     @property
     def controller_fault(self) -> bool:
         """True once the controller produced a non-finite command (sticky until reboot)."""
-        return bool(self.state.fault.any())
+        return bool(self.state.fault)  # one vehicle's flag: a 0-d array or a numpy bool
 
     @property
     def on_ground(self) -> bool:
@@ -456,9 +464,12 @@ class Vehicle:
         self.check_envelope()
 
     def discharge(self) -> None:
-        """The battery after this period's step (a fleet calls it for every vehicle)."""
-        thrust_n = self.p["b"] * self.state.omega ** 2  # Eq. 3 per rotor: F_i = b Omega_i^2
-        self.battery, *load = battery.discharged(self.battery, thrust_n, self.p["dt"], self.p)
+        """The battery after this period's step, from the rotor speeds (battery.discharged_by_rotors)."""
+        key = _battery_key(self.p)
+        if key != self._battery_row_key:
+            self._battery_row, self._battery_row_key = battery.row_array(self.p), key
+        self.battery, *load = battery.discharged_by_rotors(self.battery, self.state.omega, self.p["dt"],
+                                                           self._battery_row)
         self.battery_load = tuple(load)
 
     def check_envelope(self) -> None:

@@ -117,7 +117,7 @@ def test_discharged_rows_is_discharged_per_vehicle():
     energy = rng.uniform(0, 1e5, n)
     warning = rng.integers(0, 4, n)
     omega = rng.uniform(0, 1500, (n, 4)) * (rng.random((n, 4)) > 0.1)
-    rp = battery.RowParams(*np.array([battery.row_values(p) for p in ps]).T)
+    rp = np.array([battery.row_values(p) for p in ps]).T
     got = battery.discharged_rows(charge, energy, warning, omega, 0.02, rp)
     for i, p in enumerate(ps):
         state = battery.BatteryState(charge[i], energy[i], battery.BatteryWarning(int(warning[i])))

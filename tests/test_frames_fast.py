@@ -60,3 +60,15 @@ def test_vectorised_quaternion_is_scipy_over_leading_axes():
     np.testing.assert_allclose(q.reshape(12, 4), Rotation.from_euler("ZYX", euler[:, ::-1]).as_quat(
         canonical=True, scalar_first=True), atol=1e-15)
     assert frames.quaternion_from_euler_ned_frd(0.0, 0.0, 0.0).tolist() == [1.0, 0.0, 0.0, 0.0]
+
+
+def test_one_vehicle_covariances_equal_the_vectorised_function():
+    rng = np.random.default_rng(4)
+    P = rng.normal(size=(20, 6, 2, 2))
+    pose_want, vel_want = frames.variances_ned_from_dof_cov(P)
+    for Pi, pw, vw in zip(P, pose_want, vel_want):
+        pose, vel, pos_vel = np.empty(6), np.empty(6), np.empty(3)
+        frames.dof_covariances_ned_into(Pi, pose, vel, pos_vel)
+        np.testing.assert_array_equal(pose, pw)
+        np.testing.assert_array_equal(vel, vw)
+        np.testing.assert_array_equal(pos_vel, Pi[0:3, 0, 1])

@@ -354,7 +354,15 @@ def test_icmp_refused_from_a_port_nobody_listens_on_is_not_fatal(caplog):
 
 
 class AlwaysRefused:
-    """A socket stand-in whose every recvfrom reports an ICMP error, for ever."""
+    """A socket stand-in that always polls readable (a datagram waits on a real socket) and whose
+    every recvfrom reports an ICMP error, for ever."""
+
+    def __init__(self):
+        self.readable = udp_socket()
+        self.readable.sendto(b"x", self.readable.getsockname())
+
+    def fileno(self):
+        return self.readable.fileno()
 
     def recvfrom(self, n):
         raise ConnectionRefusedError(errno.ECONNREFUSED, "Connection refused")
@@ -373,6 +381,7 @@ def test_receive_errors_on_every_poll_close_the_endpoint_instead_of_spinning(cap
     ep.receive()
     assert ep.closed and len(link_warnings(caplog, ep.description)) == 1
     real.close()
+    ep.sock.readable.close()
 
 
 def test_a_closed_socket_closes_its_endpoint_once_and_the_other_keeps_working(caplog):

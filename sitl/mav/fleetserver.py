@@ -100,8 +100,9 @@ class FleetServer:
         """The sockets to wait on (the same tuple object while none has closed)."""
         return self._sockets
 
-    def handle_incoming(self) -> int:
-        """Read the readable sockets and hand each message to its vehicle(s); returns how many."""
+    def handle_incoming(self, send: bool = True) -> int:
+        """Read the readable sockets and hand each message to its vehicle(s); returns how many.
+        The replies go out now unless not `send` (Server.handle_incoming)."""
         count = 0
         touched: dict[int, Server] = {}
         for key, _ in self._selector.select(0):
@@ -122,7 +123,7 @@ class FleetServer:
         for server in touched.values():
             if server.v.messages:
                 server.flush_statustext()
-        if count:
+        if count and send:
             self.send_pending()
         return count
 
@@ -141,8 +142,9 @@ class FleetServer:
             return
         self._sockets = tuple(key.fileobj for key in self._selector.get_map().values())
 
-    def period(self) -> None:
-        self.handle_incoming()
+    def period(self, send: bool = True) -> None:
+        """One step of the whole fleet, then what each vehicle has due; not `send`: as Server.period."""
+        self.handle_incoming(send)
         self.fleet.step()
         t = (self.fleet.k - 1) * self.fleet.dt + 1e-9
         modes, touched, mission_due, busy = self._modes, self._touched, self._mission_due, self._mission_busy
@@ -164,7 +166,8 @@ class FleetServer:
                 ep.flush()
             for ep in self.apis:
                 ep.flush()
-        self.send_pending()
+        if send:
+            self.send_pending()
 
     def send_pending(self) -> None:
         for ep in self.shared:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import errno
 import logging
+import select
 import socket
 import time
 from collections import OrderedDict
@@ -159,13 +160,14 @@ class UdpEndpoint(Endpoint):
             remote_ip = socket.getaddrinfo(remote[0], remote[1], socket.AF_INET, socket.SOCK_DGRAM)[0][4][0]
         except OSError as exc:
             raise LinkError(f"--target-host: cannot resolve {remote[0]!r}: {exc.strerror or exc}") from None
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            self.sock.bind((bind_host, local_port))
+            sock.bind((bind_host, local_port))
         except OSError as exc:
-            self.sock.close()
+            sock.close()
             raise LinkError(f"--udp: cannot bind local UDP port {local_port}: {exc.strerror}") from None
-        self.sock.setblocking(False)
+        sock.setblocking(False)
+        self.sock = sock
         self.remote = (remote_ip, remote[1])
         self.heard: OrderedDict[tuple[str, int], float] = OrderedDict()
         """Senders other than the remote -> when last heard (clock s), least recent first."""
@@ -182,6 +184,19 @@ class UdpEndpoint(Endpoint):
         """When anyone (the remote too) last sent to this endpoint (clock s)."""
         self.local = self.sock.getsockname()
         self.description = f"udp {bind_host}:{self.local[1]} -> {remote[0]}:{remote[1]}"
+
+    @property
+    def sock(self) -> socket.socket:
+        """The endpoint's socket; setting it also watches its readiness (a poll object asked
+        before each receive: an empty socket costs one poll(0), not a recvfrom that raises, and
+        most periods of a fast run receive nothing)."""
+        return self._sock
+
+    @sock.setter
+    def sock(self, sock) -> None:
+        self._sock = sock
+        self._ready = select.poll()
+        self._ready.register(sock, select.POLLIN | select.POLLERR)
 
     @property
     def peers(self) -> list[tuple[str, int]]:
@@ -253,6 +268,9 @@ class UdpEndpoint(Endpoint):
     def receive(self) -> list[object]:
         out: list[object] = []
         if self.closed:
+            return out
+        if not self._ready.poll(0):
+            self._error_calls = 0
             return out
         for _ in range(ERRORS_PER_CALL):
             while True:

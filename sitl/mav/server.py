@@ -37,6 +37,8 @@ class Server:
         self.handlers = Handlers(Context(vehicle, ident, self.reply, link.send, self.schedule, self.send_stream,
                                          self.mav, self.params_changed, self.signing))
         self._snap: snapshot.Snapshot | None = None
+        self._last_snap: snapshot.Snapshot | None = None
+        """The latest snapshot taken (emit() drops _snap each period; this one stays for reuse)."""
         self._snap_t = 0.0
         self._text_id = 0
         self._stream_errors: set[tuple[str, str]] = set()
@@ -83,8 +85,9 @@ class Server:
         """This period's snapshot (taken again once the vehicle has advanced)."""
         t = self.v.t
         if self._snap is None or self._snap_t != t:
-            self._snap = snapshot.take(self.v, self.ident.home)
+            self._snap = snapshot.take(self.v, self.ident.home, self._last_snap)
             self._snap_t = t
+            self._last_snap = self._snap
         return self._snap
 
     def send_stream(self, endpoint, name: str) -> None:
@@ -122,21 +125,30 @@ class Server:
                 self.link.send(self.mav.statustext_encode(severity, b"", self._text_id, len(chunks)))
 
     # ----- one control period ----------------------------------------------------------------------
-    def handle_incoming(self) -> int:
-        """Handle everything that has arrived; returns how many messages there were."""
+    def handle_incoming(self, send: bool = True) -> int:
+        """Handle everything that has arrived; returns how many messages there were. The replies
+        go out now unless not `send` (then with the next send_pending())."""
         received = self.link.poll()
         for r in received:
             self.handlers.handle(r.endpoint, r.msg)
         self.flush_statustext()
-        self.link.send_pending()
+        if send:
+            self.link.send_pending()
         return len(received)
 
-    def period(self) -> None:
-        """Handle input, advance the vehicle one control period, send what is due."""
-        self.handle_incoming()
+    def period(self, send: bool = True) -> None:
+        """Handle input, advance the vehicle one control period, send what is due. Not `send`:
+        the frames stay queued (a datagram still leaves whenever the next frame would not fit)
+        until send_pending(): lock-step's `step N` sends once at its end."""
+        self.handle_incoming(send)
         self.signing.tick()
         self.v.advance()
         self.emit()
+        if send:
+            self.link.send_pending()
+
+    def send_pending(self) -> None:
+        """Put every queued frame on the wire."""
         self.link.send_pending()
 
     def emit(self) -> None:

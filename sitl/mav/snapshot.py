@@ -9,16 +9,15 @@ converts only the estimate, and each conversion runs once however many streams r
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from sitl import battery, frames
 from sitl.mav import fields
 from sitl.vehicle import Vehicle
-
-_K = frames.KINEMATICS_LAYOUT
-
 
 class cached_property:  # noqa: N801 - used as functools.cached_property is
     """functools.cached_property without its per-instance lock (Python 3.11 takes an RLock on
@@ -39,8 +38,9 @@ class cached_property:  # noqa: N801 - used as functools.cached_property is
 
 class Kinematics(NamedTuple):
     """A state in MAVLink terms: local NED (m, m/s, m/s^2), FRD body rates (rad/s), Z-Y-X Euler
-    angles of FRD in NED (rad), quaternion [w, x, y, z], geodetic (deg, deg, m AMSL).
-    Lists of wire-safe Python floats (sitl.mav.fields.wire_floats: NaN where not finite)."""
+    angles of FRD in NED (rad), quaternion [w, x, y, z], geodetic (deg, deg, m AMSL), and the
+    integer fields the streams send, already scaled, rounded and clamped (sitl.mav.fields).
+    Floats are wire-safe Python floats (NaN where not finite, clamped to +-FLT_MAX)."""
 
     pos_ned_m: list[float]
     vel_ned_m_s: list[float]
@@ -51,17 +51,119 @@ class Kinematics(NamedTuple):
     lat_deg: float
     lon_deg: float
     alt_m: float
+    groundspeed_m_s: float
+    """|(vn, ve)| (m/s), float32-safe."""
+    climb_m_s: float
+    """-vd (m/s), float32-safe."""
+    lat_e7: int
+    lon_e7: int
+    alt_mm: int
+    """AMSL (int32 mm)."""
+    rel_alt_mm: int
+    """Above home, -down (int32 mm)."""
+    vel_cm_s: list[int]
+    """vn, ve, vd (int16 cm/s)."""
+    hdg_cdeg: int
+    """Yaw as a heading, 0..35999 cdeg (UINT16_MAX unknown)."""
+    groundspeed_cm_s: int
+    """|(vn, ve)| (uint16 cm/s)."""
+    acc_mg: list[int]
+    """NED accelerations (int16 milli-g)."""
+
+
+_N_FLOATS, _N_INTS = 24, 12
+_G_M_S2 = 9.80665
+"""Standard gravity: HIL_STATE_QUATERNION's accelerations are in mG."""
+
+
+@njit(cache=True, nogil=True)
+def _wire_from_vector(k, f, n):
+    """The wire fields of a (22,) kinematics_ned vector k: floats f (_N_FLOATS,), integers n (_N_INTS,)."""
+    for i in range(22):
+        f[i] = fields.wire_f32(k[i])
+    f[22] = fields.wire_f32(math.hypot(f[3], f[4]))
+    f[23] = fields.wire_f32(-f[5])
+    i32_lo, i32_hi, i16_lo, i16_hi = -2147483648, 2147483647, -32768, 32767
+    n[0] = fields.clamped(f[19] * 1e7, i32_lo, i32_hi)
+    n[1] = fields.clamped(f[20] * 1e7, i32_lo, i32_hi)
+    n[2] = fields.clamped(f[21] * 1000.0, i32_lo, i32_hi)
+    n[3] = fields.clamped(-f[2] * 1000.0, i32_lo, i32_hi)
+    for j in range(3):
+        n[4 + j] = fields.clamped(f[3 + j] * 100.0, i16_lo, i16_hi)
+        n[9 + j] = fields.clamped(f[6 + j] / _G_M_S2 * 1000.0, i16_lo, i16_hi)
+    n[7] = fields.heading_cdeg(f[11])
+    n[8] = fields.clamped(100.0 * math.hypot(f[3], f[4]), 0, 65535)
+
+
+@njit(cache=True, nogil=True)
+def _wire_kinematics(x, acc6, lat0, lon0, alt0, f, n):
+    k = np.empty(22)
+    frames.kinematics_ned_into(x, acc6, lat0, lon0, alt0, k)
+    _wire_from_vector(k, f, n)
+
+
+def _tri9(i: int, j: int) -> int:
+    """Index of (i, j), i <= j, in the row-major upper triangle of a 9 x 9 matrix."""
+    return i * 9 - i * (i - 1) // 2 + (j - i)
+
+
+_COV9_ACC_ROWS = tuple(_tri9(i, j) for i in range(9) for j in range(i, 9) if j >= 6)
+"""Where the acceleration rows and columns sit in LOCAL_POSITION_NED_COV's triangle."""
+_COV9_AXES = tuple((_tri9(a, a), _tri9(a + 3, a + 3), _tri9(a, a + 3)) for a in range(3))
+"""Per NED axis: where its position variance, velocity variance and their covariance go."""
+
+
+_ZEROS6 = np.zeros(6)
+_COV_LAYOUT = {"pose_var": 0, "vel_var": 6, "pos_vel": 12, "pose21": 15, "vel21": 36, "cov45": 57, "size": 102}
+"""Where each part sits in the snapshot's covariance vector (Snapshot._covariances)."""
+
+
+@njit(cache=True, nogil=True)
+def _wire_covariances(P, out):
+    """frames.dof_covariances_ned_into, then the triangles: ODOMETRY's two 21-element ones and
+    LOCAL_POSITION_NED_COV's 45-element one, wire-safe (the variances themselves as they are)."""
+    pose_var, vel_var, pos_vel = out[0:6], out[6:12], out[12:15]
+    frames.dof_covariances_ned_into(P, pose_var, vel_var, pos_vel)
+    pose21, vel21, cov45 = out[15:36], out[36:57], out[57:102]
+    pose21[:] = 0.0
+    vel21[:] = 0.0
+    for i in range(6):
+        pose21[frames.TRIU21_DIAGONAL[i]] = fields.wire_f32(pose_var[i])
+        vel21[frames.TRIU21_DIAGONAL[i]] = fields.wire_f32(vel_var[i])
+    cov45[:] = 0.0
+    for i in _COV9_ACC_ROWS:
+        cov45[i] = math.nan
+    for a in range(3):
+        pp, vv, pv = _COV9_AXES[a]
+        cov45[pp] = fields.wire_f32(pose_var[a])
+        cov45[vv] = fields.wire_f32(vel_var[a])
+        cov45[pv] = fields.wire_f32(pos_vel[a])
+
+
+def _split(f: list[float], n: list[int]) -> Kinematics:
+    return Kinematics(f[0:3], f[3:6], f[6:9], f[9:12], f[12:15], f[15:19], f[19], f[20], f[21], f[22], f[23],
+                      n[0], n[1], n[2], n[3], n[4:7], n[7], n[8], n[9:12])
 
 
 def kinematics_from_vector(v: np.ndarray) -> Kinematics:
-    """The (22,) vector of frames.kinematics_ned(_one), made wire-safe and split."""
-    w = fields.wire_floats(v)
-    return Kinematics(w[_K["pos_ned_m"]], w[_K["vel_ned_m_s"]], w[_K["acc_ned_m_s2"]], w[_K["euler_rad"]],
-                      w[_K["rates_frd_rad_s"]], w[_K["quat"]], w[_K["lat_deg"]], w[_K["lon_deg"]], w[_K["alt_m"]])
+    """The Kinematics of a (22,) vector of frames.kinematics_ned(_one)."""
+    f, n = np.empty(_N_FLOATS), np.empty(_N_INTS, dtype=np.int64)
+    _wire_from_vector(np.ascontiguousarray(v, dtype=np.float64), f, n)
+    return _split(f.tolist(), n.tolist())
 
 
 def _kinematics(x: np.ndarray, acc6: np.ndarray, home: frames.Home) -> Kinematics:
-    return kinematics_from_vector(frames.kinematics_ned_one(x, acc6, home))
+    """The Kinematics of one state x (12,) with accelerations acc6 (6,) (paper frame): one
+    compiled call (frames.kinematics_ned_into, then the wire rules)."""
+    f, n = np.empty(_N_FLOATS), np.empty(_N_INTS, dtype=np.int64)
+    _wire_kinematics(_f64(x), _f64(acc6), home[0], home[1], home[2], f, n)
+    return _split(f.tolist(), n.tolist())
+
+
+def _f64(a) -> np.ndarray:
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 class Snapshot:
@@ -72,10 +174,13 @@ class Snapshot:
     it before anything else changes the vehicle.
     """
 
-    def __init__(self, v: Vehicle, home: frames.Home):
+    def __init__(self, v: Vehicle, home: frames.Home, previous: "Snapshot | None" = None):
         self.home = home
         self._v = v
         self.time_usec: int = int(round(v.last_sample_t * 1e6))
+        if previous is not None and "_target" in previous.__dict__ and previous._ref is v.ref \
+                and previous.home == home:
+            self._ref, self._target = previous._ref, previous._target  # the same reference object: unchanged
 
     @cached_property
     def _record(self) -> tuple:
@@ -129,32 +234,38 @@ class Snapshot:
         return _kinematics(y, np.zeros(6), self.home)
 
     @cached_property
-    def _variances(self) -> tuple[np.ndarray, np.ndarray]:
-        return frames.variances_ned_from_dof_cov(self._P)
+    def _covariances(self) -> list[float]:
+        """The filter's covariances in NED, laid out as _COV_LAYOUT, in one compiled call."""
+        out = np.empty(_COV_LAYOUT["size"])
+        _wire_covariances(_f64(self._P), out)
+        return out.tolist()
 
     @property
-    def pose_var_ned(self) -> np.ndarray:
+    def pose_var_ned(self) -> list[float]:
         """(6,) variances of north, east, down (m^2), roll, pitch, yaw (rad^2)."""
-        return self._variances[0]
+        return self._covariances[0:6]
 
     @property
-    def vel_var_ned(self) -> np.ndarray:
+    def vel_var_ned(self) -> list[float]:
         """(6,) variances of vn, ve, vd (m^2/s^2) and of the Euler-angle rates (rad^2/s^2)."""
-        return self._variances[1]
+        return self._covariances[6:12]
 
-    @cached_property
+    @property
     def pose_cov_21(self) -> list[float]:
         """diag(pose_var_ned) as MAVLink's 21-element row-major upper triangle (ODOMETRY), wire-safe."""
-        return fields.wire_floats(frames.upper_triangle_21(self.pose_var_ned))
+        return self._covariances[15:36]
 
-    @cached_property
+    @property
     def vel_cov_21(self) -> list[float]:
-        return fields.wire_floats(frames.upper_triangle_21(self.vel_var_ned))
+        return self._covariances[36:57]
 
-    @cached_property
-    def pos_vel_cov_ned(self) -> np.ndarray:
-        """(3,) covariance of each NED position with its own velocity (m^2/s)."""
-        return self._P[0:3, 0, 1].copy()
+    @property
+    def pos_vel_cov_45(self) -> list[float]:
+        """LOCAL_POSITION_NED_COV.covariance: the row-major upper triangle of the 9 x 9 matrix of
+        (north, east, down, vn, ve, vd, an, ae, ad): per axis its position and velocity variance
+        and their covariance (m^2, m^2/s^2, m^2/s), 0 between axes, NaN in the acceleration rows
+        (not estimated)."""
+        return self._covariances[57:102]
 
     @cached_property
     def nis(self) -> np.ndarray:
@@ -166,8 +277,9 @@ class Snapshot:
 
     @cached_property
     def _target(self) -> tuple[list[float], list[float], float]:
-        k = kinematics_from_vector(frames.kinematics_ned_one(np.concatenate([self._ref.pos, self._ref.vel]),
-                                                             np.zeros(6), self.home))
+        """The reference in NED (converted again only when the vehicle has a new reference object:
+        an unchanged reference is the same object, sitl.vehicle)."""
+        k = _kinematics(np.concatenate([self._ref.pos, self._ref.vel]), _ZEROS6, self.home)
         return k.pos_ned_m, k.vel_ned_m_s, k.euler_rad[2]
 
     @property
@@ -185,6 +297,7 @@ class Snapshot:
         return self._target[2]
 
 
-def take(v: Vehicle, home: frames.Home) -> Snapshot:
-    """The snapshot of the vehicle's last sample (or of its initial state before the first)."""
-    return Snapshot(v, home)
+def take(v: Vehicle, home: frames.Home, previous: Snapshot | None = None) -> Snapshot:
+    """The snapshot of the vehicle's last sample (or of its initial state before the first);
+    what has not changed since `previous` (the last period's) is taken from it."""
+    return Snapshot(v, home, previous)

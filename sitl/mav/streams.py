@@ -99,10 +99,8 @@ def local_position_ned(s: Snapshot, st: Status, mav) -> object:
 
 def global_position_int(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    rel_alt_m = -float(e.pos_ned_m[2])
-    return mav.global_position_int_encode(
-        st.time_boot_ms, e7(e.lat_deg), e7(e.lon_deg), mm(e.alt_m), mm(rel_alt_m),
-        *(cm_s(float(c)) for c in e.vel_ned_m_s), hdg_cdeg(float(e.euler_rad[2])))
+    return mav.global_position_int_encode(st.time_boot_ms, e.lat_e7, e.lon_e7, e.alt_mm, e.rel_alt_mm, *e.vel_cm_s,
+                                          e.hdg_cdeg)
 
 
 def odometry(s: Snapshot, st: Status, mav) -> object:
@@ -117,28 +115,11 @@ def odometry(s: Snapshot, st: Status, mav) -> object:
 
 def local_position_ned_cov(s: Snapshot, st: Status, mav) -> object:
     """Per axis the filter's [position, velocity] covariance; axes are filtered independently
-    (off-axis terms 0); the acceleration rows are not estimated (NaN)."""
+    (off-axis terms 0); the acceleration rows are not estimated (NaN): Snapshot.pos_vel_cov_45."""
     e = s.estimate
-    cov = list(_COV9_ZERO)
-    for axis, (pp, vv, pv) in enumerate(_COV9_AXES):
-        cov[pp] = f32(s.pose_var_ned[axis])
-        cov[vv] = f32(s.vel_var_ned[axis])
-        cov[pv] = f32(s.pos_vel_cov_ned[axis])
     return mav.local_position_ned_cov_encode(
         s.time_usec, mavlink.MAV_ESTIMATOR_TYPE_AUTOPILOT, *e.pos_ned_m, *e.vel_ned_m_s,
-        *e.acc_ned_m_s2, cov)
-
-
-def _tri9(i: int, j: int) -> int:
-    """Index of (i, j), i <= j, in the row-major upper triangle of a 9 x 9 matrix."""
-    return i * 9 - i * (i - 1) // 2 + (j - i)
-
-
-_COV9_ZERO = tuple(0.0 if j < 6 else math.nan for i in range(9) for j in range(i, 9))
-"""LOCAL_POSITION_NED_COV's triangle before the filter's terms go in: 0 off-axis, NaN for the
-acceleration rows (not estimated)."""
-_COV9_AXES = tuple((_tri9(a, a), _tri9(a + 3, a + 3), _tri9(a, a + 3)) for a in range(3))
-"""Per NED axis: where its position variance, velocity variance and their covariance go."""
+        *e.acc_ned_m_s2, s.pos_vel_cov_45)
 
 
 def estimator_status(s: Snapshot, st: Status, mav) -> object:
@@ -161,17 +142,14 @@ def _sigma(variance: float) -> float:
 
 def gps_raw_int(s: Snapshot, st: Status, mav) -> object:
     m = s.measured
-    speed_m_s = math.hypot(float(s.estimate.vel_ned_m_s[0]), float(s.estimate.vel_ned_m_s[1]))
-    return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, e7(m.lat_deg), e7(m.lon_deg),
-                                  mm(m.alt_m), 80, 120, clamped_int(speed_m_s * 100.0, UINT16), 65535, 12)
+    return mav.gps_raw_int_encode(s.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, m.lat_e7, m.lon_e7, m.alt_mm, 80, 120,
+                                  s.estimate.groundspeed_cm_s, 65535, 12)
 
 
 def vfr_hud(s: Snapshot, st: Status, mav) -> object:
     e = s.estimate
-    speed = math.hypot(float(e.vel_ned_m_s[0]), float(e.vel_ned_m_s[1]))
-    heading = hdg_cdeg(float(e.euler_rad[2])) // 100
     throttle = clamped_int(min(max(s.throttle_pct, 0.0), 100.0), UINT16) if math.isfinite(s.throttle_pct) else 0
-    return mav.vfr_hud_encode(f32(speed), f32(speed), heading, throttle, f32(e.alt_m), f32(-e.vel_ned_m_s[2]))
+    return mav.vfr_hud_encode(e.groundspeed_m_s, e.groundspeed_m_s, e.hdg_cdeg // 100, throttle, e.alt_m, e.climb_m_s)
 
 
 def extended_sys_state(s: Snapshot, st: Status, mav) -> object:
@@ -214,17 +192,15 @@ def sim_state(s: Snapshot, st: Status, mav) -> object:
     std_h = 0.0
     return mav.sim_state_encode(
         *t.quat, *t.euler_rad, *t.acc_ned_m_s2, *t.rates_frd_rad_s,
-        f32(t.lat_deg), f32(t.lon_deg), f32(t.alt_m), std_h, std_h, *t.vel_ned_m_s, e7(t.lat_deg), e7(t.lon_deg))
+        t.lat_deg, t.lon_deg, t.alt_m, std_h, std_h, *t.vel_ned_m_s, t.lat_e7, t.lon_e7)
 
 
 def hil_state_quaternion(s: Snapshot, st: Status, mav) -> object:
     """The truth, as MAVSDK's Telemetry.ground_truth() reads it (accelerations in mG, NED)."""
     t = s.truth
-    speed_cm_s = clamped_int(100.0 * math.hypot(float(t.vel_ned_m_s[0]), float(t.vel_ned_m_s[1])), UINT16)
-    mg = [clamped_int(float(a) / 9.80665 * 1000.0, INT16) for a in t.acc_ned_m_s2]
     return mav.hil_state_quaternion_encode(
-        s.time_usec, t.quat, *t.rates_frd_rad_s, e7(t.lat_deg), e7(t.lon_deg),
-        mm(t.alt_m), *(cm_s(float(c)) for c in t.vel_ned_m_s), speed_cm_s, speed_cm_s, *mg)
+        s.time_usec, t.quat, *t.rates_frd_rad_s, t.lat_e7, t.lon_e7, t.alt_mm, *t.vel_cm_s, t.groundspeed_cm_s,
+        t.groundspeed_cm_s, *t.acc_mg)
 
 
 StreamFn = Callable[[Snapshot, Status, object], object]
