@@ -481,11 +481,14 @@ def noise_of_one(ad, q, r):
 
 @njit(**JIT)
 def step_one(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
-             amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc):
-    """vehicle_period for one vehicle (arrays without a batch axis)."""
-    return vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos,
-                          amp_ang, amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S,
-                          u, s, truth_acc, np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2)))
+             amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc, q, r):
+    """vehicle_period for one vehicle (arrays without a batch axis), then the Q, R (6,) it holds
+    for the next period into q, r (noise_of_one)."""
+    bad = vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos,
+                         amp_ang, amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S,
+                         u, s, truth_acc, np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2)))
+    noise_of_one(ad_out, q, r)
+    return bad
 
 
 @njit(**JIT)

@@ -121,21 +121,19 @@ def _step_one(s, ref, c, noise, draws, on, armed, t, record=None):
     if record is None:
         truth = s.x
         out = (np.empty(12), np.empty((6, 2)), np.empty((6, 2, 2)), np.empty(6), np.empty(4), np.empty((6, kernels.N_AD)))
-        rec = (np.empty(6), np.empty(12), np.empty(6), np.empty(6), np.empty(4), np.empty(4), np.empty(6))
+        rec = (np.empty(6), np.empty(12), np.empty(6), np.empty(6), np.empty(4), np.empty(4), np.empty(6), np.empty(6),
+               np.empty(6))
     else:
         truth = record.truth
         truth[:] = s.x
         out = (np.empty(12), np.empty((6, 2)), record.P, np.empty(6), np.empty(4), np.empty((6, kernels.N_AD)))
-        rec = (record.y, record.est, record.nu, record.S, record.u, record.s, record.truth_acc)
+        rec = (record.y, record.est, record.nu, record.S, record.u, record.s, record.truth_acc, record.q, record.r)
     bad = kernels.step_one(s.x, s.xh, s.P, s.acc_cmd, s.omega, s.ad, _f64(ref.pos), _f64(ref.vel), _f64(ref.acc),
                            bool(armed), draws, on, noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc, c,
                            *out, *rec)
-    y, est, nu, S, u, sliding, truth_acc = rec
-    ad = out[5]
-    nxt = VehicleState(s.k + 1, *out[:5], np.True_ if bad else s.fault, ad)  # sticky; no numpy op per period
-    q, r = (np.empty(6), np.empty(6)) if record is None else (record.q, record.r)
-    kernels.noise_of_one(ad, q, r)
-    return nxt, Sample(t, truth, y, est, out[2], nu, S, u, sliding, truth_acc, q, r)
+    nxt = VehicleState(s.k + 1, out[0], out[1], out[2], out[3], out[4], np.True_ if bad else s.fault,
+                       out[5])  # fault: sticky; no numpy op per period
+    return nxt, Sample(t, truth, rec[0], rec[1], out[2], rec[2], rec[3], rec[4], rec[5], rec[6], rec[7], rec[8])
 
 
 def _noise_of(ad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -170,6 +168,9 @@ def _step_batch(s, ref, c, noise, rng, on, armed, t, batch):
 
 
 def _f64(a) -> np.ndarray:
+    """a as a C-contiguous float64 array (itself when it already is one: the usual case)."""
+    if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
+        return a
     return np.ascontiguousarray(a, dtype=np.float64)
 
 

@@ -246,9 +246,12 @@ def test_fleet_rows_are_the_single_vehicle_period_with_their_own_parameters_and_
     kernels.step_fleet(x, xh, P, acc, omega, ad, *ref, armed, draws, on, *amp, c, *outs, bad)
     for i in range(n):
         one = [np.empty(s) for s in shapes]
+        q, r = np.empty(6), np.empty(6)
         bad_i = kernels.step_one(x[i], xh[i], P[i], acc[i], omega[i], ad[i], ref[0, i], ref[1, i], ref[2, i],
-                                 armed[i], draws[i], on[i], amp[0, i], amp[1, i], amp[2, i], c[i], *one)
+                                 armed[i], draws[i], on[i], amp[0, i], amp[1, i], amp[2, i], c[i], *one, q, r)
         assert bad_i == bad[i]
         for got, want in zip(outs, one):
             np.testing.assert_array_equal(got[i], want)
+        np.testing.assert_array_equal(q, np.exp(one[5][:, kernels.AD_LOG_Q]))
+        np.testing.assert_array_equal(r, one[5][:, kernels.AD_R])
     assert not np.array_equal(outs[0][0], outs[0][2])

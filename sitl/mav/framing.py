@@ -30,6 +30,7 @@ SEQ_OFFSET = 4
 """Byte of the sequence number in a MAVLink 2 frame (magic, len, incompat, compat, seq, ...)."""
 
 _CRC_EXTRA = struct.Struct("B")
+_CRC_EXTRA_BYTE = [bytes((i,)) for i in range(256)]
 _HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 MAGIC_V2 = 253
@@ -112,6 +113,8 @@ def frame(msg, seq: int, sysid: int, compid: int) -> bytes:
         msg_id = msg.get_msgId()  # not msg.id: STATUSTEXT has a field named id
     body = payload.rstrip(b"\0") or payload[:1]
     buf = _HEADER.pack(MAGIC_V2, len(body), 0, 0, seq, sysid, compid, msg_id & 0xFFFF, msg_id >> 16) + body
+    if _mcrf4xx is not None:  # checksum() inline: this runs for every frame of every period
+        return buf + _CRC.pack(_mcrf4xx(buf[1:] + _CRC_EXTRA_BYTE[msg.crc_extra]))
     return buf + _CRC.pack(checksum(buf, msg.crc_extra))
 
 

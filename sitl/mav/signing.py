@@ -177,12 +177,15 @@ class Signing:
         initial_timestamp; the stream table starts again (it belonged to the old key). Saved at once."""
         off = not any(key) and initial_timestamp == 0
         self.state.stream_timestamps.clear()
-        self.state.timestamp = max(self.state.timestamp, int(initial_timestamp))
+        self.state.timestamp = max(self.state.timestamp, ticks_from_unix(self.clock()), int(initial_timestamp))
         self._set(None if off else bytes(key))
         self.save()
 
     def tick(self) -> None:
-        """Once per period: our timestamp follows the wall clock; saved every SAVE_INTERVAL_S."""
+        """Once per period: our timestamp follows the wall clock; saved every SAVE_INTERVAL_S.
+        Nothing while signing is off (set_key brings the timestamp up to the clock)."""
+        if self.state.secret_key is None:
+            return
         now = self.clock()
         self.state.timestamp = max(self.state.timestamp, ticks_from_unix(now))
         if self.enabled and now - self._saved_at >= SAVE_INTERVAL_S:
