@@ -253,6 +253,11 @@ class FleetVehicle(Vehicle):
         self._no_sample_at = self.fleet.k
 
     @property
+    def has_sample(self) -> bool:
+        """The fleet's record holds this vehicle's last period (not so right after a reset)."""
+        return self._no_sample_at != self.fleet.k
+
+    @property
     def t(self) -> float:
         return self.fleet.k * self.p["dt"]
 

@@ -67,3 +67,12 @@ def test_covariance_triangles():
     full[:, 6:] = math.nan
     want45 = fields.wire_floats([full[i, j] for i in range(9) for j in range(i, 9)])
     assert repr(cov45) == repr(want45)
+
+
+def test_rows_at_once_equal_one_by_one():
+    x, acc = _states(40, 8)
+    homes = np.array([[47.0 + i * 1e-3, 8.0 - i * 1e-3, 400.0 + i] for i in range(40)]).T.copy()
+    rows = [3, 0, 17, 39, 22]
+    got = snapshot.kinematics_rows(rows, x, acc, homes)
+    for i, k in zip(rows, got):
+        assert repr(k) == repr(snapshot._kinematics(x[i], acc[i], frames.Home(*homes[:, i])))

@@ -20,6 +20,8 @@ import logging
 import selectors
 import time
 
+import numpy as np
+
 from sitl import frames
 from sitl.fleet import Fleet, grid_offsets_m
 from sitl.mav import protocol
@@ -27,6 +29,7 @@ from sitl.mav.handlers import Identity
 from sitl.mav.link import Endpoint, Link, LinkError, UdpEndpoint
 from sitl.mav.scheduler import StreamScheduler
 from sitl.mav.server import Server
+from sitl.mav.snapshot import kinematics_rows
 from sitl.vehicle import Mode
 
 log = logging.getLogger(__name__)
@@ -84,6 +87,8 @@ class FleetServer:
             for sock in ep.fileno_list():
                 self._selector.register(sock, selectors.EVENT_READ, (ep, server))
         self._sockets = tuple(key.fileobj for key in self._selector.get_map().values())
+        self._homes = np.array([list(s.ident.home) for s in servers], dtype=np.float64).T.copy()
+        """(3, n): each vehicle's home (lat0, lon0 deg, alt0 m), for the estimates converted at once."""
         self._periods = 0
         self._modes = [s.v.mode for s in servers]
         """Each vehicle's mode when its mission protocol last ticked. An idle vehicle's mission
@@ -148,10 +153,15 @@ class FleetServer:
         self.fleet.step()
         t = (self.fleet.k - 1) * self.fleet.dt + 1e-9
         modes, touched, mission_due, busy = self._modes, self._touched, self._mission_due, self._mission_busy
-        for i, server in enumerate(self.servers):  # most vehicles have nothing due in a given period
+        servers = self.servers
+        due = {i for i, server in enumerate(servers) if t >= server.schedule.next_due_s}
+        fresh = [i for i in sorted(due) if servers[i].v.has_sample]  # a vehicle just reset reports its state
+        estimates = dict(zip(fresh, kinematics_rows(fresh, self.fleet.record["est"], self.fleet.current.acc_cmd,
+                                                    self._homes))) if fresh else {}
+        for i, server in enumerate(servers):  # most vehicles have nothing due in a given period
             v = server.v
-            if t >= server.schedule.next_due_s or v.messages:
-                server.emit()
+            if i in due or v.messages:
+                server.emit(estimates.get(i))
             elif t >= mission_due[i] or busy[i] or v.mode is not modes[i] or id(server) in touched:
                 server.tick_missions()  # what MISSION_CURRENT reports may have changed (see below)
             else:

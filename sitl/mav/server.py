@@ -151,13 +151,16 @@ class Server:
         """Put every queued frame on the wire."""
         self.link.send_pending()
 
-    def emit(self) -> None:
+    def emit(self, estimate: snapshot.Kinematics | None = None) -> None:
         """After the vehicle advanced: queue the streams due and the texts waiting (a fleet calls
-        this for each of its vehicles after its one step, then sends the datagrams)."""
+        this for each of its vehicles after its one step, then sends the datagrams; `estimate`:
+        this period's estimate already converted, snapshot.kinematics_rows)."""
         self._snap = None
         due = self.schedule.due(self.v.last_sample_t)
         if due:
             snap, st = self.snapshot(), self.status()
+            if estimate is not None:
+                snap.preset_estimate(estimate)
             for name in due:
                 msg = self._encode(name, snap, st)
                 if msg is not None:

@@ -160,6 +160,25 @@ def _kinematics(x: np.ndarray, acc6: np.ndarray, home: frames.Home) -> Kinematic
     return _split(f.tolist(), n.tolist())
 
 
+@njit(cache=True, nogil=True)
+def _wire_kinematics_rows(rows, x, acc6, lat0, lon0, alt0, f, n):
+    k = np.empty(22)
+    for j in range(rows.shape[0]):
+        i = rows[j]
+        frames.kinematics_ned_into(x[i], acc6[i], lat0[i], lon0[i], alt0[i], k)
+        _wire_from_vector(k, f[j], n[j])
+
+
+def kinematics_rows(rows: np.ndarray, x: np.ndarray, acc6: np.ndarray, homes: np.ndarray) -> list[Kinematics]:
+    """The Kinematics of rows `rows` (int indices) of states x (n, 12) with accelerations acc6
+    (n, 6) about homes (3, n) (lat0, lon0 deg, alt0 m): what _kinematics gives each, in one
+    compiled call (a fleet converts every vehicle due this period at once)."""
+    m = len(rows)
+    f, n = np.empty((m, _N_FLOATS)), np.empty((m, _N_INTS), dtype=np.int64)
+    _wire_kinematics_rows(np.asarray(rows, dtype=np.int64), _f64(x), _f64(acc6), homes[0], homes[1], homes[2], f, n)
+    return [_split(fr, nr) for fr, nr in zip(f.tolist(), n.tolist())]
+
+
 def _f64(a) -> np.ndarray:
     if type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous:
         return a
@@ -181,6 +200,11 @@ class Snapshot:
         if previous is not None and "_target" in previous.__dict__ and previous._ref is v.ref \
                 and previous.home == home:
             self._ref, self._target = previous._ref, previous._target  # the same reference object: unchanged
+
+    def preset_estimate(self, estimate: Kinematics) -> None:
+        """Take `estimate` as this snapshot's estimate (computed for several vehicles at once by
+        kinematics_rows, from the same sample: the same numbers _kinematics would give)."""
+        self.__dict__["estimate"] = estimate
 
     @cached_property
     def _record(self) -> tuple:
