@@ -47,13 +47,15 @@ N_PACKED = AD_DRIFT + 1
 
 # ----- the adaptive noise estimator's state: columns of `ad` (6, N_AD), one row per DOF -----------
 (AD_LOG_Q, AD_R, AD_M2, AD_M2_W, AD_M2S, AD_M2S_W, AD_Y1, AD_Y2, AD_U1, AD_HIST,
- AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO, AD_NIS, AD_GRAD_S, AD_INFO_S) = range(19)
-N_AD = 19
+ AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO, AD_NIS, AD_GRAD_S, AD_INFO_S,
+ AD_H00, AD_H01, AD_H11, AD_J00, AD_J01, AD_J11) = range(25)
+N_AD = 25
 """ln Q and R the filter uses next period; the long and short weighted averages of the squared
 second difference m^2 and their weight sums; y(k-1), y(k-2), u(k-2) and how many of the last
 measurements were finite (0..2); d x(k|k) / d ln Q, d P(k|k) / d ln Q (p00, p01, p11); the
-Fisher information of ln Q with forgetting; the short averages of nu^2 / S, of the score of ln Q
-and of its one-sample information (see sitl.okf.adapt)."""
+Fisher information of ln Q with forgetting; the short averages of nu^2 / E, of the score of ln Q
+and of its one-sample information; H = d P(k|k) / d Q and J = d P(k|k) / d R at the gains the
+filter used (p00, p01, p11), for the innovation variance E (see sitl.okf.adapt)."""
 
 # ----- the plant, Eqs. 1-3 -----------------------------------------------------------------------
 
@@ -260,7 +262,8 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
         ad_out[i, AD_U1] = acc[i]
         if c[AD_ON] == 0.0:  # a fixed preset: carry its Q, R, no sensitivities
             ad_out[i, AD_LOG_Q], ad_out[i, AD_R] = math.log(c[Q0 + i]), c[R0 + i]
-            for j in (AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO, AD_GRAD_S, AD_INFO_S):
+            for j in (AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO, AD_GRAD_S, AD_INFO_S,
+                      AD_H00, AD_H01, AD_H11, AD_J00, AD_J01, AD_J11):
                 ad_out[i, j] = 0.0
             ad_out[i, AD_NIS] = 1.0
             continue
@@ -277,6 +280,13 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
         d00 = e00 + 2.0 * T * e01 + T * T * e11 + g0 * g0 * q  # d P(k|k-1) / d ln Q
         d01 = e01 + T * e11 + g0 * g1 * q
         d11 = e11 + g1 * g1 * q
+        # the prior's responses to a constant Q and R over the whole history, at the gains used
+        h00 = ad[i, AD_H00] + 2.0 * T * ad[i, AD_H01] + T * T * ad[i, AD_H11] + g0 * g0  # A H A' + G G'
+        h01 = ad[i, AD_H01] + T * ad[i, AD_H11] + g0 * g1
+        h11 = ad[i, AD_H11] + g1 * g1
+        j00 = ad[i, AD_J00] + 2.0 * T * ad[i, AD_J01] + T * T * ad[i, AD_J11]  # A J A'
+        j01 = ad[i, AD_J01] + T * ad[i, AD_J11]
+        j11 = ad[i, AD_J11]
         if finite:
             k0, k1, v = Pp[i, 0, 0] / s, Pp[i, 0, 1] / s, nu[i]
             ds, dnu = d00, -dxp0
@@ -285,10 +295,14 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
             n00 = d00 - 2.0 * k0 * d00 + k0 * k0 * ds
             n01 = d01 - (k1 * d00 + k0 * d01) + k0 * k1 * ds
             n11 = d11 - 2.0 * k1 * d01 + k1 * k1 * ds
-            grad = -0.5 * ((1.0 - v * v / s) * ds / s + 2.0 * v * dnu / s)
+            # E: the innovation variance if Q and R had been the present ones all along (S lags)
+            e, de = q * h00 + (s - Pp[i, 0, 0]) * (1.0 + j00), q * h00
+            if not e > 0.0:
+                e, de = s, ds
+            grad = -0.5 * ((1.0 - v * v / e) * de / e + 2.0 * v * dnu / e)
             ls = c[AD_LAM_RS]
-            nis = ls * ad[i, AD_NIS] + (1.0 - ls) * (v * v / s)
-            one = 0.5 * (ds / s) * (ds / s) + dnu * dnu / s  # this sample's information
+            nis = ls * ad[i, AD_NIS] + (1.0 - ls) * (v * v / e)
+            one = 0.5 * (de / e) * (de / e) + dnu * dnu / e  # this sample's information
             grad_s = ls * ad[i, AD_GRAD_S] + (1.0 - ls) * grad
             info_s = ls * ad[i, AD_INFO_S] + (1.0 - ls) * one
             drift = grad_s * grad_s * (1.0 + ls) > c[AD_DRIFT] * c[AD_DRIFT] * info_s * (1.0 - ls)
@@ -299,9 +313,15 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
                 step = c[AD_STEP]
             if young:
                 step = 0.0
+            a = 1.0 - k0  # H, J posterior: (I - K C) H (I - K C)', (I - K C) J (I - K C)' + K K'
+            m00, m01, m11 = a * a * h00, a * (h01 - k1 * h00), h11 - 2.0 * k1 * h01 + k1 * k1 * h00
+            l00, l01 = a * a * j00 + k0 * k0, a * (j01 - k1 * j00) + k0 * k1
+            l11 = j11 - 2.0 * k1 * j01 + k1 * k1 * j00 + k1 * k1
             if (math.isfinite(step) and math.isfinite(info + nis + grad_s + info_s)
-                    and math.isfinite(n0 + n1 + n00 + n01 + n11)):
+                    and math.isfinite(n0 + n1 + n00 + n01 + n11 + m00 + m01 + m11 + l00 + l01 + l11)):
                 step = _clip(step, -c[AD_STEP], c[AD_STEP])
+                ad_out[i, AD_H00], ad_out[i, AD_H01], ad_out[i, AD_H11] = m00, m01, m11
+                ad_out[i, AD_J00], ad_out[i, AD_J01], ad_out[i, AD_J11] = l00, l01, l11
                 ad_out[i, AD_LOG_Q] = _clip(ad[i, AD_LOG_Q] + step, c[AD_LNQ_MIN], c[AD_LNQ_MAX])
                 ad_out[i, AD_DX0], ad_out[i, AD_DX1] = n0, n1
                 ad_out[i, AD_DP00], ad_out[i, AD_DP01], ad_out[i, AD_DP11] = n00, n01, n11
@@ -310,6 +330,10 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
                 continue
         if not math.isfinite(dxp0 + dxp1 + d00 + d01 + d11):  # a non-finite sensitivity restarts it
             dxp0 = dxp1 = d00 = d01 = d11 = 0.0
+        if not math.isfinite(h00 + h01 + h11 + j00 + j01 + j11):
+            h00 = h01 = h11 = j00 = j01 = j11 = 0.0
+        ad_out[i, AD_H00], ad_out[i, AD_H01], ad_out[i, AD_H11] = h00, h01, h11
+        ad_out[i, AD_J00], ad_out[i, AD_J01], ad_out[i, AD_J11] = j00, j01, j11
         ad_out[i, AD_DX0], ad_out[i, AD_DX1] = dxp0, dxp1  # not fused (or not finite): predicted only
         ad_out[i, AD_DP00], ad_out[i, AD_DP01], ad_out[i, AD_DP11] = d00, d01, d11
         ad_out[i, AD_LOG_Q] = _clip(ad[i, AD_LOG_Q], c[AD_LNQ_MIN], c[AD_LNQ_MAX])

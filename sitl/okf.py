@@ -19,8 +19,9 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
-from sitl.kernels import (AD_DP00, AD_DP01, AD_DP11, AD_DX0, AD_DX1, AD_HIST, AD_INFO, AD_LOG_Q, AD_M2, AD_M2_W,
-                          AD_GRAD_S, AD_INFO_S, AD_M2S, AD_M2S_W, AD_NIS, AD_R, AD_U1, AD_Y1, AD_Y2, N_AD)
+from sitl.kernels import (AD_DP00, AD_DP01, AD_DP11, AD_DX0, AD_DX1, AD_H00, AD_H01, AD_H11, AD_HIST, AD_INFO,
+                          AD_J00, AD_J01, AD_J11, AD_LOG_Q, AD_M2, AD_M2_W, AD_GRAD_S, AD_INFO_S, AD_M2S, AD_M2S_W,
+                          AD_NIS, AD_R, AD_U1, AD_Y1, AD_Y2, N_AD)
 
 
 class Preset(enum.IntEnum):
@@ -258,6 +259,7 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
             out[..., AD_R] = m.R
             out[..., AD_DX0:AD_INFO + 1] = 0.0
             out[..., AD_GRAD_S] = out[..., AD_INFO_S] = 0.0
+            out[..., AD_H00:AD_J11 + 1] = 0.0
             out[..., AD_NIS] = 1.0
             return out
         m2 = out[..., AD_M2]
@@ -272,6 +274,12 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         d00 = e00 + 2.0 * T * e01 + T * T * e11 + g0 * g0 * q
         d01 = e01 + T * e11 + g0 * g1 * q
         d11 = e11 + g1 * g1 * q
+        h00 = ad[..., AD_H00] + 2.0 * T * ad[..., AD_H01] + T * T * ad[..., AD_H11] + g0 * g0
+        h01 = ad[..., AD_H01] + T * ad[..., AD_H11] + g0 * g1
+        h11 = ad[..., AD_H11] + g1 * g1
+        j00 = ad[..., AD_J00] + 2.0 * T * ad[..., AD_J01] + T * T * ad[..., AD_J11]
+        j01 = ad[..., AD_J01] + T * ad[..., AD_J11]
+        j11 = ad[..., AD_J11]
         k0, k1, v = Pp[..., 0, 0] / S, Pp[..., 0, 1] / S, nu
         ds, dnu = d00, -dxp0
         dk0, dk1 = (d00 - k0 * ds) / S, (d01 - k1 * ds) / S
@@ -279,10 +287,12 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         n00 = d00 - 2.0 * k0 * d00 + k0 * k0 * ds
         n01 = d01 - (k1 * d00 + k0 * d01) + k0 * k1 * ds
         n11 = d11 - 2.0 * k1 * d01 + k1 * k1 * ds
-        grad = -0.5 * ((1.0 - v * v / S) * ds / S + 2.0 * v * dnu / S)
+        e, de = q * h00 + (S - Pp[..., 0, 0]) * (1.0 + j00), q * h00
+        e, de = np.where(e > 0.0, e, S), np.where(e > 0.0, de, ds)
+        grad = -0.5 * ((1.0 - v * v / e) * de / e + 2.0 * v * dnu / e)
         ls = settings.lam_rs
-        nis = ls * ad[..., AD_NIS] + (1.0 - ls) * (v * v / S)
-        one = 0.5 * (ds / S) * (ds / S) + dnu * dnu / S
+        nis = ls * ad[..., AD_NIS] + (1.0 - ls) * (v * v / e)
+        one = 0.5 * (de / e) * (de / e) + dnu * dnu / e
         grad_s = ls * ad[..., AD_GRAD_S] + (1.0 - ls) * grad
         info_s = ls * ad[..., AD_INFO_S] + (1.0 - ls) * one
         drift = grad_s * grad_s * (1.0 + ls) > settings.drift * settings.drift * info_s * (1.0 - ls)
@@ -291,14 +301,23 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         step = np.where(info > 0.0, grad / info, 0.0)
         step = np.where(v * v > settings.gate * S, settings.step, step)
         step = np.where(young, 0.0, step)
+        a = 1.0 - k0
+        m00, m01, m11 = a * a * h00, a * (h01 - k1 * h00), h11 - 2.0 * k1 * h01 + k1 * k1 * h00
+        l00, l01 = a * a * j00 + k0 * k0, a * (j01 - k1 * j00) + k0 * k1
+        l11 = j11 - 2.0 * k1 * j01 + k1 * k1 * j00 + k1 * k1
         ok = (finite & np.isfinite(step) & np.isfinite(info + nis + grad_s + info_s)
-              & np.isfinite(n0 + n1 + n00 + n01 + n11))
+              & np.isfinite(n0 + n1 + n00 + n01 + n11 + m00 + m01 + m11 + l00 + l01 + l11))
         step = _clip(step, -settings.step, settings.step)
         lnq = np.where(ok, ad[..., AD_LOG_Q] + step, ad[..., AD_LOG_Q])
         out[..., AD_LOG_Q] = _clip(lnq, settings.lnq_min, settings.lnq_max)
         restart = ~np.isfinite(dxp0 + dxp1 + d00 + d01 + d11)
         predicted = [np.where(restart, 0.0, a) for a in (dxp0, dxp1, d00, d01, d11)]
         for col, new, old in zip((AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11), (n0, n1, n00, n01, n11), predicted):
+            out[..., col] = np.where(ok, new, old)
+        restart = ~np.isfinite(h00 + h01 + h11 + j00 + j01 + j11)
+        predicted = [np.where(restart, 0.0, a) for a in (h00, h01, h11, j00, j01, j11)]
+        for col, new, old in zip((AD_H00, AD_H01, AD_H11, AD_J00, AD_J01, AD_J11), (m00, m01, m11, l00, l01, l11),
+                                 predicted):
             out[..., col] = np.where(ok, new, old)
         out[..., AD_INFO] = np.where(ok, info, ad[..., AD_INFO])
         out[..., AD_NIS] = np.where(ok, nis, ad[..., AD_NIS])
