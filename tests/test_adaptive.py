@@ -5,7 +5,7 @@ the bound's helpers agree with scipy."""
 import numpy as np
 import pytest
 
-from sitl import bounds, kernels, loop, okf, params, scenarios, sensors, smc
+from sitl import batch, bounds, kernels, loop, okf, params, scenarios, sensors, smc
 
 
 def _params(**over):
@@ -96,3 +96,41 @@ def test_noise_switching_on_after_exact_measurements_does_not_throw_q_up():
     q_true = bounds.true_variances(noise)[0]
     q_after = np.array([s.q for s in samples[k_on:]])
     assert np.all(q_after.max(axis=0) < 10.0 * q_true)
+
+
+def test_h_and_j_are_the_responses_of_p_to_q_and_r_at_the_gains_used():
+    """With Q and R held (floor = ceiling), P(k|k) is Q H + R J once P(0) has decayed: the E
+    that ln Q's likelihood uses is then S itself (E differs from S only while Q or R moves)."""
+    q, r = 0.05, 0.004
+    p = _params(ad_q_min=q, ad_q_max=q, ad_r_min_pos=r, ad_r_min_ang=r, ad_r_max=r)
+    model = okf.model_from_params(p, p["dt"])._replace(Q=np.full(6, q), R=np.full(6, r))
+    settings = okf.adapt_settings(p, p["dt"])
+    rng = np.random.default_rng(3)
+    xh, P = okf.initial((2,), p["p0"])
+    ad = okf.initial_adaptive((2,), model)
+    for _ in range(400):
+        m = okf.noise(ad, model, settings)
+        xp, Pp = okf.predict(xh, P, np.zeros((2, 6)), m)
+        y = 0.1 * rng.normal(size=(2, 6))
+        xh, P, nu, S = okf.update(xp, Pp, y, m)
+        ad = okf.adapt(ad, Pp, S, nu, y, np.zeros((2, 6)), m, settings)
+    H = ad[..., [kernels.AD_H00, kernels.AD_H01, kernels.AD_H11]]
+    J = ad[..., [kernels.AD_J00, kernels.AD_J01, kernels.AD_J11]]
+    np.testing.assert_allclose(q * H + r * J, P[..., [0, 0, 1], [0, 1, 1]], rtol=1e-9)
+
+
+def test_after_a_process_noise_step_q_climbs_to_the_truth_without_running_away():
+    """qstep in lock-step (20 vehicles, seeds 0..19): 5 s after the step the position Q is near the
+    truth in the median and its upper tail stays below 5 x (against S, the lagging innovation
+    variance, the score stays positive while P catches up: 9.9 x at the 90 % quantile)."""
+    scenario = scenarios.SCENARIOS["qstep"]
+    p = _params()
+    trace = batch.run(p, scenario, list(range(20)))
+    q_true = bounds.true_variances(scenario.noise)[0][:3]
+
+    def ratio(t):
+        return trace.q[:, int(round(t / p["dt"])), :3] / q_true
+
+    assert np.median(ratio(19.8)) < 0.5  # below the coming step: nothing to find before it
+    assert 0.3 < np.median(ratio(25.0)) < 3.0
+    assert np.quantile(ratio(25.0), 0.9) < 5.0 and np.quantile(ratio(30.0), 0.9) < 5.0
