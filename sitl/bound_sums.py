@@ -150,7 +150,7 @@ def recovery(s: BoundSums, matched: list, T: float, window_s: float) -> float | 
 
     A 3-s window (recovery_s) asks that the estimate be back at the bound, not that no single 1-s
     bin of 200 runs x 5 samples stray past 1.1 by chance: a bin's RMS itself scatters by a few
-    percent (in qstep one bin at 36 s reached 1.13 for the adaptive preset, 1.07 for the tuned one
+    percent (in qstep one bin at 36 s reached 1.12-1.13 for the adaptive preset, 1.07 for the tuned one
     on the same seeds, 16 s after the step)."""
     if any(m is None for m in matched[:3]) or s.bin_samples.size == 0:
         return None

@@ -208,13 +208,22 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
     at the newest m^2.
 
     Q, recursive maximum likelihood of theta = ln Q (Gauss-Newton on the innovations' likelihood
-    l = -1/2 (ln S + nu^2 / S)), with the sensitivities of the filter to theta:
+    l = -1/2 (ln E + nu^2 / E), E below), with the sensitivities of the filter to theta:
         dx(k|k-1) = A dx,  dP(k|k-1) = A dP A' + G G' Q,  dS = dP00(k|k-1),  dnu = -dx0(k|k-1),
         dK = (dP(k|k-1) C' - K dS) / S,  dx = dx(k|k-1) + dK nu + K dnu,
         dP = dP(k|k-1) - K dP(k|k-1)_0' - dP(k|k-1)_0 K' + K K' dS,
-        g = -1/2 [(1 - nu^2 / S) dS / S + 2 nu dnu / S],   I = lam_q I + 1/2 (dS / S)^2 + dnu^2 / S,
+        g = -1/2 [(1 - nu^2 / E) dE / E + 2 nu dnu / E],   I = lam_q I + 1/2 (dE / E)^2 + dnu^2 / E,
         theta += clip(g / I, -step, step), or + step when nu^2 > gate S (an innovation the model
         cannot explain: Q is too small), then between ln Q's floor and ceiling.
+    E is the innovation variance the present Q and R predict for the gains the filter actually used:
+        H(k|k-1) = A H A' + G G',  H = (I - K C) H(k|k-1) (I - K C)'   (d P / d Q, Q constant all along)
+        J(k|k-1) = A J A',         J = (I - K C) J(k|k-1) (I - K C)' + K K'   (d P / d R)
+        E = Q H00(k|k-1) + R (1 + J00(k|k-1)),  dE = d E / d ln Q = Q H00(k|k-1)
+    with R the one S used. While Q and R hold, E = S once P(0) has decayed; after ln Q moved, S
+    still carries the old Q in P (P follows a new Q only over the filter's time constant), so
+    nu^2 / S stays above 1 after Q has reached the truth and the score against S keeps climbing
+    (the overshoot after a process noise step); against E it does not. E > 0 (R >= its floor);
+    a non-finite E falls back to S.
     step = rate sqrt(T), not rate T: one sample's information is proportional to T (the
     information per second about ln Q is the same at any T), so with I over a window of fixed
     seconds the steps g / I are a random walk whose noise per step grows as sqrt(T). A clip at
@@ -223,7 +232,7 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
     0.2 s. A clip at rate sqrt(T) cuts the same share at any T.
     Two guards for transients: while R's average is younger than its short window (the start,
     a restart), theta holds (R is not known yet, a large innovation says nothing about Q); when
-    the short average of nu^2 / S (forgetting lam_rs) exceeds nis_high, or the short average of the
+    the short average of nu^2 / E (forgetting lam_rs) exceeds nis_high, or the short average of the
     score g is far from 0 for its information (ln Q is off: g_s^2 (1 + lam_rs) > drift^2 I_s
     (1 - lam_rs), g_s and I_s the short averages of g and of one sample's information, z > drift
     for a z-score of the average), the information forgets with lam_rs instead of lam_q, so that

@@ -153,7 +153,7 @@ ADAPTIVE = (
     _p("ad_gate", "OKF_AD_GATE", 25.0, "-", 4.0, 1e6, "docs/paper.md",
        "adaptive: an innovation with nu^2 / S above this raises ln Q at the largest rate (the model is short)"),
     _p("ad_nis_high", "OKF_AD_NIS_HI", 2.0, "-", 1.0, 1e6, "docs/paper.md",
-       "adaptive: when the short (OKF_AD_SHORT_N) average of nu^2 / S exceeds this, Q's information forgets over that short window"),
+       "adaptive: when the short (OKF_AD_SHORT_N) average of nu^2 / E (E: the innovation variance at the gains used, okf.adapt) exceeds this, Q's information forgets over that short window"),
     _p("ad_rate", "OKF_AD_RATE", 2.236, "1/sqrt(s)", 0.01, 100.0, "docs/paper.md",
        "adaptive: a step of ln Q is at most rate sqrt(T) (the steps' noise grows as sqrt(T): the clip bites "
        "the same share of it at any T; 1 per period at T = 0.2 s)"),
