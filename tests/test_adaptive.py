@@ -37,23 +37,34 @@ def test_adaptive_starts_from_one_and_finds_the_measurement_noise_and_follows_a_
     assert np.all(np.abs(np.log(q_after / q_true)) < np.log(3.0))  # ... followed it: every DOF within a factor 3
 
 
+def _reference_periods(p, n, periods, draw):
+    """The numpy reference filter and estimator (okf.predict, update, adapt) on n vehicles' DOFs;
+    draw() gives each period's (input, measurement), each (n, 6). Yields P and ad after each period."""
+    model = okf.model_from_params(p, p["dt"])
+    settings = okf.adapt_settings(p, p["dt"])
+    xh, P = okf.initial((n,), p["p0"])
+    ad = okf.initial_adaptive((n,), model)
+    for _ in range(periods):
+        acc, y = draw()
+        m = okf.noise(ad, model, settings)
+        xp, Pp = okf.predict(xh, P, acc, m)
+        xh, P, nu, S = okf.update(xp, Pp, y, m)
+        ad = okf.adapt(ad, Pp, S, nu, y, acc, m, settings)
+        yield P, ad
+
+
 @pytest.mark.parametrize("y_scale", [0.0, 1e-9, 1e6])
 def test_guards_keep_p_definite_and_q_r_within_their_bounds(y_scale):
     """Measurements that are exact, tiny or huge, with non-finite ones among them."""
     p = _params(ad_r_min_pos=1e-8, ad_r_min_ang=1e-8, ad_r_max=10.0, ad_q_min=1e-4, ad_q_max=100.0)
-    model = okf.model_from_params(p, p["dt"])
-    settings = okf.adapt_settings(p, p["dt"])
     rng = np.random.default_rng(1)
-    xh, P = okf.initial((4,), p["p0"])
-    ad = okf.initial_adaptive((4,), model)
-    for k in range(600):
-        m = okf.noise(ad, model, settings)
-        acc = rng.normal(size=(4, 6))
-        xp, Pp = okf.predict(xh, P, acc, m)
-        y = y_scale * rng.normal(size=(4, 6))
+
+    def draw():
+        acc, y = rng.normal(size=(4, 6)), y_scale * rng.normal(size=(4, 6))
         y[rng.random((4, 6)) < 0.05] = np.nan
-        xh, P, nu, S = okf.update(xp, Pp, y, m)
-        ad = okf.adapt(ad, Pp, S, nu, y, acc, m, settings)
+        return acc, y
+
+    for P, ad in _reference_periods(p, 4, 600, draw):
         det = P[..., 0, 0] * P[..., 1, 1] - P[..., 0, 1] ** 2
         assert np.all(P[..., 0, 0] > 0) and np.all(det > 0)
         q, r = np.exp(ad[..., kernels.AD_LOG_Q]), ad[..., kernels.AD_R]
@@ -103,17 +114,9 @@ def test_h_and_j_are_the_responses_of_p_to_q_and_r_at_the_gains_used():
     that ln Q's likelihood uses is then S itself (E differs from S only while Q or R moves)."""
     q, r = 0.05, 0.004
     p = _params(ad_q_min=q, ad_q_max=q, ad_r_min_pos=r, ad_r_min_ang=r, ad_r_max=r)
-    model = okf.model_from_params(p, p["dt"])._replace(Q=np.full(6, q), R=np.full(6, r))
-    settings = okf.adapt_settings(p, p["dt"])
     rng = np.random.default_rng(3)
-    xh, P = okf.initial((2,), p["p0"])
-    ad = okf.initial_adaptive((2,), model)
-    for _ in range(400):
-        m = okf.noise(ad, model, settings)
-        xp, Pp = okf.predict(xh, P, np.zeros((2, 6)), m)
-        y = 0.1 * rng.normal(size=(2, 6))
-        xh, P, nu, S = okf.update(xp, Pp, y, m)
-        ad = okf.adapt(ad, Pp, S, nu, y, np.zeros((2, 6)), m, settings)
+    for P, ad in _reference_periods(p, 2, 400, lambda: (np.zeros((2, 6)), 0.1 * rng.normal(size=(2, 6)))):
+        pass
     H = ad[..., [kernels.AD_H00, kernels.AD_H01, kernels.AD_H11]]
     J = ad[..., [kernels.AD_J00, kernels.AD_J01, kernels.AD_J11]]
     np.testing.assert_allclose(q * H + r * J, P[..., [0, 0, 1], [0, 1, 1]], rtol=1e-9)
