@@ -5,7 +5,7 @@ the bound's helpers agree with scipy."""
 import numpy as np
 import pytest
 
-from sitl import bounds, kernels, loop, okf, params, scenarios, sensors, smc
+from sitl import batch, bounds, kernels, loop, okf, params, scenarios, sensors, smc
 
 
 def _params(**over):
@@ -37,23 +37,34 @@ def test_adaptive_starts_from_one_and_finds_the_measurement_noise_and_follows_a_
     assert np.all(np.abs(np.log(q_after / q_true)) < np.log(3.0))  # ... followed it: every DOF within a factor 3
 
 
+def _reference_periods(p, n, periods, draw):
+    """The numpy reference filter and estimator (okf.predict, update, adapt) on n vehicles' DOFs;
+    draw() gives each period's (input, measurement), each (n, 6). Yields P and ad after each period."""
+    model = okf.model_from_params(p, p["dt"])
+    settings = okf.adapt_settings(p, p["dt"])
+    xh, P = okf.initial((n,), p["p0"])
+    ad = okf.initial_adaptive((n,), model)
+    for _ in range(periods):
+        acc, y = draw()
+        m = okf.noise(ad, model, settings)
+        xp, Pp = okf.predict(xh, P, acc, m)
+        xh, P, nu, S = okf.update(xp, Pp, y, m)
+        ad = okf.adapt(ad, Pp, S, nu, y, acc, m, settings)
+        yield P, ad
+
+
 @pytest.mark.parametrize("y_scale", [0.0, 1e-9, 1e6])
 def test_guards_keep_p_definite_and_q_r_within_their_bounds(y_scale):
     """Measurements that are exact, tiny or huge, with non-finite ones among them."""
     p = _params(ad_r_min_pos=1e-8, ad_r_min_ang=1e-8, ad_r_max=10.0, ad_q_min=1e-4, ad_q_max=100.0)
-    model = okf.model_from_params(p, p["dt"])
-    settings = okf.adapt_settings(p, p["dt"])
     rng = np.random.default_rng(1)
-    xh, P = okf.initial((4,), p["p0"])
-    ad = okf.initial_adaptive((4,), model)
-    for k in range(600):
-        m = okf.noise(ad, model, settings)
-        acc = rng.normal(size=(4, 6))
-        xp, Pp = okf.predict(xh, P, acc, m)
-        y = y_scale * rng.normal(size=(4, 6))
+
+    def draw():
+        acc, y = rng.normal(size=(4, 6)), y_scale * rng.normal(size=(4, 6))
         y[rng.random((4, 6)) < 0.05] = np.nan
-        xh, P, nu, S = okf.update(xp, Pp, y, m)
-        ad = okf.adapt(ad, Pp, S, nu, y, acc, m, settings)
+        return acc, y
+
+    for P, ad in _reference_periods(p, 4, 600, draw):
         det = P[..., 0, 0] * P[..., 1, 1] - P[..., 0, 1] ** 2
         assert np.all(P[..., 0, 0] > 0) and np.all(det > 0)
         q, r = np.exp(ad[..., kernels.AD_LOG_Q]), ad[..., kernels.AD_R]
@@ -96,3 +107,33 @@ def test_noise_switching_on_after_exact_measurements_does_not_throw_q_up():
     q_true = bounds.true_variances(noise)[0]
     q_after = np.array([s.q for s in samples[k_on:]])
     assert np.all(q_after.max(axis=0) < 10.0 * q_true)
+
+
+def test_h_and_j_are_the_responses_of_p_to_q_and_r_at_the_gains_used():
+    """With Q and R held (floor = ceiling), P(k|k) is Q H + R J once P(0) has decayed: the E
+    that ln Q's likelihood uses is then S itself (E differs from S only while Q or R moves)."""
+    q, r = 0.05, 0.004
+    p = _params(ad_q_min=q, ad_q_max=q, ad_r_min_pos=r, ad_r_min_ang=r, ad_r_max=r)
+    rng = np.random.default_rng(3)
+    for P, ad in _reference_periods(p, 2, 400, lambda: (np.zeros((2, 6)), 0.1 * rng.normal(size=(2, 6)))):
+        pass
+    H = ad[..., [kernels.AD_H00, kernels.AD_H01, kernels.AD_H11]]
+    J = ad[..., [kernels.AD_J00, kernels.AD_J01, kernels.AD_J11]]
+    np.testing.assert_allclose(q * H + r * J, P[..., [0, 0, 1], [0, 1, 1]], rtol=1e-9)
+
+
+def test_after_a_process_noise_step_q_climbs_to_the_truth_without_running_away():
+    """qstep in lock-step (20 vehicles, seeds 0..19): 5 s after the step the position Q is near the
+    truth in the median and its upper tail stays below 5 x (against S, the lagging innovation
+    variance, the score stays positive while P catches up: 9.9 x at the 90 % quantile)."""
+    scenario = scenarios.SCENARIOS["qstep"]
+    p = _params()
+    trace = batch.run(p, scenario, list(range(20)))
+    q_true = bounds.true_variances(scenario.noise)[0][:3]
+
+    def ratio(t):
+        return trace.q[:, int(round(t / p["dt"])), :3] / q_true
+
+    assert np.median(ratio(19.8)) < 0.5  # below the coming step: nothing to find before it
+    assert 0.3 < np.median(ratio(25.0)) < 3.0
+    assert np.quantile(ratio(25.0), 0.9) < 5.0 and np.quantile(ratio(30.0), 0.9) < 5.0
