@@ -182,14 +182,11 @@ class Fleet:
 
 
 def outside_envelope(x: np.ndarray) -> np.ndarray:
-    """(n,) bool: the rows of x (n, 12) that vehicle.envelope_breach would report (vectorised;
-    tests/test_fleet.py pins the two together)."""
-    with np.errstate(invalid="ignore"):
-        a = np.abs(x)
-        return ~np.isfinite(x).all(axis=1) | (a[:, 0:3].max(axis=1) > vehicle_mod.ENVELOPE_POS_M) \
-            | (a[:, 6:9].max(axis=1) > vehicle_mod.ENVELOPE_SPEED_M_S) \
-            | (a[:, 3:5].max(axis=1) >= vehicle_mod.ENVELOPE_TILT_RAD) \
-            | (a[:, 9:12].max(axis=1) > vehicle_mod.ENVELOPE_RATE_RAD_S)
+    """(n,) bool: the rows of x (n, 12) that vehicle.envelope_breach would report (the same
+    compiled check, vehicle.breach_rows)."""
+    codes = np.empty(x.shape[0], dtype=np.int64)
+    vehicle_mod.breach_rows(np.ascontiguousarray(x, dtype=np.float64), codes)
+    return codes != 0
 
 
 class FleetVehicle(Vehicle):

@@ -66,9 +66,18 @@ def serve(args, p: dict[str, float], home, first_sysid: int, shared_ports: list[
     return cli.run(server, args, p["dt"], server.sockets, server.close)
 
 
+GC_THRESHOLD = (20000, 20, 20)
+"""The cyclic collector's thresholds for a fleet (Python's are (700, 10, 10)): a 1000-vehicle
+period allocates tens of thousands of short-lived, acyclic objects (freed by their reference
+counts), and a young collection every 700 of them, each promoting the survivors of the period,
+cost 15-20 % of the period (benchmarks/bench_fleet.py, measured with the collector off)."""
+
+
 def freeze_heap() -> None:
     """Move everything built so far (a thousand vehicles' objects) out of the cyclic garbage
     collector's sight: its full collections would otherwise walk them all every few seconds,
-    about 15 % of a 1000-vehicle fleet's period (benchmarks/bench_fleet.py)."""
+    about 15 % of a 1000-vehicle fleet's period (benchmarks/bench_fleet.py); and collect the
+    young generations less often (GC_THRESHOLD)."""
     gc.collect()
     gc.freeze()
+    gc.set_threshold(*GC_THRESHOLD)

@@ -26,6 +26,7 @@ from collections import deque
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from sitl import battery, loop, mission, plant, scenarios, sensors, smc
 
@@ -142,20 +143,51 @@ class Refused(Exception):
 _battery_key = operator.itemgetter(*battery.ROW_SYMBOLS)
 
 
+class Breach(enum.IntEnum):
+    """How a plant state left the flight envelope (NONE: it has not)."""
+
+    NONE = 0
+    NOT_FINITE = 1
+    POSITION = 2
+    SPEED = 3
+    ATTITUDE = 4
+    RATE = 5
+
+
+BREACH_TEXT = {Breach.NOT_FINITE: "state not finite", Breach.POSITION: f"position beyond {ENVELOPE_POS_M:g} m",
+               Breach.SPEED: f"speed beyond {ENVELOPE_SPEED_M_S:g} m/s",
+               Breach.ATTITUDE: "attitude beyond 90 deg (inverted)",
+               Breach.RATE: f"angular rate beyond {ENVELOPE_RATE_RAD_S:g} rad/s"}
+
+
+@njit(cache=True, nogil=True)
+def breach_code(x):
+    """The Breach (as its int) of one plant state x (12,) (paper frame), checked in that order."""
+    for i in range(12):
+        if not math.isfinite(x[i]):
+            return 1
+    if max(abs(x[0]), abs(x[1]), abs(x[2])) > ENVELOPE_POS_M:
+        return 2
+    if max(abs(x[6]), abs(x[7]), abs(x[8])) > ENVELOPE_SPEED_M_S:
+        return 3
+    if max(abs(x[3]), abs(x[4])) >= ENVELOPE_TILT_RAD:
+        return 4
+    if max(abs(x[9]), abs(x[10]), abs(x[11])) > ENVELOPE_RATE_RAD_S:
+        return 5
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def breach_rows(x, out):
+    """breach_code of every row of x (n, 12) into out (n,)."""
+    for i in range(x.shape[0]):
+        out[i] = breach_code(x[i])
+
+
 def envelope_breach(x: np.ndarray) -> str | None:
     """Why the plant state x (12,) (paper frame) is outside the flight envelope, or None."""
-    xs = x.tolist()
-    if not all(map(math.isfinite, xs)):
-        return "state not finite"
-    if max(abs(xs[0]), abs(xs[1]), abs(xs[2])) > ENVELOPE_POS_M:
-        return f"position beyond {ENVELOPE_POS_M:g} m"
-    if max(abs(xs[6]), abs(xs[7]), abs(xs[8])) > ENVELOPE_SPEED_M_S:
-        return f"speed beyond {ENVELOPE_SPEED_M_S:g} m/s"
-    if max(abs(xs[3]), abs(xs[4])) >= ENVELOPE_TILT_RAD:
-        return "attitude beyond 90 deg (inverted)"
-    if max(abs(xs[9]), abs(xs[10]), abs(xs[11])) > ENVELOPE_RATE_RAD_S:
-        return f"angular rate beyond {ENVELOPE_RATE_RAD_S:g} rad/s"
-    return None
+    code = breach_code(np.ascontiguousarray(x, dtype=np.float64))
+    return None if code == 0 else BREACH_TEXT[Breach(code)]
 
 
 class Vehicle:

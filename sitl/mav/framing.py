@@ -136,28 +136,41 @@ def resequenced(frame: bytes, seq: int, crc_extra: int) -> bytes:
 
 
 def send_to_all(msg, endpoints) -> None:
-    """Send msg on every open endpoint, each with its own sequence numbers (what pymavlink's
-    MAVLink.send does: write, next seq, counters), framing it once. A quiet endpoint nobody has
-    spoken to takes only HEARTBEAT."""
-    first, first_seq = None, -1
+    """Send msg on every open endpoint (send_all_to_all of one message)."""
+    send_all_to_all((msg,), endpoints)
+
+
+def send_all_to_all(msgs, endpoints) -> None:
+    """Send msgs, in order, on every open endpoint, each with its own sequence numbers (what
+    pymavlink's MAVLink.send does: write, next seq, counters), framing each message once. A
+    quiet endpoint nobody has spoken to takes only HEARTBEAT."""
+    firsts: list = [None] * len(msgs)
+    """Per message: (its frame, the sequence number in it), once one endpoint has framed it."""
     for ep in endpoints:
-        if ep.closed or (ep.quiet and not ep.spoken and msg.get_msgId() != HEARTBEAT_ID):
+        if ep.closed:
             continue
+        quiet = ep.quiet and not ep.spoken
         mav = ep.mav
-        if mav.signing.sign_outgoing or mav.send_callback is not None:
-            mav.send(as_message(msg))
-            continue
-        if first is None:
-            first, first_seq = frame(msg, mav.seq, mav.srcSystem, mav.srcComponent), mav.seq
-            out = first
-        elif mav.seq == first_seq:
-            out = first
-        else:
-            out = resequenced(first, mav.seq, msg.crc_extra)
-        ep.write(out)
-        mav.seq = (mav.seq + 1) % 256
-        mav.total_packets_sent += 1
-        mav.total_bytes_sent += len(out)
+        own = mav.signing.sign_outgoing or mav.send_callback is not None
+        for j, msg in enumerate(msgs):
+            if quiet and msg.get_msgId() != HEARTBEAT_ID:
+                continue
+            if own:  # an encoder that signs (or has a callback) packs for itself
+                mav.send(as_message(msg))
+                continue
+            seq = mav.seq
+            first = firsts[j]
+            if first is None:
+                out = frame(msg, seq, mav.srcSystem, mav.srcComponent)
+                firsts[j] = (out, seq)
+            elif first[1] == seq:
+                out = first[0]
+            else:
+                out = resequenced(first[0], seq, msg.crc_extra)
+            ep.write(out)
+            mav.seq = (seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(out)
 
 
 def as_message(msg):

@@ -451,6 +451,10 @@ class Link:
         """Send to every open endpoint, each with its own sequence numbers (packed once: framing)."""
         framing.send_to_all(msg, self.endpoints)
 
+    def send_all(self, msgs) -> None:
+        """send() of each of msgs, in order (one pass over the endpoints: a period's streams)."""
+        framing.send_all_to_all(msgs, self.endpoints)
+
     def send_pending(self) -> None:
         """Put what the endpoints queued on the wire (the server calls it at the end of each
         period and after handling input)."""

@@ -270,10 +270,11 @@ class MissionProtocol:
         ex = ctx.v.mission
         if ex is not self._executor:
             self._executor, self._reached_sent, self._reached_repeats = ex, 0, 0
-        for r in ex.reached[self._reached_sent:]:
-            ctx.broadcast(ctx.mav.mission_item_reached_encode(r.seq))
-            self._reached_repeats = REACHED_REPEATS
-        self._reached_sent = len(ex.reached)
+        if len(ex.reached) > self._reached_sent:
+            for r in ex.reached[self._reached_sent:]:
+                ctx.broadcast(ctx.mav.mission_item_reached_encode(r.seq))
+                self._reached_repeats = REACHED_REPEATS
+            self._reached_sent = len(ex.reached)
         in_mission = ctx.v.mode == Mode.MISSION
         state = MISSION_STATE[ex.state]
         if ex.state is mission.State.ACTIVE and not in_mission:

@@ -161,10 +161,9 @@ class Server:
             snap, st = self.snapshot(), self.status()
             if estimate is not None:
                 snap.preset_estimate(estimate)
-            for name in due:
-                msg = self._encode(name, snap, st)
-                if msg is not None:
-                    self.link.send(msg)
+            encode = self._encode
+            msgs = [msg for msg in (encode(name, snap, st) for name in due) if msg is not None]
+            self.link.send_all(msgs)
         self.tick_missions()
         if self.v.messages:
             self.flush_statustext()
