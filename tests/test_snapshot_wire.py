@@ -76,3 +76,37 @@ def test_rows_at_once_equal_one_by_one():
     got = snapshot.kinematics_rows(rows, x, acc, homes)
     for i, k in zip(rows, got):
         assert repr(k) == repr(snapshot._kinematics(x[i], acc[i], frames.Home(*homes[:, i])))
+
+
+def test_each_stream_reads_only_the_parts_its_needs_entry_names():
+    """A snapshot told a stream's NEEDS converts once when that stream runs: the table is complete."""
+    from sitl import params
+    from sitl.mav import streams
+    from sitl.mav.link import Link
+    from sitl.mav.server import Identity, Server
+    from sitl.mav.mavlink import mavlink
+    from sitl.vehicle import Vehicle
+
+    v = Vehicle(params.defaults(), np.random.default_rng(2), paper="4.2")
+    server = Server(v, Link([]), Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, HOME))
+    for _ in range(20):
+        server.period()
+    st = server.status()
+    calls = []
+    real = snapshot._wire_parts
+
+    def counting(parts, *args):
+        calls.append(parts)
+        return real(parts, *args)
+
+    snapshot._wire_parts = counting
+    try:
+        for name, fn in streams.STREAMS.items():
+            calls.clear()
+            snap = snapshot.take(v, HOME)
+            snap.needs(streams.NEEDS[name])
+            fn(snap, st, server.packing)
+            want = [int(streams.NEEDS[name])] if streams.NEEDS[name] else []
+            assert calls == want, name
+    finally:
+        snapshot._wire_parts = real

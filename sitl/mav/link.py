@@ -237,7 +237,8 @@ class UdpEndpoint(Endpoint):
                                 exc.strerror or exc)
 
     def flush(self) -> None:
-        self._expire(self.clock())
+        if self.spoken or self.heard:  # else nothing can expire: no clock read
+            self._expire(self.clock())
 
     def _expire(self, now: float) -> None:
         if self.spoken and now - self.spoken_at >= self.peer_timeout_s:
@@ -440,12 +441,13 @@ class Link:
         """Flush every endpoint, then every message that has arrived on any endpoint, in arrival
         order per endpoint."""
         self.flush()
-        return [Received(ep, m) for ep in self.open_endpoints() for m in ep.receive()]
+        return [Received(ep, m) for ep in self.endpoints if not ep.closed for m in ep.receive()]
 
     def flush(self) -> None:
         """Send what waits in the TCP backlogs and forget silent UDP peers (never blocks)."""
-        for ep in self.open_endpoints():
-            ep.flush()
+        for ep in self.endpoints:
+            if not ep.closed:
+                ep.flush()
 
     def send(self, msg) -> None:
         """Send to every open endpoint, each with its own sequence numbers (packed once: framing)."""

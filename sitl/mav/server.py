@@ -159,10 +159,17 @@ class Server:
         due = self.schedule.due(self.v.last_sample_t)
         if due:
             snap, st = self.snapshot(), self.status()
+            parts = snapshot.Part(0)
+            for name in due:
+                parts |= streams.NEEDS[name]
+            snap.needs(parts)
             if estimate is not None:
                 snap.preset_estimate(estimate)
-            encode = self._encode
-            msgs = [msg for msg in (encode(name, snap, st) for name in due) if msg is not None]
+            msgs = []
+            for name in due:
+                msg = self._encode(name, snap, st)
+                if msg is not None:
+                    msgs.append(msg)
             self.link.send_all(msgs)
         self.tick_missions()
         if self.v.messages:

@@ -9,6 +9,7 @@ converts only the estimate, and each conversion runs once however many streams r
 
 from __future__ import annotations
 
+import enum
 import math
 from typing import NamedTuple
 
@@ -140,9 +141,39 @@ def _wire_covariances(P, out):
         cov45[pv] = fields.wire_f32(pos_vel[a])
 
 
-def _split(f: list[float], n: list[int]) -> Kinematics:
-    return Kinematics(f[0:3], f[3:6], f[6:9], f[9:12], f[12:15], f[15:19], f[19], f[20], f[21], f[22], f[23],
-                      n[0], n[1], n[2], n[3], n[4:7], n[7], n[8], n[9:12])
+def _split(f: list[float], n: list[int], fo: int = 0, no: int = 0) -> Kinematics:
+    """The Kinematics of the wire floats f[fo:fo + _N_FLOATS] and integers n[no:no + _N_INTS]."""
+    return Kinematics(f[fo:fo + 3], f[fo + 3:fo + 6], f[fo + 6:fo + 9], f[fo + 9:fo + 12], f[fo + 12:fo + 15],
+                      f[fo + 15:fo + 19], f[fo + 19], f[fo + 20], f[fo + 21], f[fo + 22], f[fo + 23],
+                      n[no], n[no + 1], n[no + 2], n[no + 3], n[no + 4:no + 7], n[no + 7], n[no + 8], n[no + 9:no + 12])
+
+
+class Part(enum.IntFlag):
+    """What a stream reads of a snapshot that the snapshot converts in one compiled call."""
+
+    ESTIMATE = 1
+    TRUTH = 2
+    COVARIANCES = 4
+
+
+ALL_PARTS = Part.ESTIMATE | Part.TRUTH | Part.COVARIANCES
+_F_TRUTH, _F_COV = _N_FLOATS, 2 * _N_FLOATS
+"""Offsets in the merged float vector: [estimate | truth | covariances (_COV_LAYOUT)]; integers
+[estimate | truth]."""
+
+
+@njit(cache=True, nogil=True)
+def _wire_parts(parts, est, acc_cmd, truth, truth_acc, P, lat0, lon0, alt0, f, n):
+    """The parts asked for (Part bits) of one snapshot into f (2 _N_FLOATS + 102,) and n (2 _N_INTS,)."""
+    k = np.empty(22)
+    if parts & 1:
+        frames.kinematics_ned_into(est, acc_cmd, lat0, lon0, alt0, k)
+        _wire_from_vector(k, f[0:_N_FLOATS], n[0:_N_INTS])
+    if parts & 2:
+        frames.kinematics_ned_into(truth, truth_acc, lat0, lon0, alt0, k)
+        _wire_from_vector(k, f[_F_TRUTH:_F_TRUTH + _N_FLOATS], n[_N_INTS:2 * _N_INTS])
+    if parts & 4:
+        _wire_covariances(P, f[_F_COV:])
 
 
 def kinematics_from_vector(v: np.ndarray) -> Kinematics:
@@ -197,6 +228,7 @@ class Snapshot:
         self.home = home
         self._v = v
         self.time_usec: int = int(round(v.last_sample_t * 1e6))
+        self._parts = ALL_PARTS
         if previous is not None and "_target" in previous.__dict__ and previous._ref is v.ref \
                 and previous.home == home:
             self._ref, self._target = previous._ref, previous._target  # the same reference object: unchanged
@@ -205,6 +237,7 @@ class Snapshot:
         """Take `estimate` as this snapshot's estimate (computed for several vehicles at once by
         kinematics_rows, from the same sample: the same numbers _kinematics would give)."""
         self.__dict__["estimate"] = estimate
+        self._parts &= ~Part.ESTIMATE
 
     @cached_property
     def _record(self) -> tuple:
@@ -238,15 +271,38 @@ class Snapshot:
         v = self._v
         return battery.reading_after(v.battery, v.battery_load, v.p)
 
+    def needs(self, parts: Part) -> None:
+        """Convert only these parts when the first of them is read (the streams due this period
+        need no more: Server.emit); by default every part is converted at that first read."""
+        self._parts = parts
+
+    @cached_property
+    def _wire(self) -> tuple[list[float], list[int]]:
+        """The parts of self._parts as wire floats and integers, in one compiled call."""
+        rec = self._record
+        f, n = np.empty(2 * _N_FLOATS + _COV_LAYOUT["size"]), np.empty(2 * _N_INTS, dtype=np.int64)
+        home = self.home
+        _wire_parts(int(self._parts), _f64(rec[2]), _f64(self._v.state.acc_cmd), _f64(rec[0]), _f64(rec[1]),
+                    _f64(self._P), home[0], home[1], home[2], f, n)
+        return f.tolist(), n.tolist()
+
     @cached_property
     def estimate(self) -> Kinematics:
         """The filter's estimate x(k|k), with the accelerations the command implies."""
-        return _kinematics(self._record[2], self._v.state.acc_cmd, self.home)
+        if not self._parts & Part.ESTIMATE:
+            self._parts |= Part.ESTIMATE
+            self.__dict__.pop("_wire", None)
+        f, n = self._wire
+        return _split(f, n)
 
     @cached_property
     def truth(self) -> Kinematics:
         """The plant's true state, with its accelerations (Eqs. 1-2, process noise not included)."""
-        return _kinematics(self._record[0], self._record[1], self.home)
+        if not self._parts & Part.TRUTH:
+            self._parts |= Part.TRUTH
+            self.__dict__.pop("_wire", None)
+        f, n = self._wire
+        return _split(f, n, _F_TRUTH, _N_INTS)
 
     @cached_property
     def measured(self) -> Kinematics:
@@ -259,10 +315,11 @@ class Snapshot:
 
     @cached_property
     def _covariances(self) -> list[float]:
-        """The filter's covariances in NED, laid out as _COV_LAYOUT, in one compiled call."""
-        out = np.empty(_COV_LAYOUT["size"])
-        _wire_covariances(_f64(self._P), out)
-        return out.tolist()
+        """The filter's covariances in NED, laid out as _COV_LAYOUT."""
+        if not self._parts & Part.COVARIANCES:
+            self._parts |= Part.COVARIANCES
+            self.__dict__.pop("_wire", None)
+        return self._wire[0][_F_COV:]
 
     @property
     def pose_var_ned(self) -> list[float]:

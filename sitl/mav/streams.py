@@ -17,7 +17,7 @@ from typing import Callable, NamedTuple
 from sitl import battery
 from sitl.mav.fields import INT16, INT32, UINT16, clamped_int, cm_s, e7, f32, hdg_cdeg, mm
 from sitl.mav.mavlink import mavlink
-from sitl.mav.snapshot import Snapshot
+from sitl.mav.snapshot import Part, Snapshot
 
 SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
@@ -225,3 +225,14 @@ STREAMS: dict[str, StreamFn] = {
     "HIL_STATE_QUATERNION": hil_state_quaternion,
 }
 """Every stream by message name (the keys of protocol.DEFAULT_STREAM_RATES_HZ)."""
+
+_E, _T, _C = Part.ESTIMATE, Part.TRUTH, Part.COVARIANCES
+NEEDS: dict[str, Part] = {
+    "HEARTBEAT": Part(0), "SYS_STATUS": Part(0), "ATTITUDE": _E, "ATTITUDE_QUATERNION": _E,
+    "LOCAL_POSITION_NED": _E, "GLOBAL_POSITION_INT": _E, "ODOMETRY": _E | _C, "LOCAL_POSITION_NED_COV": _E | _C,
+    "ESTIMATOR_STATUS": _C, "GPS_RAW_INT": _E, "VFR_HUD": _E, "EXTENDED_SYS_STATE": Part(0),
+    "HOME_POSITION": Part(0), "BATTERY_STATUS": Part(0), "POSITION_TARGET_LOCAL_NED": Part(0), "SIM_STATE": _T,
+    "HIL_STATE_QUATERNION": _T,
+}
+"""What each stream reads of the snapshot's merged conversion (snapshot.Part): Server.emit asks
+for the union over the streams due (tests/test_snapshot_wire.py checks the table)."""
