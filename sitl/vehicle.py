@@ -533,11 +533,12 @@ class Vehicle:
             self.offboard_lost = True
             action = OFFBOARD_LOSS_ACTIONS.get(int(self.p["obl_act"]), FailsafeAction.HOLD)
             self.say(4, f"Failsafe: offboard setpoints lost, {self._act(action)}")
-        link_action = LINK_LOSS_ACTIONS.get(int(self.p["dll_act"]), FailsafeAction.NONE)
-        if link_action is not FailsafeAction.NONE and self.armed and not self.gcs_lost \
-                and self.gcs_heartbeat_t is not None and self.t - self.gcs_heartbeat_t > self.p["dl_loss_t"]:
-            self.gcs_lost = True
-            self.say(4, f"Failsafe: data link lost, {self._act(link_action)}")
+        if self.armed and not self.gcs_lost and self.gcs_heartbeat_t is not None \
+                and self.t - self.gcs_heartbeat_t > self.p["dl_loss_t"]:
+            link_action = LINK_LOSS_ACTIONS.get(int(self.p["dll_act"]), FailsafeAction.NONE)
+            if link_action is not FailsafeAction.NONE:
+                self.gcs_lost = True
+                self.say(4, f"Failsafe: data link lost, {self._act(link_action)}")
         warning = self.battery_warning
         if warning > self.battery_announced:
             self.battery_announced = warning

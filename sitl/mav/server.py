@@ -159,7 +159,7 @@ class Server:
         due = self.schedule.due(self.v.last_sample_t)
         if due:
             snap, st = self.snapshot(), self.status()
-            parts = snapshot.Part(0)
+            parts = 0
             for name in due:
                 parts |= streams.NEEDS[name]
             snap.needs(parts)

@@ -145,6 +145,7 @@ class Signing:
         self.store = store
         self.clock = clock
         self.drops: Counter[Drop] = Counter()
+        self._dropped = 0
         self.last_drop: tuple[Drop, int] | None = None
         """(cause, message id) of the last frame dropped."""
         self._logged: set[Drop] = set()
@@ -166,7 +167,8 @@ class Signing:
 
     @property
     def dropped(self) -> int:
-        return sum(self.drops.values())
+        """Frames dropped, all causes (the sum of drops, kept as it counts: read every period)."""
+        return self._dropped
 
     def _set(self, key: bytes | None) -> None:
         self.state.secret_key = key
@@ -221,6 +223,7 @@ class Signing:
 
     def _count(self, cause: Drop, msg_id: int) -> None:
         self.drops[cause] += 1
+        self._dropped += 1
         self.last_drop = (cause, msg_id)
         if cause not in self._logged:
             self._logged.add(cause)

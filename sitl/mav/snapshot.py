@@ -156,7 +156,9 @@ class Part(enum.IntFlag):
     COVARIANCES = 4
 
 
-ALL_PARTS = Part.ESTIMATE | Part.TRUTH | Part.COVARIANCES
+_ESTIMATE, _TRUTH, _COVARIANCES = int(Part.ESTIMATE), int(Part.TRUTH), int(Part.COVARIANCES)
+ALL_PARTS = _ESTIMATE | _TRUTH | _COVARIANCES
+"""Part bits as plain ints (the snapshot combines them every period)."""
 _F_TRUTH, _F_COV = _N_FLOATS, 2 * _N_FLOATS
 """Offsets in the merged float vector: [estimate | truth | covariances (_COV_LAYOUT)]; integers
 [estimate | truth]."""
@@ -237,7 +239,7 @@ class Snapshot:
         """Take `estimate` as this snapshot's estimate (computed for several vehicles at once by
         kinematics_rows, from the same sample: the same numbers _kinematics would give)."""
         self.__dict__["estimate"] = estimate
-        self._parts &= ~Part.ESTIMATE
+        self._parts &= ~_ESTIMATE
 
     @cached_property
     def _record(self) -> tuple:
@@ -271,9 +273,10 @@ class Snapshot:
         v = self._v
         return battery.reading_after(v.battery, v.battery_load, v.p)
 
-    def needs(self, parts: Part) -> None:
+    def needs(self, parts: int) -> None:
         """Convert only these parts when the first of them is read (the streams due this period
-        need no more: Server.emit); by default every part is converted at that first read."""
+        need no more: Server.emit); `parts`: Part bits as an int. By default every part is
+        converted at that first read."""
         self._parts = parts
 
     @cached_property
@@ -282,15 +285,15 @@ class Snapshot:
         rec = self._record
         f, n = np.empty(2 * _N_FLOATS + _COV_LAYOUT["size"]), np.empty(2 * _N_INTS, dtype=np.int64)
         home = self.home
-        _wire_parts(int(self._parts), _f64(rec[2]), _f64(self._v.state.acc_cmd), _f64(rec[0]), _f64(rec[1]),
+        _wire_parts(self._parts, _f64(rec[2]), _f64(self._v.state.acc_cmd), _f64(rec[0]), _f64(rec[1]),
                     _f64(self._P), home[0], home[1], home[2], f, n)
         return f.tolist(), n.tolist()
 
     @cached_property
     def estimate(self) -> Kinematics:
         """The filter's estimate x(k|k), with the accelerations the command implies."""
-        if not self._parts & Part.ESTIMATE:
-            self._parts |= Part.ESTIMATE
+        if not self._parts & _ESTIMATE:
+            self._parts |= _ESTIMATE
             self.__dict__.pop("_wire", None)
         f, n = self._wire
         return _split(f, n)
@@ -298,8 +301,8 @@ class Snapshot:
     @cached_property
     def truth(self) -> Kinematics:
         """The plant's true state, with its accelerations (Eqs. 1-2, process noise not included)."""
-        if not self._parts & Part.TRUTH:
-            self._parts |= Part.TRUTH
+        if not self._parts & _TRUTH:
+            self._parts |= _TRUTH
             self.__dict__.pop("_wire", None)
         f, n = self._wire
         return _split(f, n, _F_TRUTH, _N_INTS)
@@ -316,8 +319,8 @@ class Snapshot:
     @cached_property
     def _covariances(self) -> list[float]:
         """The filter's covariances in NED, laid out as _COV_LAYOUT."""
-        if not self._parts & Part.COVARIANCES:
-            self._parts |= Part.COVARIANCES
+        if not self._parts & _COVARIANCES:
+            self._parts |= _COVARIANCES
             self.__dict__.pop("_wire", None)
         return self._wire[0][_F_COV:]
 

@@ -227,12 +227,14 @@ STREAMS: dict[str, StreamFn] = {
 """Every stream by message name (the keys of protocol.DEFAULT_STREAM_RATES_HZ)."""
 
 _E, _T, _C = Part.ESTIMATE, Part.TRUTH, Part.COVARIANCES
-NEEDS: dict[str, Part] = {
-    "HEARTBEAT": Part(0), "SYS_STATUS": Part(0), "ATTITUDE": _E, "ATTITUDE_QUATERNION": _E,
+_NONE = Part(0)
+NEEDS: dict[str, int] = {name: int(parts) for name, parts in {
+    "HEARTBEAT": _NONE, "SYS_STATUS": _NONE, "ATTITUDE": _E, "ATTITUDE_QUATERNION": _E,
     "LOCAL_POSITION_NED": _E, "GLOBAL_POSITION_INT": _E, "ODOMETRY": _E | _C, "LOCAL_POSITION_NED_COV": _E | _C,
-    "ESTIMATOR_STATUS": _C, "GPS_RAW_INT": _E, "VFR_HUD": _E, "EXTENDED_SYS_STATE": Part(0),
-    "HOME_POSITION": Part(0), "BATTERY_STATUS": Part(0), "POSITION_TARGET_LOCAL_NED": Part(0), "SIM_STATE": _T,
+    "ESTIMATOR_STATUS": _C, "GPS_RAW_INT": _E, "VFR_HUD": _E, "EXTENDED_SYS_STATE": _NONE,
+    "HOME_POSITION": _NONE, "BATTERY_STATUS": _NONE, "POSITION_TARGET_LOCAL_NED": _NONE, "SIM_STATE": _T,
     "HIL_STATE_QUATERNION": _T,
-}
-"""What each stream reads of the snapshot's merged conversion (snapshot.Part): Server.emit asks
-for the union over the streams due (tests/test_snapshot_wire.py checks the table)."""
+}.items()}
+"""What each stream reads of the snapshot's merged conversion (snapshot.Part bits, as plain ints:
+an IntFlag's | is Python code, too slow for every vehicle every period): Server.emit asks for the
+union over the streams due (tests/test_snapshot_wire.py checks the table)."""
