@@ -67,10 +67,13 @@ def _eager_numpy_kinematics(x, acc6, home):
 
 
 class _EagerSnapshot(snapshot.Snapshot):
-    """The pre-kernel snapshot: every field converted (numpy) whether a stream reads it or not."""
+    """The pre-kernel snapshot: every field converted (numpy) whether a stream reads it or not,
+    nothing kept from the previous period."""
 
-    def __init__(self, v, home):
+    def __init__(self, v, home, previous=None):
         super().__init__(v, home)
+        self.__dict__["estimate"] = _eager_numpy_kinematics(self._record[2], v.state.acc_cmd, home)
+        self.__dict__["truth"] = _eager_numpy_kinematics(self._record[0], self._record[1], home)
         for name in ("estimate", "truth", "measured", "pose_cov_21", "vel_cov_21", "pos_vel_cov_45", "nis",
                      "target_pos_ned_m"):
             getattr(self, name)

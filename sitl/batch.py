@@ -142,9 +142,10 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
     if n == 1:  # the single path writes each period's record straight into the trace: no copies
         t = np.empty(K)
         rows = {name: np.empty((K,) + shape) for name, shape in SAMPLE_SHAPES.items()}
-        truth_acc = np.empty((K, 6))
-        for k in range(K):
-            record = loop.Sample(0.0, truth_acc=truth_acc[k], **{name: rows[name][k] for name in fields})
+        rows["truth_acc"] = np.empty((K, 6))
+        order = loop.Sample._fields[1:]  # the record's arrays in Sample's order, one row per period
+        for k, arrays in enumerate(zip(*(rows[name] for name in order))):
+            record = loop.Sample(0.0, *arrays)
             state, sample = loop.step(state, ref, p, scenarios.noise_at(scenario, k * p["dt"]), rng, record=record)
             t[k] = sample.t
             if progress is not None:

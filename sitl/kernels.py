@@ -505,9 +505,13 @@ def noise_of_one(ad, q, r):
 
 @njit(**JIT)
 def step_one(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
-             amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc, q, r):
+             amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc, q, r,
+             truth):
     """vehicle_period for one vehicle (arrays without a batch axis), then the Q, R (6,) it holds
-    for the next period into q, r (noise_of_one)."""
+    for the next period into q, r (noise_of_one); truth (12,) receives a copy of x (x itself
+    when the caller keeps x as the record's truth)."""
+    for i in range(12):
+        truth[i] = x[i]
     bad = vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos,
                          amp_ang, amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S,
                          u, s, truth_acc, np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2)))

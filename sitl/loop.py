@@ -124,13 +124,12 @@ def _step_one(s, ref, c, noise, draws, on, armed, t, record=None):
         rec = (np.empty(6), np.empty(12), np.empty(6), np.empty(6), np.empty(4), np.empty(4), np.empty(6), np.empty(6),
                np.empty(6))
     else:
-        truth = record.truth
-        truth[:] = s.x
+        truth = record.truth  # the kernel copies x into it
         out = (np.empty(12), np.empty((6, 2)), record.P, np.empty(6), np.empty(4), np.empty((6, kernels.N_AD)))
         rec = (record.y, record.est, record.nu, record.S, record.u, record.s, record.truth_acc, record.q, record.r)
     bad = kernels.step_one(s.x, s.xh, s.P, s.acc_cmd, s.omega, s.ad, _f64(ref.pos), _f64(ref.vel), _f64(ref.acc),
                            bool(armed), draws, on, noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc, c,
-                           *out, *rec)
+                           *out, *rec, truth)
     nxt = VehicleState(s.k + 1, out[0], out[1], out[2], out[3], out[4], np.True_ if bad else s.fault,
                        out[5])  # fault: sticky; no numpy op per period
     return nxt, Sample(t, truth, rec[0], rec[1], out[2], rec[2], rec[3], rec[4], rec[5], rec[6], rec[7], rec[8])

@@ -248,7 +248,9 @@ def test_fleet_rows_are_the_single_vehicle_period_with_their_own_parameters_and_
         one = [np.empty(s) for s in shapes]
         q, r = np.empty(6), np.empty(6)
         bad_i = kernels.step_one(x[i], xh[i], P[i], acc[i], omega[i], ad[i], ref[0, i], ref[1, i], ref[2, i],
-                                 armed[i], draws[i], on[i], amp[0, i], amp[1, i], amp[2, i], c[i], *one, q, r)
+                                 armed[i], draws[i], on[i], amp[0, i], amp[1, i], amp[2, i], c[i], *one, q, r,
+                                 truth := np.empty(12))
+        np.testing.assert_array_equal(truth, x[i])
         assert bad_i == bad[i]
         for got, want in zip(outs, one):
             np.testing.assert_array_equal(got[i], want)
