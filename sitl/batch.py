@@ -152,12 +152,13 @@ def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[in
                 progress(k)
         return _trace(t, {name: rows[name][None] for name in fields}, ref_pos, state)
     t = np.empty(K)
-    out = {name: np.empty((K, n) + shape) for name, shape in SAMPLE_SHAPES.items()}  # time-major: contiguous writes
-    for k in range(K):
-        state, sample = loop.step(state, ref, p, scenarios.noise_at(scenario, k * p["dt"]), rng)
+    out = {name: np.empty((K, n) + shape) for name, shape in SAMPLE_SHAPES.items()}  # time-major: contiguous rows
+    truth_acc = np.empty((n, 6))  # written every period, not traced
+    order = loop.Sample._fields[1:]
+    for k in range(K):  # the kernel writes each period's record straight into row k of the trace
+        record = loop.Sample(0.0, *(truth_acc if name == "truth_acc" else out[name][k] for name in order))
+        state, sample = loop.step(state, ref, p, scenarios.noise_at(scenario, k * p["dt"]), rng, record=record)
         t[k] = sample.t
-        for name in fields:
-            out[name][k] = getattr(sample, name)
         if progress is not None:
             progress(k)
     return _trace(t, {name: out[name].swapaxes(0, 1) for name in fields}, ref_pos, state)

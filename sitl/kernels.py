@@ -521,10 +521,14 @@ def step_one(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, dra
 
 @njit(**JIT)
 def step_batch(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
-               amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc, bad):
-    """vehicle_period for every row of a batch (the first axis of every array; armed (n,) bool)."""
+               amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc, bad,
+               truth):
+    """vehicle_period for every row of a batch (the first axis of every array; armed (n,) bool);
+    truth (n, 12) receives a copy of x (x itself when the caller keeps x as the truth)."""
     work, xp, Pp = np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2))
     for i in range(x.shape[0]):
+        for j in range(12):
+            truth[i, j] = x[i, j]
         bad[i] = vehicle_period(x[i], xh[i], P[i], acc_cmd[i], omega[i], ad[i], ref_pos[i], ref_vel[i],
                                 ref_acc[i], armed[i], draws[i], on, amp_pos, amp_ang, amp_acc, c, x_out[i],
                                 xh_out[i], P_out[i], acc_out[i], omega_out[i], ad_out[i], y[i], est[i], nu[i],

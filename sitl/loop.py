@@ -98,9 +98,10 @@ def step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sen
          record: Sample | None = None) -> tuple[VehicleState, Sample]:
     """One control period T = p["dt"]: returns the next state and the record of this period.
 
-    `record` (one vehicle only): arrays to write this period's record into instead of new ones
-    (truth, y, est, P, nu, S, u, s, truth_acc; t is ignored), e.g. rows of a preallocated trace;
-    its P also becomes the next state's P (never written again by later periods).
+    `record`: arrays to write this period's record into instead of new ones (truth, y, est, P,
+    nu, S, u, s, truth_acc, q, r; t is ignored), e.g. rows of a preallocated trace (a batch: one
+    batch axis, C-contiguous float64 rows); its P also becomes the next state's P (never written
+    again by later periods).
 
     Where not `armed` the motors are off (u = 0) whatever the controller asks. Runs the compiled
     kernel (sitl.kernels) on the packed parameters (built once per parameter change); the numpy
@@ -114,7 +115,7 @@ def step(s: VehicleState, ref: smc.Reference, p: Mapping[str, float], noise: sen
     batch = s.x.shape[:-1]
     if not batch:
         return _step_one(s, ref, c, noise, rng.random((12,)), on, armed, t, record)
-    return _step_batch(s, ref, c, noise, rng, on, armed, t, batch)
+    return _step_batch(s, ref, c, noise, rng, on, armed, t, batch, record)
 
 
 def _step_one(s, ref, c, noise, draws, on, armed, t, record=None):
@@ -143,7 +144,7 @@ def _noise_of(ad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return q, r
 
 
-def _step_batch(s, ref, c, noise, rng, on, armed, t, batch):
+def _step_batch(s, ref, c, noise, rng, on, armed, t, batch, record=None):
     n = int(np.prod(batch))
 
     def rows(a, *shape):
@@ -154,16 +155,27 @@ def _step_batch(s, ref, c, noise, rng, on, armed, t, batch):
     draws = np.concatenate([rng.random(batch + (6,)), rng.random(batch + (6,))], axis=-1).reshape(n, 12)
     armed_rows = np.ascontiguousarray(np.broadcast_to(np.asarray(armed, dtype=bool), batch)).reshape(n)
     shapes = ((12,), (6, 2), (6, 2, 2), (6,), (4,), (6, kernels.N_AD), (6,), (12,), (6,), (6,), (4,), (4,), (6,))
-    outs = [np.empty((n,) + shape) for shape in shapes]
+    x_rows = rows(s.x, 12)
+    if record is None:
+        outs = [np.empty((n,) + shape) for shape in shapes]
+        truth = x_rows
+    else:
+        outs = [np.empty((n,) + shape) for shape in shapes[:6]]
+        outs[2] = record.P
+        outs += [record.y, record.est, record.nu, record.S, record.u, record.s, record.truth_acc]
+        truth = record.truth
     bad = np.empty(n, dtype=bool)
-    kernels.step_batch(rows(s.x, 12), rows(s.xh, 6, 2), rows(s.P, 6, 2, 2), rows(s.acc_cmd, 6),
+    kernels.step_batch(x_rows, rows(s.xh, 6, 2), rows(s.P, 6, 2, 2), rows(s.acc_cmd, 6),
                        rows(s.omega, 4), rows(s.ad, 6, kernels.N_AD), rows(ref.pos, 6), rows(ref.vel, 6),
                        rows(ref.acc, 6), armed_rows, draws, on, noise.meas_pos_m, noise.meas_ang_rad,
-                       noise.proc_acc, c, *outs, bad)
+                       noise.proc_acc, c, *outs, bad, truth)
     x, xh, P, acc_cmd, omega, ad, y, est, nu, S, u, sliding, truth_acc = (
         a.reshape(batch + shape) for a, shape in zip(outs, shapes))
     nxt = VehicleState(s.k + 1, x, xh, P, acc_cmd, omega, s.fault | bad.reshape(batch), ad)
-    return nxt, Sample(t, s.x, y, est, P, nu, S, u, sliding, truth_acc, *_noise_of(ad))
+    if record is None:
+        return nxt, Sample(t, s.x, y, est, P, nu, S, u, sliding, truth_acc, *_noise_of(ad))
+    kernels.noise_of(ad, record.q, record.r)
+    return nxt, record._replace(t=t)
 
 
 def _f64(a) -> np.ndarray:
