@@ -46,7 +46,10 @@ class FleetView:
     """System ids heard from two sources at once (sticky: shown until the monitor restarts)."""
 
 
-def apply(fleet: FleetView, msg, now_s: float, source=None) -> None:
+def apply(fleet: FleetView, msg, now_s: float, source=None, applied: GcsState | None = None) -> None:
+    """`applied`: a GcsState that has already been given msg (the monitor's own view of the
+    vehicle it follows). It becomes the state of the system it follows, which is then not given
+    the message a second time (a one-vehicle link costs one model.apply per message, not two)."""
     if model.is_bad(msg):
         return
     system = msg.get_srcSystem()
@@ -54,10 +57,16 @@ def apply(fleet: FleetView, msg, now_s: float, source=None) -> None:
     if state is None:
         if not model.is_vehicle_heartbeat(msg):
             return
-        state = fleet.states[system] = GcsState(started_s=fleet.started_s, target_system=system)
+        if applied is not None and applied.vehicle is not None and applied.vehicle.system_id == system \
+                and applied not in fleet.states.values():
+            state = applied
+        else:
+            state = GcsState(started_s=fleet.started_s, target_system=system)
+        fleet.states[system] = state
     if source is not None:
         _heard(fleet, system, source, now_s)
-    model.apply(state, msg, now_s)
+    if state is not applied:
+        model.apply(state, msg, now_s)
 
 
 def _heard(fleet: FleetView, system: int, source, now_s: float) -> None:

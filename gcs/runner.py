@@ -115,10 +115,11 @@ class Monitor:
         before = events.mark(self.state)
         state, apply, view = self.state, model.apply, self.fleet
         separate = not self.focused_in_fleet
+        shared = state if separate else None
         for time_s, msg in self.source.receive():
             if separate:
                 apply(state, msg, time_s)
-            fleet.apply(view, msg, time_s, getattr(msg, "gcs_source", None))
+            fleet.apply(view, msg, time_s, getattr(msg, "gcs_source", None), shared)
         now_s = self.source.clock()
         if separate:
             model.tick(state, now_s)
