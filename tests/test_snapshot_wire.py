@@ -74,8 +74,9 @@ def test_rows_at_once_equal_one_by_one():
     homes = np.array([[47.0 + i * 1e-3, 8.0 - i * 1e-3, 400.0 + i] for i in range(40)]).T.copy()
     rows = [3, 0, 17, 39, 22]
     got = snapshot.kinematics_rows(rows, x, acc, homes)
-    for i, k in zip(rows, got):
+    for i, (k, f, n) in zip(rows, got):
         assert repr(k) == repr(snapshot._kinematics(x[i], acc[i], frames.Home(*homes[:, i])))
+        assert repr(k) == repr(snapshot._split(f.tolist(), n.tolist()))
 
 
 def test_each_stream_reads_only_the_parts_its_needs_entry_names():

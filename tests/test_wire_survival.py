@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from sitl import frames, params
-from sitl.mav import fields, streams
+from sitl.mav import fields, streams, wirespec
 from sitl.mav.link import Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.server import Identity, Server
@@ -80,14 +80,29 @@ def test_a_failing_stream_is_logged_once_and_the_others_go_on(monkeypatch, caplo
     def broken(s, st, mav):
         raise ZeroDivisionError("boom")
 
-    monkeypatch.setitem(streams.STREAMS, "ATTITUDE", broken)
+    monkeypatch.setitem(streams.STREAMS, "VFR_HUD", broken)  # a stream encoded by its function (not wirespec)
     with caplog.at_level(logging.ERROR, logger="sitl.mav.server"):
         for _ in range(50):
             server.period()
     msgs = _decoded(ep)
     kinds = {m.get_type() for m in msgs}
-    assert "ATTITUDE" not in kinds and {"LOCAL_POSITION_NED", "HEARTBEAT", "ODOMETRY"} <= kinds
-    assert len([r for r in caplog.records if "ATTITUDE" in r.getMessage()]) == 1
+    assert "VFR_HUD" not in kinds and {"LOCAL_POSITION_NED", "HEARTBEAT", "ODOMETRY", "SYS_STATUS"} <= kinds
+    assert len([r for r in caplog.records if "VFR_HUD" in r.getMessage()]) == 1
+
+
+def test_a_failing_compiled_framing_falls_back_to_the_stream_functions(monkeypatch, caplog):
+    server, ep = _server()
+
+    def broken(*args):
+        raise ValueError("boom")
+
+    monkeypatch.setattr(wirespec, "frames", broken)
+    with caplog.at_level(logging.ERROR, logger="sitl.mav.server"):
+        for _ in range(50):
+            server.period()
+    kinds = [m.get_type() for m in _decoded(ep)]
+    assert kinds.count("ATTITUDE") >= 20 and {"ODOMETRY", "SIM_STATE", "HIL_STATE_QUATERNION"} <= set(kinds)
+    assert len([r for r in caplog.records if "compiled framing failed" in r.getMessage()]) == 1
 
 
 def test_a_controller_fault_clears_the_control_health_bits_and_blocks_arming():

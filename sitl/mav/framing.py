@@ -173,6 +173,34 @@ def send_all_to_all(msgs, endpoints) -> None:
             mav.total_bytes_sent += len(out)
 
 
+def can_take_frames(endpoints) -> bool:
+    """No open endpoint signs or has a send callback: every one can take frames built elsewhere
+    (send_frames_to_all)."""
+    for ep in endpoints:
+        if not ep.closed and (ep.mav.signing.sign_outgoing or ep.mav.send_callback is not None):
+            return False
+    return True
+
+
+def send_frames_to_all(build, count: int, endpoints) -> None:
+    """Write `count` unsigned frames on every open endpoint (quiet ones excepted: the frames are
+    not HEARTBEATs), numbered from that endpoint's next sequence number: build(seq, sysid, compid)
+    returns their bytes, called once per distinct numbering. Only where can_take_frames."""
+    built: dict = {}
+    for ep in endpoints:
+        if ep.closed or (ep.quiet and not ep.spoken):
+            continue
+        mav = ep.mav
+        key = (mav.seq, mav.srcSystem, mav.srcComponent)
+        out = built.get(key)
+        if out is None:
+            out = built[key] = build(*key)
+        ep.write(out)
+        mav.seq = (mav.seq + count) % 256
+        mav.total_packets_sent += count
+        mav.total_bytes_sent += len(out)
+
+
 def as_message(msg):
     """A pymavlink message object for msg (a Packed payload is decoded: the rare path of an
     encoder that signs, or that has a send callback)."""

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import logging
 
+import numpy as np
+
 from sitl import frames
-from sitl.mav import framing, modes, snapshot, streams
+from sitl.mav import framing, modes, snapshot, streams, wirespec
 from sitl.mav.handlers import Context, Handlers, Identity
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
@@ -42,6 +44,8 @@ class Server:
         self._snap_t = 0.0
         self._text_id = 0
         self._stream_errors: set[tuple[str, str]] = set()
+        self._framed: dict[str, int] = dict(wirespec.INDEX)
+        """The streams framed in compiled code (sitl.mav.wirespec), by name."""
 
     def params_changed(self) -> None:
         """A parameter changed (PARAM_SET) or the vehicle rebooted: what was derived from them is stale."""
@@ -151,10 +155,10 @@ class Server:
         """Put every queued frame on the wire."""
         self.link.send_pending()
 
-    def emit(self, estimate: snapshot.Kinematics | None = None) -> None:
+    def emit(self, estimate: tuple | None = None) -> None:
         """After the vehicle advanced: queue the streams due and the texts waiting (a fleet calls
         this for each of its vehicles after its one step, then sends the datagrams; `estimate`:
-        this period's estimate already converted, snapshot.kinematics_rows)."""
+        this period's estimate already converted: an entry of snapshot.kinematics_rows)."""
         self._snap = None
         due = self.schedule.due(self.v.last_sample_t)
         if due:
@@ -164,16 +168,48 @@ class Server:
                 parts |= streams.NEEDS[name]
             snap.needs(parts)
             if estimate is not None:
-                snap.preset_estimate(estimate)
-            msgs = []
-            for name in due:
+                snap.preset_estimate(*estimate)
+            framed = self._framed if framing.can_take_frames(self.link.endpoints) else {}
+            compiled, msgs = [], []
+            for name in due:  # in the schedule's order: runs of compiled frames between the others
+                if name in framed:
+                    if msgs:
+                        self.link.send_all(msgs)
+                        msgs = []
+                    compiled.append(framed[name])
+                    continue
+                if compiled:
+                    framed = self._send_compiled(compiled, snap, st)
+                    compiled = []
                 msg = self._encode(name, snap, st)
                 if msg is not None:
                     msgs.append(msg)
-            self.link.send_all(msgs)
+            if compiled:
+                self._send_compiled(compiled, snap, st)
+            if msgs:
+                self.link.send_all(msgs)
         self.tick_missions()
         if self.v.messages:
             self.flush_statustext()
+
+    def _send_compiled(self, compiled: list[int], snap: snapshot.Snapshot, st: streams.Status) -> dict[str, int]:
+        """The streams that sitl.mav.wirespec frames, in one compiled call per numbering; should
+        it fail, they are encoded one by one instead, and wirespec is not used again. Returns the
+        streams still framed in compiled code."""
+        try:
+            floats, ints = snap.wire_arrays()
+            rows = np.array(compiled, dtype=np.int64)
+
+            def build(seq, sysid, compid):
+                return wirespec.frames(rows, floats, ints, st.time_boot_ms, snap.time_usec, seq, sysid, compid)
+
+            framing.send_frames_to_all(build, len(compiled), self.link.endpoints)
+        except Exception:  # noqa: BLE001 - the vehicle flies on with the stream functions
+            log.exception("compiled framing failed; the streams are encoded one by one from now on")
+            self._framed = {}
+            names = {i: name for name, i in wirespec.INDEX.items()}
+            self.link.send_all([m for m in (self._encode(names[i], snap, st) for i in compiled) if m is not None])
+        return self._framed
 
     def tick_missions(self) -> None:
         """The mission protocol's retries, timeouts and MISSION_CURRENT (every period)."""

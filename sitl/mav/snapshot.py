@@ -202,14 +202,15 @@ def _wire_kinematics_rows(rows, x, acc6, lat0, lon0, alt0, f, n):
         _wire_from_vector(k, f[j], n[j])
 
 
-def kinematics_rows(rows: np.ndarray, x: np.ndarray, acc6: np.ndarray, homes: np.ndarray) -> list[Kinematics]:
-    """The Kinematics of rows `rows` (int indices) of states x (n, 12) with accelerations acc6
-    (n, 6) about homes (3, n) (lat0, lon0 deg, alt0 m): what _kinematics gives each, in one
-    compiled call (a fleet converts every vehicle due this period at once)."""
+def kinematics_rows(rows: np.ndarray, x: np.ndarray, acc6: np.ndarray,
+                    homes: np.ndarray) -> list[tuple[Kinematics, np.ndarray, np.ndarray]]:
+    """(Kinematics, wire floats, wire integers) of rows `rows` (int indices) of states x (n, 12)
+    with accelerations acc6 (n, 6) about homes (3, n) (lat0, lon0 deg, alt0 m): what _kinematics
+    gives each, in one compiled call (a fleet converts every vehicle due this period at once)."""
     m = len(rows)
     f, n = np.empty((m, _N_FLOATS)), np.empty((m, _N_INTS), dtype=np.int64)
     _wire_kinematics_rows(np.asarray(rows, dtype=np.int64), _f64(x), _f64(acc6), homes[0], homes[1], homes[2], f, n)
-    return [_split(fr, nr) for fr, nr in zip(f.tolist(), n.tolist())]
+    return [(_split(fr, nr), f[j], n[j]) for j, (fr, nr) in enumerate(zip(f.tolist(), n.tolist()))]
 
 
 def _f64(a) -> np.ndarray:
@@ -231,14 +232,17 @@ class Snapshot:
         self._v = v
         self.time_usec: int = int(round(v.last_sample_t * 1e6))
         self._parts = ALL_PARTS
+        self._preset: tuple[np.ndarray, np.ndarray] | None = None
         if previous is not None and "_target" in previous.__dict__ and previous._ref is v.ref \
                 and previous.home == home:
             self._ref, self._target = previous._ref, previous._target  # the same reference object: unchanged
 
-    def preset_estimate(self, estimate: Kinematics) -> None:
-        """Take `estimate` as this snapshot's estimate (computed for several vehicles at once by
-        kinematics_rows, from the same sample: the same numbers _kinematics would give)."""
+    def preset_estimate(self, estimate: Kinematics, floats: np.ndarray, ints: np.ndarray) -> None:
+        """Take `estimate` as this snapshot's estimate, with its wire floats (_N_FLOATS,) and
+        integers (_N_INTS,) (computed for several vehicles at once by kinematics_rows, from the
+        same sample: the same numbers the snapshot's own conversion would give)."""
         self.__dict__["estimate"] = estimate
+        self._preset = (floats, ints)
         self._parts &= ~_ESTIMATE
 
     @cached_property
@@ -280,30 +284,48 @@ class Snapshot:
         self._parts = parts
 
     @cached_property
-    def _wire(self) -> tuple[list[float], list[int]]:
-        """The parts of self._parts as wire floats and integers, in one compiled call."""
+    def _wire_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The parts of self._parts as wire floats (2 _N_FLOATS + 102,) and integers
+        (2 _N_INTS,), in one compiled call; a preset estimate is copied in."""
         rec = self._record
         f, n = np.empty(2 * _N_FLOATS + _COV_LAYOUT["size"]), np.empty(2 * _N_INTS, dtype=np.int64)
         home = self.home
         _wire_parts(self._parts, _f64(rec[2]), _f64(self._v.state.acc_cmd), _f64(rec[0]), _f64(rec[1]),
                     _f64(self._P), home[0], home[1], home[2], f, n)
+        if self._preset is not None:
+            f[0:_N_FLOATS], n[0:_N_INTS] = self._preset
+        return f, n
+
+    @cached_property
+    def _wire(self) -> tuple[list[float], list[int]]:
+        """_wire_arrays as Python lists (what the stream functions take)."""
+        f, n = self._wire_arrays
         return f.tolist(), n.tolist()
+
+    def _ask(self, part: int) -> None:
+        """Convert `part` too (a stream read more than its streams.NEEDS entry says)."""
+        if not self._parts & part:
+            self._parts |= part
+            self.__dict__.pop("_wire_arrays", None)
+            self.__dict__.pop("_wire", None)
+
+    def wire_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """(floats, integers) of the parts asked for (needs()), for sitl.mav.wirespec: the
+        estimate at [0:_N_FLOATS] / [0:_N_INTS], the truth after it, then the covariances
+        (_COV_LAYOUT) in the floats."""
+        return self._wire_arrays
 
     @cached_property
     def estimate(self) -> Kinematics:
         """The filter's estimate x(k|k), with the accelerations the command implies."""
-        if not self._parts & _ESTIMATE:
-            self._parts |= _ESTIMATE
-            self.__dict__.pop("_wire", None)
+        self._ask(_ESTIMATE)
         f, n = self._wire
         return _split(f, n)
 
     @cached_property
     def truth(self) -> Kinematics:
         """The plant's true state, with its accelerations (Eqs. 1-2, process noise not included)."""
-        if not self._parts & _TRUTH:
-            self._parts |= _TRUTH
-            self.__dict__.pop("_wire", None)
+        self._ask(_TRUTH)
         f, n = self._wire
         return _split(f, n, _F_TRUTH, _N_INTS)
 
@@ -319,9 +341,7 @@ class Snapshot:
     @cached_property
     def _covariances(self) -> list[float]:
         """The filter's covariances in NED, laid out as _COV_LAYOUT."""
-        if not self._parts & _COVARIANCES:
-            self._parts |= _COVARIANCES
-            self.__dict__.pop("_wire", None)
+        self._ask(_COVARIANCES)
         return self._wire[0][_F_COV:]
 
     @property
