@@ -29,7 +29,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from sitl import batch, frames, loop, params, scenarios, smc  # noqa: E402
-from sitl.mav import snapshot  # noqa: E402
+from sitl.mav import framing, snapshot  # noqa: E402
 from sitl.mav.handlers import Identity  # noqa: E402
 from sitl.mav.link import Endpoint, Link  # noqa: E402
 from sitl.mav.mavlink import mavlink  # noqa: E402
@@ -81,13 +81,15 @@ class _EagerSnapshot(snapshot.Snapshot):
 
 @contextlib.contextmanager
 def reference_path():
-    """Run the numpy reference step and the eager numpy snapshot instead of the compiled ones."""
-    saved = loop.step, snapshot._kinematics, snapshot.take
+    """Run the numpy reference step, the eager numpy snapshot and the stream functions instead of
+    the compiled step, snapshot and framing."""
+    saved = loop.step, snapshot._kinematics, snapshot.take, framing.can_take_frames
     loop.step, snapshot._kinematics, snapshot.take = loop.reference_step, _eager_numpy_kinematics, _EagerSnapshot
+    framing.can_take_frames = lambda endpoints: False  # every stream through its function (no wirespec)
     try:
         yield
     finally:
-        loop.step, snapshot._kinematics, snapshot.take = saved
+        loop.step, snapshot._kinematics, snapshot.take, framing.can_take_frames = saved
 
 
 def _per_call(fn, n: int) -> float:
