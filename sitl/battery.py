@@ -144,13 +144,19 @@ def state_of_charge(state: BatteryState, p: Mapping[str, float]) -> float:
 
 def warning_level(soc: float, p: Mapping[str, float]) -> BatteryWarning:
     """The level for state of charge soc (PX4: emergency, critical, low thresholds)."""
-    if soc < p["bat_emergen_thr"]:
-        return BatteryWarning.EMERGENCY
-    if soc < p["bat_crit_thr"]:
-        return BatteryWarning.CRITICAL
-    if soc < p["bat_low_thr"]:
-        return BatteryWarning.LOW
-    return BatteryWarning.NONE
+    return BatteryWarning(_level(float(soc), p["bat_emergen_thr"], p["bat_crit_thr"], p["bat_low_thr"]))
+
+
+@njit(**_JIT)
+def _level(soc, emergency_thr, critical_thr, low_thr):
+    """warning_level as the BatteryWarning's int."""
+    if soc < emergency_thr:
+        return 3
+    if soc < critical_thr:
+        return 2
+    if soc < low_thr:
+        return 1
+    return 0
 
 
 def discharge(state: BatteryState, thrust_n: np.ndarray, period_s: float,
@@ -168,24 +174,22 @@ def discharged(state: BatteryState, thrust_n: np.ndarray, period_s: float,
     f = np.asarray(thrust_n, dtype=float).tolist()
     out = _discharged(state.charge_c, state.energy_j, int(state.warning), f[0], f[1], f[2], f[3], period_s,
                       row_array(p), 0)
-    return _state_after(state, out), out[3], out[4]
+    return _after(state, out)
 
 
 def discharged_by_rotors(state: BatteryState, omega: np.ndarray, period_s: float,
                          row: np.ndarray) -> tuple[BatteryState, float, float]:
     """`discharged` for rotor speeds omega (4,) (rad/s; F_i = b Omega_i^2, Eq. 3) and the
     parameters as `row_array` gives them: one compiled call, the per-period path."""
-    return _after_rotors(state, _discharged_by_rotors(state.charge_c, state.energy_j, int(state.warning), omega,
-                                                       period_s, row))
+    return _after(state, _discharged_by_rotors(state.charge_c, state.energy_j, int(state.warning), omega,
+                                               period_s, row))
 
 
-def _after_rotors(state, out):
-    return _state_after(state, out), out[3], out[4]
-
-
-def _state_after(state: BatteryState, out) -> BatteryState:
+def _after(state: BatteryState, out) -> tuple[BatteryState, float, float]:
+    """(state after, voltage V, current A) from the compiled discharge's (charge, energy, level,
+    voltage, current)."""
     warning = state.warning if out[2] == state.warning else BatteryWarning(out[2])
-    return BatteryState(out[0], out[1], warning)
+    return BatteryState(out[0], out[1], warning), out[3], out[4]
 
 
 _ROW_B, _ROW_ROTOR_R, _ROW_ETA, _ROW_N_CELLS, _ROW_R, _ROW_DRAIN, _ROW_CAPACITY_C, _ROW_V_EMPTY, _ROW_V_CHARGED, \
@@ -205,14 +209,7 @@ def _discharged(charge_c, energy_j, warning, f0, f1, f2, f3, period_s, rp, col):
     drawn = current * period_s * rp[_ROW_DRAIN, col]
     charge = charge_c + drawn
     soc = min(max(1.0 - charge / capacity, 0.0), 1.0)
-    if soc < rp[_ROW_EMERGEN, col]:
-        level = 3
-    elif soc < rp[_ROW_CRIT, col]:
-        level = 2
-    elif soc < rp[_ROW_LOW, col]:
-        level = 1
-    else:
-        level = 0
+    level = _level(soc, rp[_ROW_EMERGEN, col], rp[_ROW_CRIT, col], rp[_ROW_LOW, col])
     return charge, energy_j + voltage * drawn, max(warning, level), voltage, current
 
 

@@ -41,8 +41,7 @@ def clamped(value, low, high):
         return low
     if value >= high:
         return high
-    r = int(np.rint(value))
-    return low if r < low else (high if r > high else r)
+    return int(np.rint(value))  # low < value < high: the rounded value is in range (integer bounds)
 
 
 @njit(**_JIT)

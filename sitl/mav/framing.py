@@ -151,7 +151,7 @@ def send_all_to_all(msgs, endpoints) -> None:
             continue
         quiet = ep.quiet and not ep.spoken
         mav = ep.mav
-        own = mav.signing.sign_outgoing or mav.send_callback is not None
+        own = _packs_for_itself(mav)
         for j, msg in enumerate(msgs):
             if quiet and msg.get_msgId() != HEARTBEAT_ID:
                 continue
@@ -173,11 +173,17 @@ def send_all_to_all(msgs, endpoints) -> None:
             mav.total_bytes_sent += len(out)
 
 
+def _packs_for_itself(mav) -> bool:
+    """An encoder that signs (the signature covers the sequence number) or has a send callback
+    must pack each message itself."""
+    return mav.signing.sign_outgoing or mav.send_callback is not None
+
+
 def can_take_frames(endpoints) -> bool:
-    """No open endpoint signs or has a send callback: every one can take frames built elsewhere
+    """No open endpoint packs for itself: every one can take frames built elsewhere
     (send_frames_to_all)."""
     for ep in endpoints:
-        if not ep.closed and (ep.mav.signing.sign_outgoing or ep.mav.send_callback is not None):
+        if not ep.closed and _packs_for_itself(ep.mav):
             return False
     return True
 

@@ -82,7 +82,8 @@ def _wire_from_vector(k, f, n):
     """The wire fields of a (22,) kinematics_ned vector k: floats f (_N_FLOATS,), integers n (_N_INTS,)."""
     for i in range(22):
         f[i] = fields.wire_f32(k[i])
-    f[22] = fields.wire_f32(math.hypot(f[3], f[4]))
+    speed = math.hypot(f[3], f[4])
+    f[22] = fields.wire_f32(speed)
     f[23] = fields.wire_f32(-f[5])
     i32_lo, i32_hi, i16_lo, i16_hi = -2147483648, 2147483647, -32768, 32767
     n[0] = fields.clamped(f[19] * 1e7, i32_lo, i32_hi)
@@ -93,7 +94,7 @@ def _wire_from_vector(k, f, n):
         n[4 + j] = fields.clamped(f[3 + j] * 100.0, i16_lo, i16_hi)
         n[9 + j] = fields.clamped(f[6 + j] / _G_M_S2 * 1000.0, i16_lo, i16_hi)
     n[7] = fields.heading_cdeg(f[11])
-    n[8] = fields.clamped(100.0 * math.hypot(f[3], f[4]), 0, 65535)
+    n[8] = fields.clamped(100.0 * speed, 0, 65535)
 
 
 @njit(cache=True, nogil=True)
