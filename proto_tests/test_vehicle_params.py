@@ -93,6 +93,8 @@ BAD_VALUES = [
     ("COM_OBL_RC_ACT", 4.5),  # a C-cast (REAL32) client's non-whole number
     ("COM_OBL_RC_ACT", 9.0),
     ("COM_OF_LOSS_T", 61.0),
+    ("BAT1_N_CELLS", 15.0),  # a reboot-only parameter out of range stays refused
+    ("SIM_DT", math.nan),
 ]
 
 
@@ -111,6 +113,59 @@ def test_param_set_rejected_echoes_current_value_and_says_why(vehicle, name, val
     assert v.texts(k0), f"no STATUSTEXT saying why {name}={value} was refused"
     v.param_read(name)
     assert param_number(v.wait_param(name, 0.1)) == f32(sp.BY_MAV_NAME[name].value)
+
+
+def _cells(v, since_k: int) -> int:
+    """The cells of the first BATTERY_STATUS after period since_k (UINT16_MAX marks no cell)."""
+    r = v.until(lambda m: m.get_type() == "BATTERY_STATUS", 3.0, "BATTERY_STATUS")
+    while r.k <= since_k:
+        r = v.until(lambda m: m.get_type() == "BATTERY_STATUS", 3.0, "BATTERY_STATUS")
+    return sum(1 for c in r.msg.voltages if c != 0xFFFF)
+
+
+def test_reboot_parameter_is_stored_echoed_and_applied_at_reboot(vehicle):
+    """As PX4: BAT1_N_CELLS (reboot required) is stored and echoed at once, read back as stored,
+    one STATUSTEXT (INFO) says when it applies, the battery keeps its 4 cells until
+    PREFLIGHT_REBOOT_SHUTDOWN, then has 3."""
+    v = vehicle
+    v.step(2)
+    k0 = v.k
+    v.param_set("BAT1_N_CELLS", 3)
+    echoed = v.wait_param("BAT1_N_CELLS", 0.2)
+    assert param_number(echoed) == 3, f"PARAM_SET BAT1_N_CELLS=3 echoed {param_number(echoed)}"
+    v.param_set("BAT1_N_CELLS", 3)  # QGC retries: no second notice
+    v.param_read("BAT1_N_CELLS")
+    assert param_number(v.wait_param("BAT1_N_CELLS", 0.2)) == 3
+    v.step(10)
+    notices = [t for t in v.texts(k0) if "BAT1_N_CELLS" in t]
+    assert notices == ["BAT1_N_CELLS takes effect after reboot"], v.texts(k0)
+    info = [r.msg for r in v.of_type("STATUSTEXT", k0) if "BAT1_N_CELLS" in r.msg.text]
+    assert info[0].severity == mavlink.MAV_SEVERITY_INFO
+    assert _cells(v, v.k) == 4, "the battery changed before the reboot"
+    assert v.ack(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+    k1 = v.k
+    assert _cells(v, k1) == 3, "BAT1_N_CELLS=3 not in force after the reboot"
+    v.param_read("BAT1_N_CELLS")
+    assert param_number(v.wait_param("BAT1_N_CELLS", 0.2)) == 3
+
+
+def test_start_parameter_is_stored_and_kept_pending_across_reboot(vehicle):
+    """SIM_DT (the process's period) is stored and echoed; it says it applies at the next start,
+    and a reboot neither applies it nor loses it: the periods stay 20 ms."""
+    v = vehicle
+    v.step(2)
+    k0 = v.k
+    v.param_set("SIM_DT", 0.01)
+    assert v.wait_param("SIM_DT", 0.2).param_value == f32(0.01)
+    assert v.ack(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+    v.param_read("SIM_DT")
+    assert v.wait_param("SIM_DT", 0.2).param_value == f32(0.01)
+    assert "SIM_DT takes effect at the next start of sitl-quad" in v.texts(k0)
+    v.step(5)
+    t0 = v.of_type("ATTITUDE")[-1].msg.time_boot_ms
+    v.step(50)
+    t1 = v.of_type("ATTITUDE")[-1].msg.time_boot_ms
+    assert abs((t1 - t0) - 1000) <= 40, f"50 periods took {t1 - t0} ms of vehicle time, want 1000 (T = 20 ms)"
 
 
 def test_param_set_unknown_name_creates_nothing(vehicle):

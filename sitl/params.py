@@ -10,11 +10,24 @@ that they can be MAVLink parameters too.
 
 from __future__ import annotations
 
+import enum
 import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Mapping
+
+
+class Applies(enum.Enum):
+    """When a stored parameter value takes effect (PX4 stores any value it is sent and applies a
+    reboot-required one at the next boot)."""
+
+    LIVE = "live"
+    """At the next control period."""
+    REBOOT = "reboot"
+    """At the next MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN (until then the value in force is the old one)."""
+    START = "start"
+    """At the next start of sitl-quad: the process's pacing period, shared by a fleet."""
 
 
 @dataclass(frozen=True)
@@ -24,7 +37,8 @@ class Param:
     symbol: the name the numerics use (the paper's symbol where it has one).
     mav_name: the MAVLink param_id (<= 16 characters).
     choices: for option parameters, the names of the integer values 0, 1, ...
-    live: True when a change takes effect in flight; False when it needs a restart.
+    applies: when a change takes effect (Applies): at the next period, at the next reboot
+    (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN) or at the next start of sitl-quad.
     """
 
     symbol: str
@@ -37,7 +51,7 @@ class Param:
     doc: str
     choices: tuple[str, ...] = field(default=())
     is_int: bool = False
-    live: bool = True
+    applies: Applies = Applies.LIVE
 
     def check(self, value: float) -> float:
         """The value as stored, or ValueError naming the parameter and the allowed range."""
@@ -64,9 +78,9 @@ def _p(symbol, mav, value, unit, low, high, ref, doc, **kw) -> Param:
     return Param(symbol, mav, float(value), unit, float(low), float(high), ref, doc, **kw)
 
 
-def _opt(symbol, mav, value, choices, ref, doc, live=True) -> Param:
+def _opt(symbol, mav, value, choices, ref, doc, applies=Applies.LIVE) -> Param:
     return Param(symbol, mav, float(value), "", 0.0, float(len(choices) - 1), ref, doc,
-                 choices=tuple(choices), live=live)
+                 choices=tuple(choices), applies=applies)
 
 
 PLANT = (
@@ -140,7 +154,8 @@ OKF = (
        "tuned: angle measurement variance"),
     _p("p0", "OKF_P0", 1.0, "m^2 | rad^2", 1e-9, 1e6, "Sec. 4.1", "initial covariance P_i(0) = p0 I"),
     _p("q_floor", "OKF_Q_FLOOR", 3e-3, "(m/s^2)^2 | (rad/s^2)^2", 1e-9, 1e3, "docs/paper.md",
-       "tuned preset in sitl-batch and --paper: Q = process noise variance + this floor", live=False),
+       "tuned preset in sitl-batch and --paper: Q = process noise variance + this floor",
+       applies=Applies.REBOOT),
 )
 
 ADAPTIVE = (
@@ -182,9 +197,9 @@ OPTIONS = (
          "ideal: the plant applies u as Eqs. 1-2 do; clip: squared rotor speeds are clipped at 0 "
          "and u is what the clipped rotors give"),
     _opt("ground", "QUAD_GROUND", 0, ("off", "on"), "-", "ground plane at z = 0"),
-    _p("dt", "SIM_DT", 0.02, "s", 0.001, 0.5, "Sec. 4", "control period T", live=False),
+    _p("dt", "SIM_DT", 0.02, "s", 0.001, 0.5, "Sec. 4", "control period T", applies=Applies.START),
     _p("h_max", "SIM_H_MAX", 0.005, "s", 1e-4, 0.05, "-",
-       "largest RK4 step inside one control period", live=False),
+       "largest RK4 step inside one control period", applies=Applies.REBOOT),
 )
 
 NOISE = (
@@ -225,14 +240,15 @@ MISSION = (
 
 BATTERY = (
     _p("bat_capacity", "BAT1_CAPACITY", 5000.0, "mAh", 50.0, 100000.0, "PX4", "battery capacity Q",
-       live=False),
+       applies=Applies.REBOOT),
     _p("bat_n_cells", "BAT1_N_CELLS", 4, "", 1, 14, "PX4", "cells in series n (14: MAVLink's cell fields)",
-       is_int=True, live=False),
+       is_int=True, applies=Applies.REBOOT),
     _p("bat_v_charged", "BAT1_V_CHARGED", 4.05, "V", 3.0, 4.4, "PX4", "full cell voltage V_charged",
-       live=False),
-    _p("bat_v_empty", "BAT1_V_EMPTY", 3.5, "V", 2.5, 4.0, "PX4", "empty cell voltage V_empty", live=False),
+       applies=Applies.REBOOT),
+    _p("bat_v_empty", "BAT1_V_EMPTY", 3.5, "V", 2.5, 4.0, "PX4", "empty cell voltage V_empty",
+       applies=Applies.REBOOT),
     _p("bat_r_internal", "BAT1_R_INTERNAL", 0.005, "Ohm", 0.0, 0.2, "PX4",
-       "internal resistance per cell R (PX4's -1, estimate online, is not offered)", live=False),
+       "internal resistance per cell R (PX4's -1, estimate online, is not offered)", applies=Applies.REBOOT),
     _p("bat_low_thr", "BAT_LOW_THR", 0.15, "norm", 0.12, 0.5, "PX4", "state of charge below which the battery is low"),
     _p("bat_crit_thr", "BAT_CRIT_THR", 0.07, "norm", 0.05, 0.25, "PX4",
        "state of charge below which the battery is critical"),
@@ -295,14 +311,25 @@ def load_overrides(path: Path) -> dict[str, object]:
     return flat
 
 
+def apply_at_reboot(p: dict[str, float], pending: dict[str, float]) -> None:
+    """Move the pending values that apply at reboot into the mapping in force p (in place); the
+    ones that apply at start stay pending."""
+    for symbol in [s for s in pending if BY_SYMBOL[s].applies is Applies.REBOOT]:
+        p[symbol] = pending.pop(symbol)
+
+
+_APPLIES_NOTE = {Applies.LIVE: "", Applies.REBOOT: " (*after reboot*)", Applies.START: " (*at start*)"}
+
+
 def markdown_table() -> str:
     """docs/params.md, generated from PARAMS (a test fails when the committed file is stale)."""
     lines = [
         "# Parameters",
         "",
         "Generated from `sitl/params.py` by `python -m sitl.params > docs/params.md`; do not edit.",
-        "Every row is a MAVLink parameter (PARAM_SET takes effect at once unless *restart*; INT32 values",
-        "travel bytewise in the float field, as PX4 sends them), a key of",
+        "Every row is a MAVLink parameter (PARAM_SET stores any value in range and echoes it, as PX4",
+        "does; it takes effect at the next period, or *after reboot* (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN),",
+        "or *at start* of sitl-quad; INT32 values travel bytewise in the float field, as PX4 sends them), a key of",
         "the `--config` TOML file (by symbol or MAVLink name) and a key the numerics read.",
         "",
         "| MAVLink name | type | symbol | default | unit | range | source | meaning |",
@@ -311,7 +338,7 @@ def markdown_table() -> str:
     for p in PARAMS:
         default = p.choice_name(p.value) if p.choices else f"{p.value:g}"
         rng = " / ".join(f"{i} {c}" for i, c in enumerate(p.choices)) if p.choices else f"{p.low:g} .. {p.high:g}"
-        doc = p.doc + ("" if p.live else " (*restart*)")
+        doc = p.doc + _APPLIES_NOTE[p.applies]
         kind = "INT32" if p.integer else "REAL32"
         lines.append(f"| `{p.mav_name}` | {kind} | `{p.symbol}` | {default} | {p.unit} | {rng} | {p.ref} | {doc} |")
     return "\n".join(lines) + "\n"

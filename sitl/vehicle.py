@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from sitl import battery, loop, mission, plant, scenarios, sensors, smc
+from sitl import battery, loop, mission, params, plant, scenarios, sensors, smc
 
 log = logging.getLogger(__name__)
 
@@ -206,6 +206,9 @@ class Vehicle:
         self.paper: scenarios.Scenario | None = None
         self.mission = mission.Executor()
         """The loaded mission (kept across mode changes and reboots, as PX4 keeps it in storage)."""
+        self.pending_params: dict[str, float] = {}
+        """Stored parameter values not yet in force (symbol -> value): they apply at reboot, or
+        (params.Applies.START) at the next start of sitl-quad."""
         self._reset(k=0)
         if paper is not None:
             self.start_paper(scenarios.SCENARIOS[paper])
@@ -428,10 +431,12 @@ class Vehicle:
 
     def reboot(self) -> None:
         """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: back at home, disarmed, the filter and any crash or
-        controller fault cleared, as a restarted PX4 SITL (parameters are kept; simulated time
-        goes on, so that time stamps never run backwards)."""
+        controller fault cleared, as a restarted PX4 SITL (parameters are kept, and the stored ones
+        that apply at reboot come into force; simulated time goes on, so that time stamps never run
+        backwards)."""
         if self.armed:
             raise Refused("Reboot denied: armed")
+        params.apply_at_reboot(self.p, self.pending_params)
         self._reset(k=self.state.k)
         self.paper = None
         self.say(6, "Rebooted: at home, disarmed")

@@ -54,8 +54,8 @@ class Context:
         self.signing = signing if signing is not None else Signing()
 
     def params(self, endpoint) -> ParamServer:
-        return ParamServer(self.v.p, lambda m: self.reply(endpoint, m), self.broadcast, self.v.say, self.mav,
-                           self.params_changed)
+        return ParamServer(self.v.p, self.v.pending_params, lambda m: self.reply(endpoint, m), self.broadcast,
+                           self.v.say, self.mav, self.params_changed)
 
 
 HANDLERS = {**commands.HANDLERS, **setpoints.HANDLERS, **paramproto.HANDLERS, **mission.HANDLERS,

@@ -1,8 +1,13 @@
 """The MAVLink parameter protocol over the one declaration in sitl.params.
 
 A constant table (param_count never changes, index i is sitl.params.PARAMS[i]), reads by index
-and by name, and every PARAM_SET answered by a PARAM_VALUE with the value now in force (the old
+and by name, and every PARAM_SET answered by a PARAM_VALUE with the value now stored (the old
 one when the write was refused, with a STATUSTEXT saying why), sent to every link as PX4 does.
+
+As PX4, any value in range is stored: a parameter that applies at reboot (or at the next start,
+SIM_DT) is kept in the vehicle's `pending` mapping, read back and echoed as stored, while the
+value in force stays the old one until MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN; one STATUSTEXT (INFO)
+per parameter says when it takes effect.
 
 Types as PX4 types them: integer and option parameters are MAV_PARAM_TYPE_INT32, encoded
 bytewise (the int32's four bytes in the float field, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE);
@@ -69,22 +74,30 @@ def as_float32(value: float) -> float:
 class ParamServer:
     """Answers PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET on the live mapping `p`.
 
-    reply(msg) answers the requester; broadcast(msg) goes to every link; say(severity, text)
-    queues a STATUSTEXT; changed() is called after a value changed (cached derived values).
+    p is the mapping in force; pending (symbol -> value) the stored values that take effect at
+    reboot or start (params.Applies). reply(msg) answers the requester; broadcast(msg) goes to
+    every link; say(severity, text) queues a STATUSTEXT; changed() is called after a value in
+    force changed (cached derived values).
     """
 
-    def __init__(self, p: dict[str, float], reply: Callable[[object], None], broadcast: Callable[[object], None],
-                 say: Callable[[int, str], None], mav: mavlink.MAVLink, changed: Callable[[], None] = lambda: None):
+    def __init__(self, p: dict[str, float], pending: dict[str, float], reply: Callable[[object], None],
+                 broadcast: Callable[[object], None], say: Callable[[int, str], None], mav: mavlink.MAVLink,
+                 changed: Callable[[], None] = lambda: None):
         self.p = p
+        self.pending = pending
         self.reply = reply
         self.broadcast = broadcast
         self.say = say
         self.mav = mav
         self.changed = changed
 
+    def stored(self, decl: params.Param) -> float:
+        """The value stored for decl: pending (until reboot or start) or else in force."""
+        return self.pending.get(decl.symbol, self.p[decl.symbol])
+
     def value_msg(self, index: int):
         decl = params.PARAMS[index]
-        return self.mav.param_value_encode(decl.mav_name.encode("ascii"), encode(decl, self.p[decl.symbol]),
+        return self.mav.param_value_encode(decl.mav_name.encode("ascii"), encode(decl, self.stored(decl)),
                                            wire_type(decl), COUNT, index)
 
     def request_list(self) -> None:
@@ -119,18 +132,29 @@ class ParamServer:
 
     def _store(self, decl: params.Param, value: float) -> None:
         """Check `value` at float32 against the declaration and store it (ValueError why not).
-        A value equal at float32 to the one in force changes nothing."""
-        current = self.p[decl.symbol]
-        if as_float32(value) == as_float32(current):
+        A value equal at float32 to the one stored changes nothing; a value of a parameter that
+        applies later is kept pending (back to the value in force: nothing pending)."""
+        if as_float32(value) == as_float32(self.stored(decl)):
             return
-        if not decl.live:
-            raise ValueError(f"{decl.mav_name} is set at start only")
         low, high = as_float32(decl.low), as_float32(decl.high)
         checked = value
         if low <= as_float32(value) <= high:
             checked = min(max(value, decl.low), decl.high)
-        self.p[decl.symbol] = decl.check(checked)
-        self.changed()
+        checked = decl.check(checked)
+        if decl.applies is params.Applies.LIVE:
+            self.p[decl.symbol] = checked
+            self.changed()
+        elif as_float32(checked) == as_float32(self.p[decl.symbol]):
+            del self.pending[decl.symbol]
+        else:
+            if decl.symbol not in self.pending:
+                self.say(6, f"{decl.mav_name} {WHEN[decl.applies]}")
+            self.pending[decl.symbol] = checked
+
+
+WHEN = {params.Applies.REBOOT: "takes effect after reboot",
+        params.Applies.START: "takes effect at the next start of sitl-quad"}
+"""STATUSTEXT wording, by when a stored value takes effect."""
 
 
 def on_param_request_list(ctx: "Context", endpoint, msg) -> None:
