@@ -266,14 +266,19 @@ SIGNING_PASSPHRASE = "interop-signing-passphrase"
 
 @pytest.fixture
 def signing_session(tmp_path):
-    """Factory: (sitl, mavproxy) with the given sitl-quad arguments; both stopped by PID afterwards."""
+    """Factory: (sitl, mavproxy over UDP, or over the TCP link when secure) with the given sitl-quad
+    arguments; both stopped by PID afterwards."""
     started: list[ih.Proc] = []
 
-    def start(*sitl_args: str):
-        port = ih.free_port()
-        sitl = ih.Sitl(*sitl_args, udp=[port])
+    def start(*sitl_args: str, secure: bool = False):
+        if secure:  # the key is set over the secure link (TCP) only
+            port = ih.free_port(socket.SOCK_STREAM)
+            sitl, master = ih.Sitl(*sitl_args, tcp=[port]), f"tcp:127.0.0.1:{port}"
+        else:
+            port = ih.free_port()
+            sitl, master = ih.Sitl(*sitl_args, udp=[port]), f"udpin:127.0.0.1:{port}"
         started.append(sitl)
-        mp = ih.MavProxy(f"udpin:127.0.0.1:{port}", tmp_path / f"mavproxy{len(started)}")
+        mp = ih.MavProxy(master, tmp_path / f"mavproxy{len(started)}")
         started.append(mp)
         return sitl, mp
 
@@ -289,7 +294,7 @@ def test_mavproxy_signing_setup_keys_and_flies_the_vehicle(signing_session, tmp_
     import json
 
     store = tmp_path / "signing.json"
-    sitl, mp = signing_session("--signing-store", str(store))
+    sitl, mp = signing_session("--signing-store", str(store), secure=True)
     wait_connected(mp)
     mark = mp.send(f"signing setup {SIGNING_PASSPHRASE}")
     mp.wait_for(r"Setup signing key", STEP_TIMEOUT_S, since=mark)
@@ -305,6 +310,19 @@ def test_mavproxy_signing_setup_keys_and_flies_the_vehicle(signing_session, tmp_
     mp.wait_for(r"COMMAND_ACK: NAV_LAND: ACCEPTED", STEP_TIMEOUT_S, since=mark)
     mp.wait_for(r"^(?:\S+> )*DISARMED$", 30.0, since=mark)
     assert not mp.matching(r"Dropped unsigned"), "MAVProxy sent unsigned frames after signing setup"
+
+
+def test_mavproxy_signing_setup_over_udp_is_refused(signing_session):
+    """Over UDP (anyone on the network) the unsigned SETUP_SIGNING is refused and said so; the
+    vehicle stays unsigned and obeys the unsigned MAVProxy."""
+    sitl, mp = signing_session()
+    wait_connected(mp)
+    mark = mp.send(f"signing setup {SIGNING_PASSPHRASE}")
+    mp.wait_for(r"AP: Signing setup refused: unsigned, not on a secure link \(TCP\)", STEP_TIMEOUT_S, since=mark)
+    mp.command("signing remove", r"Removed signing")
+    mark = mp.send("arm throttle")
+    mp.wait_for(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", STEP_TIMEOUT_S, since=mark)
+    assert not mp.matching(r"Signing enabled", since=mark)
 
 
 def test_unsigned_mavproxy_cannot_arm_a_signing_vehicle(signing_session):

@@ -130,8 +130,62 @@ def test_replayed_backwards_and_stale_frames_are_dropped(start_vehicle):
     assert v.wait_ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM).result == mavlink.MAV_RESULT_ACCEPTED
 
 
-def test_setup_signing_keys_a_disarmed_vehicle_and_is_refused_while_armed(start_vehicle):
+def test_unsigned_setup_signing_from_the_network_cannot_take_the_link(start_vehicle):
+    """A hostile UDP peer's unsigned SETUP_SIGNING is refused (one STATUSTEXT a second at most,
+    counted in SYS_STATUS errors_comm): the operator's unsigned commands still work."""
     v = start_vehicle()
+    v.step(5)
+    k0 = v.k
+    for _ in range(20):
+        v.send_raw(frame(v.mav.setup_signing_encode(1, 1, list(OTHER_KEY), now_ticks()), OTHER_KEY))
+        v.send(v.mav.setup_signing_encode(1, 1, list(OTHER_KEY), now_ticks()))
+        v.step(1)
+    v.step(10)
+    refusals = [t for t in v.texts(k0) if t.startswith("Signing setup refused")]
+    assert len(refusals) == 1, f"{len(refusals)} refusal texts in 0.6 s, want one: {v.texts(k0)}"
+    assert not [t for t in v.texts(k0) if "Signing enabled" in t]
+    k1 = v.k
+    status = v.until(lambda m: m.get_type() == "SYS_STATUS" and v.k > k1, 2.0, "SYS_STATUS").msg
+    assert status.errors_comm == 40, f"errors_comm {status.errors_comm}, want the 40 refused SETUP_SIGNINGs"
+    assert v.arm() == mavlink.MAV_RESULT_ACCEPTED, "the vehicle no longer obeys its unsigned operator"
+    assert v.arm(False) == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_setup_signing_over_the_secure_tcp_link_and_rotation_signed_over_udp(start_vehicle):
+    """The key is set over TCP (the wired port); the UDP ground station then needs it, and may
+    rotate it with a SETUP_SIGNING signed with the current key."""
+    import socket
+
+    from vehicle_client import free_port
+
+    tcp = free_port(socket.SOCK_STREAM)
+    v = start_vehicle("--tcp", str(tcp))
+    v.step(5)
+    wired = socket.create_connection(("127.0.0.1", tcp), timeout=5)
+    try:
+        enc = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        wired.sendall(v.mav.setup_signing_encode(1, 1, list(KEY), now_ticks()).pack(enc))
+        text_after(v, v.k, "Signing enabled", timeout=2.0)
+    finally:
+        wired.close()
+    v.send(arm_command(v))  # unsigned over UDP: dropped now
+    assert_no_ack(v, mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
+    sign_with(v, KEY)
+    v.step(2)
+    k = v.k
+    v.send_raw(frame(v.mav.setup_signing_encode(1, 1, list(OTHER_KEY), now_ticks()), KEY))  # signed with KEY
+    sign_with(v, OTHER_KEY)  # what the vehicle sends from its next period on
+    text_after(v, k, "Signing enabled")
+    v.send_raw(frame(arm_command(v), KEY))  # the old key no longer commands
+    assert_no_ack(v, mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
+    sign_with(v, OTHER_KEY)
+    assert v.arm() == mavlink.MAV_RESULT_ACCEPTED, "the rotated key is not in force"
+
+
+def test_setup_signing_keys_a_disarmed_vehicle_and_is_refused_while_armed(start_vehicle):
+    """With --signing-setup any (the operator's choice), an unsigned SETUP_SIGNING keys the vehicle
+    over UDP too."""
+    v = start_vehicle("--signing-setup", "any")
     v.step(5)
     v.send(v.mav.setup_signing_encode(1, 1, list(KEY), now_ticks()))
     text_after(v, v.k, "Signing enabled")

@@ -120,6 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--signing-key", metavar="KEY",
                         help="sign the link (MAVLink 2 signing): 64 hex digits, or a passphrase hashed "
                              "with SHA-256 as MAVProxy's 'signing setup PASSPHRASE' does")
+    parser.add_argument("--signing-setup", choices=("secure", "any"), default="secure",
+                        help="where an unsigned SETUP_SIGNING may set the key: 'secure' (default) only on "
+                             "the --tcp link (the wired port), 'any' on every link; a SETUP_SIGNING signed "
+                             "with the current key is accepted on any link")
     parser.add_argument("--signing-store", metavar="FILE",
                         help="keep the signing key and timestamps in FILE across restarts (created if "
                              "missing; a key from SETUP_SIGNING is written there too)")
@@ -239,7 +243,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _signing(args):
     """The vehicle's signing from --signing-key / --signing-store; ValueError names the flag."""
-    from sitl.mav.signing import Signing, Store, key_from_text
+    from sitl.mav.signing import SetupPolicy, Signing, Store, key_from_text
 
     key = None
     if args.signing_key is not None:
@@ -248,7 +252,8 @@ def _signing(args):
         except ValueError as exc:
             raise ValueError(f"argument --signing-key: {exc}") from None
     try:
-        return Signing(key, Store(args.signing_store) if args.signing_store else None)
+        return Signing(key, Store(args.signing_store) if args.signing_store else None,
+                       setup=SetupPolicy(args.signing_setup))
     except ValueError as exc:
         raise ValueError(f"argument --signing-store: {exc}") from None
 

@@ -114,6 +114,9 @@ class Endpoint:
     """Someone has sent to this endpoint within the last PEER_TIMEOUT_S (UDP) or is connected."""
     signing: Signing | None = None
     """The vehicle's signing, set by Link: parsers check against it and `mav` signs with it."""
+    secure = False
+    """A link the operator holds (the wired port: sitl-quad's TCP server, as ArduPilot SITL's
+    serial0): an unsigned SETUP_SIGNING is accepted only on such a link (signing.SetupPolicy)."""
 
     def __init__(self, sysid: int, compid: int):
         self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
@@ -309,6 +312,8 @@ class _Client:
 
 
 class TcpServer(Endpoint):
+    secure = True
+
     def __init__(self, host: str, port: int, sysid: int, compid: int, max_backlog: int = MAX_BACKLOG_BYTES,
                  max_clients: int = MAX_TCP_CLIENTS):
         super().__init__(sysid, compid)

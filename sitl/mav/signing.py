@@ -19,6 +19,11 @@ its stream's), stale (a new stream more than a minute old). pymavlink records a 
 timestamp before it compares the signature; `SigningParser.check_signature` puts it back when the
 signature is wrong, so a forged frame can neither lock a stream out nor grow the table.
 
+Who may set the key (the guide: "over a secure link", USB on PX4 and ArduPilot): an unsigned
+SETUP_SIGNING only on a secure link (the TCP server, the SITL's wired port) unless the operator
+chose `--signing-setup any`; one signed with the current key on any link (rotation, or the
+all-zero key to switch off); never while armed. A refused one is counted (`Drop.INSECURE_SETUP`).
+
 Timestamps are in 10 us units since 2015-01-01 UTC. The vehicle's own starts at the larger of the
 wall clock and the stored one, follows the wall clock (`tick`), goes one up per frame sent and up to
 any newer timestamp accepted (pymavlink). The key, that timestamp and the streams' timestamps are
@@ -42,7 +47,7 @@ from sitl.mav.mavlink import mavlink
 from sitl.mav.protocol import SIGNING_KEY_BYTES as KEY_BYTES
 from sitl.mav.protocol import signing_key_from_text as key_from_text
 
-__all__ = ["Drop", "Signing", "SigningParser", "Store", "Stored", "key_from_text"]
+__all__ = ["Drop", "SetupPolicy", "Signing", "SigningParser", "Store", "Stored", "key_from_text"]
 
 log = logging.getLogger(__name__)
 logging.getLogger(mavlink.__name__).setLevel(logging.WARNING)
@@ -68,12 +73,23 @@ INVALID_SIGNATURE = "Invalid signature"
 
 
 class Drop(enum.Enum):
-    """Why a frame was dropped by the signature check."""
+    """Why a frame was dropped: by the signature check, or (INSECURE_SETUP) an unsigned
+    SETUP_SIGNING from a link that may not set the key."""
 
     UNSIGNED = "unsigned"
     BAD_SIGNATURE = "bad signature"
     REPLAYED = "replayed"
     STALE = "stale"
+    INSECURE_SETUP = "unsigned SETUP_SIGNING on an insecure link"
+
+
+class SetupPolicy(enum.Enum):
+    """Where an unsigned SETUP_SIGNING may set the key (`--signing-setup`)."""
+
+    SECURE = "secure"
+    """Only on a secure link (link.Endpoint.secure: the TCP server)."""
+    ANY = "any"
+    """On any link (a closed test network, as the operator decides)."""
 
 
 def ticks_from_unix(unix_s: float) -> int:
@@ -138,7 +154,9 @@ class Signing:
     until a SETUP_SIGNING. `clock` gives Unix seconds (the signing timestamps follow it)."""
 
     def __init__(self, key: bytes | None = None, store: Store | None = None,
-                 clock: Callable[[], float] = time.time, link_id: int = 0):
+                 clock: Callable[[], float] = time.time, link_id: int = 0,
+                 setup: SetupPolicy = SetupPolicy.SECURE):
+        self.setup = setup
         self.state = mavlink.MAVLinkSigning()
         self.state.link_id = link_id
         self.state.allow_unsigned_callback = self._allow_unsigned
@@ -173,6 +191,14 @@ class Signing:
     def _set(self, key: bytes | None) -> None:
         self.state.secret_key = key
         self.state.sign_outgoing = key is not None
+
+    def may_set_key(self, signed: bool, secure_link: bool) -> bool:
+        """May a SETUP_SIGNING set the key? Signed with the current key (the parser checked it):
+        yes; unsigned: only on a secure link or with SetupPolicy.ANY. A refusal is counted."""
+        if (self.enabled and signed) or secure_link or self.setup is SetupPolicy.ANY:
+            return True
+        self._count(Drop.INSECURE_SETUP, mavlink.MAVLINK_MSG_ID_SETUP_SIGNING)
+        return False
 
     def set_key(self, key: bytes, initial_timestamp: int) -> None:
         """SETUP_SIGNING: a new key (all zero with timestamp 0: signing off), our timestamp at least
