@@ -1,15 +1,18 @@
-"""The filter against its bound from additive sums, so that a campaign in chunks gets the same
-"bound" block as one batch (sitl.metrics.bound_summary is `summary(of_trace(...))`).
+"""The filter against its bound from per-run pieces, so that a campaign in chunks gets the same
+"bound" block as one batch, to the bit (sitl.metrics.bound_summary is `summary(of_trace(...))`).
 
-A chunk reduces its trace to `BoundSums`: sums over its runs and the steady window of the squared
-estimate errors per DOF, NEES and NIS per DOF, and per 1-s bin after a process noise step the
-squared position errors; plus a few numbers per run (its NEES mean, its mean ln Q and ln R over the
-window) for the medians and the predicted RMS, which are not sums. `combine` adds chunks (in seed
-order); `summary` turns the total into the block. Units: m and rad, (m/s^2)^2, m^2 (angles: rad).
+A chunk reduces its trace to `BoundSums`: per run, over the steady window, the sums of the
+squared estimate errors per DOF, of NEES and of NIS per DOF, and per 1-s bin after a process
+noise step the sums of the squared position errors; its NEES mean, its mean ln Q and ln R. Each
+run's row is computed on that run alone (the same bits in any chunk); `combine` concatenates
+chunks in seed order; `summary` reduces over runs with exactly rounded sums (math.fsum), so the
+block depends neither on the chunking nor on the order of the runs. Units: m and rad,
+(m/s^2)^2, m^2 (angles: rad).
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Sequence
 
 import numpy as np
@@ -30,17 +33,17 @@ RECOVERY_FACTOR = 1.1
 
 
 class BoundSums(NamedTuple):
-    """Additive over runs (sums) and run-ordered (per-run rows) pieces of the bound block."""
+    """The pieces of the bound block, one row per run (in seed order)."""
 
     window_s: tuple[float, float]
     samples: int
     """Run-samples in the steady window (runs x periods)."""
     sq_err: np.ndarray
-    """(6,) sum of squared estimate errors (m^2, rad^2)."""
+    """(runs, 6) each run's sum of squared estimate errors over the window (m^2, rad^2)."""
     nees: np.ndarray
-    """(6,) sum of NEES."""
+    """(runs, 6) each run's sum of NEES over the window."""
     nis: np.ndarray
-    """(6,) sum of NIS."""
+    """(runs, 6) each run's sum of NIS over the window."""
     nees_run: np.ndarray
     """(runs,) each run's NEES mean over the window and the DOFs."""
     log_q_run: np.ndarray
@@ -48,10 +51,18 @@ class BoundSums(NamedTuple):
     log_r_run: np.ndarray
     """(runs, 6) each run's mean ln R over the window."""
     bin_sq_err: np.ndarray
-    """(bins, 3) sums of squared position errors per 1-s bin from the process noise step (m^2);
-    (0, 3) without a step."""
+    """(runs, bins, 3) each run's sums of squared position errors per 1-s bin from the process
+    noise step (m^2); (runs, 0, 3) without a step."""
     bin_samples: np.ndarray
     """(bins,) run-samples per bin."""
+
+
+def exact_sum(rows: np.ndarray) -> np.ndarray:
+    """The sum over axis 0 (runs), exactly rounded (math.fsum) in every other position: the same
+    bits in whatever order or grouping the runs come."""
+    rows = np.asarray(rows, dtype=float)
+    flat = rows.reshape(rows.shape[0], -1)
+    return np.array([math.fsum(flat[:, j]) for j in range(flat.shape[1])], dtype=float).reshape(rows.shape[1:])
 
 
 def steady_from(noise: NoiseModel, proc_from_s: float | None) -> float:
@@ -66,10 +77,10 @@ def _row_means(a: np.ndarray) -> np.ndarray:
         (a.shape[0],) + a.shape[2:])
 
 
-def _sum(a: np.ndarray) -> np.ndarray:
-    """Sum over runs and time of (runs, K, c): run by run, then over runs in order."""
-    rows = [np.sum(np.ascontiguousarray(row), axis=0) for row in a]
-    return np.sum(np.array(rows, dtype=float).reshape((a.shape[0],) + a.shape[2:]), axis=0)
+def _run_sums(a: np.ndarray) -> np.ndarray:
+    """Each run's sum over time of (runs, K, c), one contiguous run at a time: (runs, c)."""
+    return np.array([np.sum(np.ascontiguousarray(row), axis=0) for row in a], dtype=float).reshape(
+        (a.shape[0],) + a.shape[2:])
 
 
 def of_trace(tr: Trace, T: float, noise: NoiseModel, proc_from_s: float | None = None) -> BoundSums:
@@ -83,26 +94,32 @@ def of_trace(tr: Trace, T: float, noise: NoiseModel, proc_from_s: float | None =
         err_state = np.stack([err, tr.est[:, keep, 6:12] - tr.truth[:, keep, 6:12]], axis=-1)
         nees = okf.nees(err_state, tr.P[:, keep])
         nis = okf.nis(tr.nu[:, keep], tr.S[:, keep])
-        bins_sq, bins_n = np.zeros((0, 3)), np.zeros(0, dtype=int)
+        bins_sq, bins_n = np.zeros((runs, 0, 3)), np.zeros(0, dtype=int)
         if proc_from_s is not None:
             per_bin = max(1, int(round(RECOVERY_BIN_S / T)))
             start = int(np.searchsorted(tr.t, proc_from_s - 1e-9))
             starts = range(start, tr.t.size - per_bin + 1, per_bin)
             pos_err = tr.est[:, :, 0:3] - tr.truth[:, :, 0:3]
-            bins_sq = np.array([_sum(pos_err[:, k:k + per_bin] ** 2) for k in starts]).reshape(-1, 3)
+            bins_sq = np.stack([_run_sums(pos_err[:, k:k + per_bin] ** 2) for k in starts], axis=1) \
+                if len(starts) else bins_sq
             bins_n = np.full(len(starts), runs * per_bin, dtype=int)
-        return BoundSums((lo, float(tr.t[-1])), runs * int(np.sum(keep)), _sum(err ** 2), _sum(nees), _sum(nis),
+        return BoundSums((lo, float(tr.t[-1])), runs * int(np.sum(keep)), _run_sums(err ** 2), _run_sums(nees),
+                         _run_sums(nis),
                          np.array([np.mean(np.ascontiguousarray(row)) for row in nees], dtype=float).reshape(runs),
                          _row_means(np.log(tr.q[:, keep])), _row_means(np.log(tr.r[:, keep])), bins_sq, bins_n)
 
 
+ROW_FIELDS = ("sq_err", "nees", "nis", "nees_run", "log_q_run", "log_r_run", "bin_sq_err")
+"""The fields with one row per run."""
+
+
 def combine(parts: Sequence[BoundSums]) -> BoundSums:
-    """The sums of several chunks of the same scenario and period, in the order given (seed order)."""
+    """Several chunks of the same scenario and period as one, their runs in the order given (seed
+    order); the sample counts are added (integers: exact)."""
     first = parts[0]
-    return BoundSums(first.window_s, sum(p.samples for p in parts),
-                     *(np.sum([getattr(p, f) for p in parts], axis=0) for f in ("sq_err", "nees", "nis")),
-                     *(np.concatenate([getattr(p, f) for p in parts]) for f in ("nees_run", "log_q_run", "log_r_run")),
-                     np.sum([p.bin_sq_err for p in parts], axis=0), np.sum([p.bin_samples for p in parts], axis=0))
+    rows = {f: np.concatenate([getattr(p, f) for p in parts]) for f in ROW_FIELDS}
+    return first._replace(samples=sum(p.samples for p in parts), bin_samples=np.sum([p.bin_samples for p in parts],
+                                                                                    axis=0), **rows)
 
 
 def summary(s: BoundSums, T: float, noise: NoiseModel, proc_from_s: float | None = None) -> dict[str, object]:
@@ -112,10 +129,11 @@ def summary(s: BoundSums, T: float, noise: NoiseModel, proc_from_s: float | None
     chi-square 95 % bands for the number of runs. With proc_from_s: recovery_s (`recovery`) and
     recovery_bin_s (the strict 1-s form, `recovery` with a window of one bin)."""
     runs = int(s.nees_run.size)
+    bin_sq_err = exact_sum(s.bin_sq_err)
     with np.errstate(all="ignore"):
-        achieved = np.sqrt(s.sq_err / s.samples)
+        achieved = np.sqrt(exact_sum(s.sq_err) / s.samples)
         Q, R = np.exp(s.log_q_run), np.exp(s.log_r_run)
-        nees, nis = s.nees / s.samples, s.nis / s.samples
+        nees, nis = exact_sum(s.nees) / s.samples, exact_sum(s.nis) / s.samples
     matched = bounds.matched_rms(T, noise)
     out: dict[str, object] = {
         "dof": list(DOF_NAMES),
@@ -134,16 +152,17 @@ def summary(s: BoundSums, T: float, noise: NoiseModel, proc_from_s: float | None
         "window_s": list(s.window_s),
     }
     if proc_from_s is not None:
-        out["recovery_s"] = recovery(s, matched, T, RECOVERY_WINDOW_S)
-        out["recovery_bin_s"] = recovery(s, matched, T, RECOVERY_BIN_S)
+        out["recovery_s"] = recovery(bin_sq_err, s.bin_samples, matched, T, RECOVERY_WINDOW_S)
+        out["recovery_bin_s"] = recovery(bin_sq_err, s.bin_samples, matched, T, RECOVERY_BIN_S)
         with np.errstate(all="ignore"):
-            ratio = np.sqrt(s.bin_sq_err / s.bin_samples[:, None]) / np.array(
+            ratio = np.sqrt(bin_sq_err / s.bin_samples[:, None]) / np.array(
                 [np.nan if m is None else m for m in matched[:3]])
         out["recovery_bins"] = [_json_number(v) for v in np.max(ratio, axis=1)]
     return out
 
 
-def recovery(s: BoundSums, matched: list, T: float, window_s: float) -> float | None:
+def recovery(bin_sq_err: np.ndarray, bin_samples: np.ndarray, matched: list, T: float,
+             window_s: float) -> float | None:
     """Seconds after the process noise step from which the ensemble RMS of each position DOF over
     every later moving window of `window_s` (whole 1-s bins) stays within RECOVERY_FACTOR times
     its matched bound (None when it never does, or there is no bound).
@@ -151,15 +170,16 @@ def recovery(s: BoundSums, matched: list, T: float, window_s: float) -> float | 
     A 3-s window (recovery_s) asks that the estimate be back at the bound, not that no single 1-s
     bin of 200 runs x 5 samples stray past 1.1 by chance: a bin's RMS itself scatters by a few
     percent (in qstep one bin at 36 s reached 1.12-1.13 for the adaptive preset, 1.07 for the tuned one
-    on the same seeds, 16 s after the step)."""
-    if any(m is None for m in matched[:3]) or s.bin_samples.size == 0:
+    on the same seeds, 16 s after the step). bin_sq_err (bins, 3): the sums of squared position
+    errors over the runs per bin (m^2); bin_samples (bins,): run-samples per bin."""
+    if any(m is None for m in matched[:3]) or bin_samples.size == 0:
         return None
     width = max(1, int(round(window_s / RECOVERY_BIN_S)))
     limit = (RECOVERY_FACTOR * np.array(matched[:3])) ** 2
     ok = []
-    for i in range(s.bin_samples.size - width + 1):
+    for i in range(bin_samples.size - width + 1):
         with np.errstate(all="ignore"):
-            ms = np.sum(s.bin_sq_err[i:i + width], axis=0) / np.sum(s.bin_samples[i:i + width])
+            ms = np.sum(bin_sq_err[i:i + width], axis=0) / np.sum(bin_samples[i:i + width])
         ok.append(bool(np.all(ms <= limit)))
     per_bin = max(1, int(round(RECOVERY_BIN_S / T)))
     for i in range(len(ok)):

@@ -252,3 +252,19 @@ def test_montecarlo_metrics_json_carries_the_bound_block(tmp_path):
     block = json.loads((tmp_path / "metrics.json").read_text())["bound"]
     assert block["runs"] == 5 and block["window_s"][0] == 30.0
     assert len(block["recovery_bins"]) >= 19 and all(v > 0 for v in block["achieved_rms"])
+
+
+def test_montecarlo_metrics_json_is_byte_identical_whatever_the_chunking_and_workers(client, tmp_path):
+    """The same campaign in one chunk in process, in chunks of 7 and 3 in process, and in chunks of
+    7 on two dask workers writes the same metrics.json, byte for byte (the bound block's sums
+    exactly rounded over the runs; the issue's 0.04037950578753686 / ...865 differed here)."""
+    common = ["montecarlo", "--scenario", "4.2", "--filter", "adaptive", "--runs", "40", "--seed", "0"]
+    outs = {}
+    for name, extra in (("one", ["--chunk", "40"]), ("in7", ["--chunk", "7"]), ("in3", ["--chunk", "3"]),
+                        ("dask7", ["--chunk", "7", "--scheduler", client.scheduler.address])):
+        out = tmp_path / name
+        assert batch_cli.main(common + extra + ["--out", str(out)]) == 0
+        outs[name] = (out / "metrics.json").read_bytes()
+    assert json.loads(outs["one"])["bound"]["runs"] == 40
+    for name, data in outs.items():
+        assert data == outs["one"], f"metrics.json of {name} differs from the one-chunk campaign"
