@@ -11,9 +11,10 @@ single vehicle, and vehicle i draws its twelve uniforms per period from its own 
 order `loop.step` does, so vehicle i of a fleet is bit-identical to a single vehicle with its
 seed (tests/test_fleet.py).
 
-Per-vehicle parameters: each row has its own packed parameters and noise amplitudes, rebuilt
-only for a vehicle whose parameters changed (`FleetVehicle.params_changed`, which the wire's
-PARAM_SET and reboot call) or whose noise model changed (a paper scenario started or ended).
+Per-vehicle parameters: each row has its own packed parameters, rebuilt only for a vehicle whose
+parameters changed (`FleetVehicle.params_changed`, which the wire's PARAM_SET and reboot call),
+and its own noise amplitudes, reloaded whenever the noise its `prepare()` chose for the period
+(`Vehicle.period_noise`, what a single vehicle passes to `loop.step`) differs from the last.
 
 Paper frame, simulated time, no I/O and no clock, as sitl.vehicle.
 """
@@ -26,7 +27,7 @@ from typing import Sequence
 
 import numpy as np
 
-from sitl import batch, battery, kernels, loop, packing
+from sitl import batch, battery, kernels, loop, packing, sensors
 from sitl import vehicle as vehicle_mod
 from sitl.vehicle import Vehicle
 
@@ -122,9 +123,9 @@ class Fleet:
                 refs[i] = ref
                 ref_pos[i], ref_vel[i], ref_acc[i] = ref.pos, ref.vel, ref.acc
             armed[i] = v.armed
-            if v.paper is not noises[i]:
-                noises[i] = v.paper
-                self._stale.add(i)
+            noise = v.period_noise
+            if noise is not noises[i] and noise != noises[i]:
+                self._set_noise(i, noise)
         if self._stale:
             self._refresh(self._stale)
             self._stale.clear()
@@ -167,17 +168,22 @@ class Fleet:
         self._draws = self._uniforms.random((len(self.vehicles), 12))
 
     def _refresh(self, rows) -> None:
+        """The packed parameters and battery row of the vehicles whose parameters changed."""
         for i in rows:
             v = self.vehicles[i]
             self.c[i] = packing.packed(v.p)
             self.bat_params[:, i] = battery.row_values(v.p)
-            noise = v.noise()
-            self.noise_start_s[i] = noise.start_s
-            self.amp[:, i] = noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc
-            self._noise[i] = v.paper
+
+    def _set_noise(self, i: int, noise: sensors.NoiseModel) -> None:
+        """Vehicle i's noise for this period (the NoiseModel its prepare() chose, as a single
+        vehicle passes it to loop.step): reloaded whenever it changes, as qstep's process noise
+        switching on mid-run or a changed SIM_NOISE_* parameter."""
+        self.noise_start_s[i] = noise.start_s
+        self.amp[:, i] = noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc
+        self._noise[i] = noise
 
     def params_changed(self, i: int) -> None:
-        """Vehicle i's parameters changed: its packed row and noise are rebuilt before the next step."""
+        """Vehicle i's parameters changed: its packed row and battery row are rebuilt before the next step."""
         self._stale.add(i)
 
 

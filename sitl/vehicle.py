@@ -141,6 +141,7 @@ class Refused(Exception):
 
 
 _battery_key = operator.itemgetter(*battery.ROW_SYMBOLS)
+_noise_key = operator.itemgetter("noise_pos", "noise_ang", "noise_acc")
 
 
 class Breach(enum.IntEnum):
@@ -203,6 +204,8 @@ class Vehicle:
         self.messages: deque[tuple[int, str]] = deque(maxlen=MAX_QUEUED_TEXTS)
         """(MAV_SEVERITY, text) waiting to go out as STATUSTEXT."""
         self._noticed_at: dict[str, float] = {}
+        self._noise_params: tuple[tuple | None, sensors.NoiseModel | None] = (None, None)
+        """(SIM_NOISE_POS, _ANG, _ACC values, the NoiseModel built from them) of noise()."""
         self.paper: scenarios.Scenario | None = None
         self.mission = mission.Executor()
         """The loaded mission (kept across mode changes and reboots, as PX4 keeps it in storage)."""
@@ -218,6 +221,8 @@ class Vehicle:
         self.last_sample: loop.Sample | None = None
         self.target = Target(np.zeros(3), 0.0)
         self.ref = smc.hold(np.zeros(6))
+        self.period_noise = self.noise()
+        """The noise of the period prepare() prepared last (sitl.sensors.NoiseModel)."""
         self._built_ref: tuple[list[float], list[float], smc.Reference] | None = None
         """(pos, vel, the reference) that _reference_from built last."""
         self._settled: tuple[Target, smc.Reference, Mode] | None = None
@@ -470,24 +475,31 @@ class Vehicle:
 
     # ----- one control period ---------------------------------------------------------------------
     def noise(self) -> sensors.NoiseModel:
+        """The noise of the period at self.t: the paper scenario's at that time (qstep switches its
+        process noise on mid-run), else SIM_NOISE_POS / _ANG / _ACC from the start."""
         if self.paper is not None:
             return scenarios.noise_at(self.paper, self.t)
-        return sensors.NoiseModel(self.p["noise_pos"], self.p["noise_ang"], self.p["noise_acc"], 0.0)
+        key = _noise_key(self.p)
+        if key != self._noise_params[0]:  # the same object while the parameters are unchanged
+            self._noise_params = (key, sensors.NoiseModel(*key, 0.0))
+        return self._noise_params[1]
 
     def advance(self) -> loop.Sample:
         """One control period: prepare(), one period of the onboard loop, finish()."""
         self.prepare()
-        self.state, sample = loop.step(self.state, self.ref, self.p, self.noise(), self.rng, self.armed)
+        self.state, sample = loop.step(self.state, self.ref, self.p, self.period_noise, self.rng, self.armed)
         self.finish(sample)
         return sample
 
     def prepare(self) -> None:
         """The mode logic before a period's step: failsafes, mode progress, this period's reference
-        (self.ref). A fleet (sitl.fleet) prepares every vehicle, then steps them all at once."""
+        (self.ref) and noise (self.period_noise). A fleet (sitl.fleet) prepares every vehicle, then
+        steps them all at once with what each prepared."""
         if self.mode != Mode.PAPER:
             self._failsafes()
             self._progress()
             self.ref = self._reference()
+        self.period_noise = self.noise()
 
     def finish(self, sample: loop.Sample) -> None:
         """After the step (self.state is the next state): keep the record, check the envelope."""
