@@ -14,9 +14,8 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from sitl import bounds, okf
+from sitl import bounds, jsonvalues, okf
 from sitl.batch import Trace
-from sitl.metrics import _json_number
 from sitl.sensors import NoiseModel
 
 DOF_NAMES = ("x", "y", "z", "phi", "theta", "psi")
@@ -119,16 +118,16 @@ def summary(s: BoundSums, T: float, noise: NoiseModel, proc_from_s: float | None
     matched = bounds.matched_rms(T, noise)
     out: dict[str, object] = {
         "dof": list(DOF_NAMES),
-        "achieved_rms": [_json_number(v) for v in achieved],
-        "predicted_rms": [_json_number(v) for v in bounds.predicted_rms(T, Q, R)],
+        "achieved_rms": [jsonvalues.number(v) for v in achieved],
+        "predicted_rms": [jsonvalues.number(v) for v in bounds.predicted_rms(T, Q, R)],
         "matched_rms": matched,
-        "achieved_over_matched": [None if m is None else _json_number(a / m) for a, m in zip(achieved, matched)],
-        "q_used": [_json_number(v) for v in np.median(Q, axis=0)],
-        "r_used": [_json_number(v) for v in np.median(R, axis=0)],
-        "nees": {"mean": _json_number(np.mean(nees)), "per_dof": [_json_number(v) for v in nees],
-                 "median_of_runs": _json_number(np.median(s.nees_run)),
+        "achieved_over_matched": [None if m is None else jsonvalues.number(a / m) for a, m in zip(achieved, matched)],
+        "q_used": [jsonvalues.number(v) for v in np.median(Q, axis=0)],
+        "r_used": [jsonvalues.number(v) for v in np.median(R, axis=0)],
+        "nees": {"mean": jsonvalues.number(np.mean(nees)), "per_dof": [jsonvalues.number(v) for v in nees],
+                 "median_of_runs": jsonvalues.number(np.median(s.nees_run)),
                  "band95": list(bounds.chi2_band(runs, 2))},
-        "nis": {"mean": _json_number(np.mean(nis)), "per_dof": [_json_number(v) for v in nis],
+        "nis": {"mean": jsonvalues.number(np.mean(nis)), "per_dof": [jsonvalues.number(v) for v in nis],
                 "band95": list(bounds.chi2_band(runs, 1))},
         "runs": runs,
         "window_s": list(s.window_s),
@@ -139,7 +138,7 @@ def summary(s: BoundSums, T: float, noise: NoiseModel, proc_from_s: float | None
         with np.errstate(all="ignore"):
             ratio = np.sqrt(s.bin_sq_err / s.bin_samples[:, None]) / np.array(
                 [np.nan if m is None else m for m in matched[:3]])
-        out["recovery_bins"] = [_json_number(v) for v in np.max(ratio, axis=1)]
+        out["recovery_bins"] = [jsonvalues.number(v) for v in np.max(ratio, axis=1)]
     return out
 
 

@@ -10,7 +10,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from sitl import okf
+from sitl import bound_sums, jsonvalues, okf
 from sitl.batch import Trace
 
 SETTLE_BAND_M = 0.04
@@ -77,14 +77,7 @@ def compute(tr: Trace) -> dict[str, list]:
             "nees_mean": per_run_mean(nees).tolist(),
             "nis_mean": per_run_mean(nis).tolist(),
         }
-    return {k: [_json_number(v) for v in vals] for k, vals in metrics.items()}
-
-
-def _json_number(v):
-    """JSON has no NaN or infinity: those become None."""
-    if isinstance(v, (bool, type(None))):
-        return v
-    return float(v) if np.isfinite(v) else None
+    return {k: [jsonvalues.number(v) for v in vals] for k, vals in metrics.items()}
 
 
 def _summary(per_run: Mapping[str, Sequence], stats: Mapping[str, Callable[[np.ndarray], float]]) -> dict[str, object]:
@@ -120,6 +113,4 @@ def quantiles(per_run: Mapping[str, Sequence], levels: Sequence[float] = (0.05, 
 def bound_summary(tr: Trace, T: float, noise, proc_from_s: float | None = None) -> dict[str, object]:
     """The filter against its bound, per DOF (m, rad), over the steady window: see
     sitl.bound_sums.summary (a campaign in chunks adds the chunks' sums to the same block)."""
-    from sitl import bound_sums
-
     return bound_sums.summary(bound_sums.of_trace(tr, T, noise, proc_from_s), T, noise, proc_from_s)
