@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 from sitl import batch, frames, loop, params, scenarios, smc  # noqa: E402
 from sitl.mav import framing, snapshot  # noqa: E402
-from sitl.mav.handlers import Identity  # noqa: E402
+from sitl.mav.context import Identity  # noqa: E402
 from sitl.mav.link import Endpoint, Link  # noqa: E402
 from sitl.mav.mavlink import mavlink  # noqa: E402
 from sitl.mav.server import Server  # noqa: E402

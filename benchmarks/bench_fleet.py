@@ -35,7 +35,7 @@ from sitl.fleet import Fleet  # noqa: E402
 from sitl.fleetcli import freeze_heap  # noqa: E402
 from sitl.mav import protocol  # noqa: E402
 from sitl.mav.fleetserver import grid_homes, open_fleet  # noqa: E402
-from sitl.mav.handlers import Identity  # noqa: E402
+from sitl.mav.context import Identity  # noqa: E402
 from sitl.mav.link import open_link  # noqa: E402
 from sitl.mav.scheduler import StreamScheduler  # noqa: E402
 from sitl.mav.server import Server, home_from_text  # noqa: E402

@@ -5,7 +5,7 @@ import io
 import numpy as np
 
 from sitl import batch, frames, params, realtime, scenarios
-from sitl.mav.handlers import Identity
+from sitl.mav.context import Identity
 from sitl.mav.link import Endpoint, Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.server import Server

@@ -11,17 +11,15 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import TYPE_CHECKING, Callable, NamedTuple
+from typing import Callable
 
 from sitl import frames
 from sitl.mav import mission as mission_wire
 from sitl.mav import modes
+from sitl.mav.context import BadValue, Command, Context, Unsupported
 from sitl.mav.mavlink import mavlink
 from sitl.mav.wireframes import GLOBAL_AMSL_FRAMES, GLOBAL_RELATIVE_FRAMES, LOCAL_SCALE, SETPOINT_LIMIT_M
 from sitl.vehicle import Refused
-
-if TYPE_CHECKING:
-    from sitl.mav.handlers import Context
 
 log = logging.getLogger(__name__)
 M = mavlink
@@ -38,27 +36,6 @@ CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_M
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
 FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255
 """Reported as PX4 1.14.0 (official), so that tools pick their PX4 behaviour."""
-
-
-class Command(NamedTuple):
-    """A COMMAND_LONG or COMMAND_INT reduced to one form.
-
-    params: p1..p7 as floats; for COMMAND_INT p5, p6 are x, y scaled by the frame (degrees for a
-    global frame, metres for a local one; NaN when INT32_MAX) and p7 is z. frame: None for
-    COMMAND_LONG (positions global, altitude AMSL).
-    """
-
-    command: int
-    params: tuple[float, ...]
-    frame: int | None
-
-
-class BadValue(Exception):
-    """A value in a command or setpoint that is not finite or not in range."""
-
-
-class Unsupported(Exception):
-    """A command form this vehicle does not support (MAV_RESULT_UNSUPPORTED)."""
 
 
 def check_position(n: float, e: float, d: float) -> None:

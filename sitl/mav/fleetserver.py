@@ -25,7 +25,7 @@ import numpy as np
 from sitl import frames
 from sitl.fleet import Fleet, grid_offsets_m
 from sitl.mav import protocol
-from sitl.mav.handlers import Identity
+from sitl.mav.context import Identity
 from sitl.mav.link import Endpoint, Link, LinkError, UdpEndpoint
 from sitl.mav.scheduler import StreamScheduler
 from sitl.mav.server import Server

@@ -1,5 +1,8 @@
 """Incoming messages: routed by message type to the module that handles that job.
 
+Only the servers (server.py, and fleetserver.py through it) import this module; the job modules
+share sitl.mav.context (Context, Identity, Command, BadValue, Unsupported) instead.
+
 One dispatch style everywhere: each job's module has a table `HANDLERS = {message type:
 handler(ctx, endpoint, msg)}` (commands.py, setpoints.py, paramproto.py, mission.py, services.py), and the
 commands have `COMMANDS = {MAV_CMD: handler(ctx, endpoint, cmd)}`. Messages addressed to another
@@ -9,10 +12,10 @@ system or component are not ours to act on or to acknowledge.
 from __future__ import annotations
 
 import logging
-from typing import Callable, NamedTuple
+from typing import Callable
 
-from sitl import frames
 from sitl.mav import commands, mission, paramproto, services, setpoints
+from sitl.mav.context import Context, Identity
 from sitl.mav.mavlink import mavlink
 from sitl.mav.paramproto import ParamServer
 from sitl.mav.scheduler import StreamScheduler
@@ -22,40 +25,20 @@ from sitl.vehicle import Vehicle
 log = logging.getLogger(__name__)
 
 
-class Identity(NamedTuple):
-    sysid: int
-    compid: int
-    autopilot: int
-    home: frames.Home
+def new_context(vehicle: Vehicle, ident: Identity, reply: Callable[[object, object], None],
+                broadcast: Callable[[object], None], schedule: StreamScheduler,
+                send_now: Callable[[object, str], None], mav: mavlink.MAVLink,
+                params_changed: Callable[[], None] = lambda: None, signing: Signing | None = None) -> Context:
+    """The Context of one vehicle's handlers (sitl.mav.context), with a fresh mission protocol and
+    the parameter server of this package."""
+    return Context(vehicle, ident, reply, broadcast, schedule, send_now, mav, params_changed, signing,
+                   missions=mission.MissionProtocol(), param_server=param_server)
 
 
-class Context:
-    """What a handler may use: the vehicle, who we are, and the ways to answer.
-
-    reply(endpoint, msg) answers on the endpoint a request came from; broadcast(msg) goes to every
-    link; send_now(endpoint, name) sends one stream message at once; schedule owns stream rates;
-    signing is the vehicle's signing state (SETUP_SIGNING).
-    """
-
-    def __init__(self, vehicle: Vehicle, ident: Identity, reply: Callable[[object, object], None],
-                 broadcast: Callable[[object], None], schedule: StreamScheduler,
-                 send_now: Callable[[object, str], None], mav: mavlink.MAVLink,
-                 params_changed: Callable[[], None] = lambda: None, signing: Signing | None = None):
-        self.v = vehicle
-        self.ident = ident
-        self.reply = reply
-        self.broadcast = broadcast
-        self.schedule = schedule
-        self.send_now = send_now
-        self.mav = mav
-        self.params_changed = params_changed
-        self.missions = mission.MissionProtocol()
-        """The mission protocol's state (stored mission, transfers, what was last streamed)."""
-        self.signing = signing if signing is not None else Signing()
-
-    def params(self, endpoint) -> ParamServer:
-        return ParamServer(self.v.p, lambda m: self.reply(endpoint, m), self.broadcast, self.v.say, self.mav,
-                           self.params_changed)
+def param_server(ctx: Context, endpoint) -> ParamServer:
+    """The parameter protocol answering `endpoint` (Context.params)."""
+    return ParamServer(ctx.v.p, lambda m: ctx.reply(endpoint, m), ctx.broadcast, ctx.v.say, ctx.mav,
+                       ctx.params_changed)
 
 
 HANDLERS = {**commands.HANDLERS, **setpoints.HANDLERS, **paramproto.HANDLERS, **mission.HANDLERS,

@@ -31,8 +31,7 @@ from sitl.mav.wireframes import GLOBAL_AMSL_FRAMES, GLOBAL_RELATIVE_FRAMES, LOCA
 from sitl.vehicle import Mode, Refused
 
 if TYPE_CHECKING:
-    from sitl.mav.commands import Command
-    from sitl.mav.handlers import Context
+    from sitl.mav.context import Command, Context
 
 log = logging.getLogger(__name__)
 M = mavlink

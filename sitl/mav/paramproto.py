@@ -21,7 +21,7 @@ from sitl import params
 from sitl.mav.mavlink import mavlink
 
 if TYPE_CHECKING:
-    from sitl.mav.handlers import Context
+    from sitl.mav.context import Context
 
 M = mavlink
 COUNT = len(params.PARAMS)

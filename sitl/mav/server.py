@@ -13,7 +13,8 @@ import numpy as np
 
 from sitl import frames
 from sitl.mav import framing, modes, snapshot, streams, wirespec
-from sitl.mav.handlers import Context, Handlers, Identity
+from sitl.mav.context import Identity
+from sitl.mav.handlers import Handlers, new_context
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
 from sitl.vehicle import Mode, Vehicle
@@ -36,8 +37,8 @@ class Server:
         self.packing = framing.PackingEncoder()
         """The streams' encoder: payloads serialised once, no pymavlink message objects."""
         self.signing = link.signing
-        self.handlers = Handlers(Context(vehicle, ident, self.reply, link.send, self.schedule, self.send_stream,
-                                         self.mav, self.params_changed, self.signing))
+        self.handlers = Handlers(new_context(vehicle, ident, self.reply, link.send, self.schedule, self.send_stream,
+                                             self.mav, self.params_changed, self.signing))
         self._snap: snapshot.Snapshot | None = None
         self._last_snap: snapshot.Snapshot | None = None
         """The latest snapshot taken (emit() drops _snap each period; this one stays for reuse)."""

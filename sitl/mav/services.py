@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 from sitl.mav.mavlink import mavlink
 
 if TYPE_CHECKING:
-    from sitl.mav.handlers import Context
+    from sitl.mav.context import Context
 
 M = mavlink
 FTP_NAK = 129

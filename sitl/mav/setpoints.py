@@ -23,12 +23,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sitl import frames
-from sitl.mav.commands import SETPOINT_LIMIT_M, BadValue
+from sitl.mav.context import BadValue
 from sitl.mav.mavlink import mavlink
+from sitl.mav.wireframes import SETPOINT_LIMIT_M
 from sitl.vehicle import Setpoint
 
 if TYPE_CHECKING:
-    from sitl.mav.handlers import Context
+    from sitl.mav.context import Context
 
 M = mavlink
 VELOCITY_LIMIT_M_S = 20.0
