@@ -257,7 +257,8 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
            signing) -> int:
     import numpy as np
 
-    from sitl.mav.handlers import Identity
+    from sitl import realtime
+    from sitl.mav.context import Identity
     from sitl.mav.link import LinkError, open_link
     from sitl.mav.mavlink import mavlink
     from sitl.mav.scheduler import StreamScheduler
@@ -282,27 +283,7 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
         signing.save()
         link.close()
 
-    return run(server, args, p["dt"], link.sockets, close)
-
-
-def run(server, args, dt: float, sockets, close) -> int:
-    """Print the links and `ready`, then drive server (a realtime.Periodic) paced or lock-step
-    until the end of input or Ctrl-C; close() at the end. Returns the exit status (0)."""
-    from sitl import realtime
-
-    for line in server.describe():
-        print(line)
-    print("ready", flush=True)
-    try:
-        if args.lockstep:
-            realtime.run_lockstep(server, sys.stdin, sys.stdout, dt)
-        else:
-            realtime.run_paced(server, realtime.WallClock(), dt, args.speed, sockets)
-    except KeyboardInterrupt:
-        log.info("interrupted")
-    finally:
-        close()
-    return 0
+    return realtime.run(server, args, p["dt"], link.sockets, close)
 
 
 if __name__ == "__main__":

@@ -9,11 +9,11 @@ import tomllib
 
 import numpy as np
 
-from sitl import cli
+from sitl import realtime
 from sitl.fleet import Fleet
 from sitl.mav import protocol
 from sitl.mav.fleetserver import grid_homes, open_fleet
-from sitl.mav.handlers import Identity
+from sitl.mav.context import Identity
 from sitl.mav.link import LinkError
 from sitl.mav.mavlink import mavlink
 
@@ -63,7 +63,7 @@ def serve(args, p: dict[str, float], home, first_sysid: int, shared_ports: list[
     log.info("fleet of %d: system ids %d..%d, %s, T = %g s, homes %g m apart from %.7f,%.7f,%g", n, first_sysid,
              first_sysid + n - 1, args.autopilot, p["dt"], args.spacing, home.lat0_deg, home.lon0_deg, home.alt0_m)
     freeze_heap()
-    return cli.run(server, args, p["dt"], server.sockets, server.close)
+    return realtime.run(server, args, p["dt"], server.sockets, server.close)
 
 
 GC_THRESHOLD = (20000, 20, 20)

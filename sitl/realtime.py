@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import selectors
+import sys
 import time
 from typing import Callable, Protocol, TextIO
 
@@ -143,3 +144,22 @@ def run_lockstep(server: Periodic, commands: TextIO, out: TextIO, period_s: floa
         out.write(f"error: expected 'step N' (N >= 0) or 'quit', got {line.strip()!r}\n")
         out.flush()
     return k
+
+
+def run(server, args, dt: float, sockets, close) -> int:
+    """Print the links and `ready`, then drive server (a Periodic) paced (args.speed) or lock-step
+    (args.lockstep) until the end of input or Ctrl-C; close() at the end. Returns the exit status
+    (0). sitl-quad's single vehicle and its fleet (sitl.cli, sitl.fleetcli) both run this."""
+    for line in server.describe():
+        print(line)
+    print("ready", flush=True)
+    try:
+        if args.lockstep:
+            run_lockstep(server, sys.stdin, sys.stdout, dt)
+        else:
+            run_paced(server, WallClock(), dt, args.speed, sockets)
+    except KeyboardInterrupt:
+        log.info("interrupted")
+    finally:
+        close()
+    return 0
