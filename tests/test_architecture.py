@@ -3,9 +3,14 @@
 Every module of sitl/ outside sitl/mav/ is pure (no wire, clock, screen or event loop, and no
 import of a module that is not pure) unless it is one of the known drivers below. A new module is
 therefore pure until it is added to DRIVERS; a renamed or deleted module in NUMERICS fails.
+
+Layers by folder: the pure modules of sitl/ below the wire (sitl/mav/) below the drivers; an
+import never goes up. No import circle among the modules of sitl/ and gcs/, counting the imports
+under `if TYPE_CHECKING:` and inside functions (read from the AST, not from what Python loads).
 """
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -107,3 +112,119 @@ def test_only_the_stream_and_handler_code_converts_frames():
         uses = {n for n in _imports(path) if n in ("sitl.frames",) or n.startswith("sitl.frames.")}
         if uses and path.name not in allowed:
             assert path.parent.name == "mav", f"{path.relative_to(ROOT)} imports sitl.frames"
+
+
+# ----- import circles ------------------------------------------------------------------------------
+PACKAGES = ("sitl", "gcs")
+
+
+def _module_paths() -> dict[str, Path]:
+    """Every module of sitl/ and gcs/ by dotted name (a package by its own name, from __init__.py)."""
+    out = {}
+    for top in PACKAGES:
+        for path in (ROOT / top).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = path
+    return out
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Module -> the modules of sitl/ and gcs/ it imports: every import statement at any depth,
+    under `if TYPE_CHECKING:` and inside functions too (a circle of meaning is a circle even when
+    Python would not trip over it). `from a import b` is an edge to a.b when that is a module, else to a."""
+    modules = _module_paths()
+    graph = {}
+    for name, path in modules.items():
+        edges = set()
+        for imported in _imports(path):
+            while imported and imported not in modules:
+                imported = imported.rpartition(".")[0]
+            if imported and imported != name:
+                edges.add(imported)
+        graph[name] = edges
+    return graph
+
+
+def import_circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan), each sorted."""
+    index, low, on_stack, stack, out = {}, {}, set(), [], []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                out.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(out)
+
+
+def test_no_import_circle_among_the_modules_of_sitl_and_gcs():
+    """Counting imports under TYPE_CHECKING and inside functions: a circle there is still a circle
+    of meaning (two modules that each need the other), whatever Python's import order allows."""
+    circles = import_circles(import_graph())
+    assert not circles, "import circles: " + "; ".join(" <-> ".join(c) for c in circles)
+
+
+def test_the_circle_finder_counts_type_checking_and_function_level_imports(tmp_path, monkeypatch):
+    pkg = tmp_path / "sitl"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from sitl.b import B\n")
+    (pkg / "b.py").write_text("def f():\n    from sitl import c\n")
+    (pkg / "c.py").write_text("import sitl.a\n")
+    (pkg / "d.py").write_text("from sitl import a\n")
+    monkeypatch.setattr(sys.modules[__name__], "ROOT", tmp_path)
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGES", ("sitl",))
+    graph = import_graph()
+    assert graph["sitl.a"] == {"sitl.b"} and graph["sitl.b"] == {"sitl", "sitl.c"} and graph["sitl.c"] == {"sitl.a"}
+    assert import_circles(graph) == [["sitl.a", "sitl.b", "sitl.c"]]
+
+
+LAYERS = {"numerics": 0, "wire": 1, "driver": 2}
+"""sitl/*.py (pure) below sitl/mav/ below the drivers (DRIVERS): an import never goes up a layer."""
+
+
+def _layer(module: str) -> str:
+    parts = module.split(".")
+    if parts[0] != "sitl" or len(parts) == 1:
+        return "other"
+    if parts[1] == "mav":
+        return "wire"
+    return "driver" if f"{parts[1]}.py" in DRIVERS else "numerics"
+
+
+def test_imports_never_go_up_a_layer():
+    for module, edges in import_graph().items():
+        if _layer(module) == "other":
+            continue
+        for target in edges:
+            if _layer(target) == "other":
+                continue
+            assert LAYERS[_layer(target)] <= LAYERS[_layer(module)], f"{module} ({_layer(module)}) imports " \
+                                                                   f"{target} ({_layer(target)})"
+
+
+def test_the_message_dispatch_is_imported_only_by_the_servers():
+    """sitl.mav.handlers routes messages to the job modules, which share sitl.mav.context instead."""
+    users = {module for module, edges in import_graph().items() if "sitl.mav.handlers" in edges}
+    assert users <= {"sitl.mav.server", "sitl.mav.fleetserver"}, users
