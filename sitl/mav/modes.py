@@ -44,5 +44,18 @@ PX4_MODES = {
 """HEARTBEAT.custom_mode of each mode. READY (disarmed on the ground) shows as HOLD, as a
 disarmed PX4 does (PX4 never reports AUTO/READY); the paper's run as OFFBOARD."""
 
-GENERIC_MODES = {mode: i for i, mode in enumerate(Mode)}
-"""With --autopilot generic: custom_mode is just the mode's number (documented in protocol.md)."""
+GENERIC_MODES = {
+    Mode.READY: 0,
+    Mode.TAKEOFF: 1,
+    Mode.HOLD: 2,
+    Mode.OFFBOARD: 3,
+    Mode.LAND: 4,
+    Mode.RETURN: 5,
+    Mode.PAPER: 6,
+    Mode.MISSION: 7,
+}
+"""With --autopilot generic: custom_mode is the mode's fixed number (documented in protocol.md);
+a new mode takes the next free number, never the enum's position, so no value on the wire moves."""
+
+assert set(PX4_MODES) == set(Mode) == set(GENERIC_MODES), "every mode needs its PX4 and generic custom_mode"
+assert len(set(GENERIC_MODES.values())) == len(GENERIC_MODES), "generic custom_mode numbers are unique"
