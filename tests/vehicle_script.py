@@ -127,11 +127,11 @@ def flight(v: Vehicle, pilot: Pilot) -> Iterator[None]:
     v.setpoint(sp)
     v.offboard()
     assert v.mode is Mode.OFFBOARD
-    for k in range(150):
+    for _ in range(150):
         v.setpoint(sp)
         yield
     vel = Setpoint(np.full(3, np.nan), np.array([0.5, 0.2, 0.0]), psi_rate_rad_s=0.2)
-    for k in range(100):
+    for _ in range(100):
         v.setpoint(vel)
         yield
     yield from on("offboard loss: land", lambda: v.mode is Mode.LAND, 2.0)
