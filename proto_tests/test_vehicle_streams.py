@@ -91,21 +91,19 @@ def test_set_message_interval_rejects_bad_values(vehicle):
     assert _within(rates["ATTITUDE"], protocol.DEFAULT_STREAM_RATES_HZ["ATTITUDE"]), rates["ATTITUDE"]
 
 
-def test_request_data_stream_changes_rates(vehicle):
-    """REQUEST_DATA_STREAM (MAVProxy sends ALL at 4 Hz): the position/attitude streams follow it."""
+def test_request_data_stream_is_ignored_as_px4_does(vehicle):
+    """REQUEST_DATA_STREAM (DroneKit and MAVProxy send ALL at 4 Hz on connect) changes no rate:
+    PX4 ignores it, and honouring it would slow every other client's link down too."""
     v = vehicle
     v.step(10)
-    v.send(v.mav.request_data_stream_encode(1, 1, mavlink.MAV_DATA_STREAM_ALL, 2, 1))
-    v.step(10)
-    rates = _measure(v, 10.0)
-    assert _within(rates["ATTITUDE"], 2.0), f"ATTITUDE at {rates['ATTITUDE']} Hz after REQUEST_DATA_STREAM ALL 2 Hz"
-    assert _within(rates["LOCAL_POSITION_NED"], 2.0), rates["LOCAL_POSITION_NED"]
-    assert rates["HEARTBEAT"] >= 0.8, f"HEARTBEAT dropped to {rates['HEARTBEAT']} Hz"
-    v.send(v.mav.request_data_stream_encode(1, 1, mavlink.MAV_DATA_STREAM_ALL, 0, 0))
-    v.step(10)
-    rates = _measure(v, 6.0)
-    assert rates["ATTITUDE"] == 0.0, f"ATTITUDE at {rates['ATTITUDE']} Hz after REQUEST_DATA_STREAM stop"
-    assert rates["HEARTBEAT"] >= 0.8, f"HEARTBEAT stopped by REQUEST_DATA_STREAM stop ({rates['HEARTBEAT']} Hz)"
+    for rate_hz, start in ((2, 1), (0, 0)):
+        v.send(v.mav.request_data_stream_encode(1, 1, mavlink.MAV_DATA_STREAM_ALL, rate_hz, start))
+        v.step(10)
+        rates = _measure(v, 6.0)
+        for name in ("ATTITUDE", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "HEARTBEAT"):
+            want = protocol.DEFAULT_STREAM_RATES_HZ[name]
+            assert _within(rates[name], want), \
+                f"{name} at {rates[name]:.2f} Hz after REQUEST_DATA_STREAM ALL {rate_hz} Hz start={start}, want {want}"
 
 
 def test_timestamps_follow_sim_time_in_lockstep(vehicle):

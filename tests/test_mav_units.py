@@ -79,8 +79,16 @@ def test_scheduler_rates_in_simulated_time():
         for name in s.due(k * 0.02):
             counts[name] += 1
     assert counts == {"A": 250, "B": 10, "C": 0}
-    s.request_data_stream(0, 2, True)
-    assert s.rates_hz == {"A": 2.0, "B": 2.0, "C": 2.0}
+
+
+def test_request_data_stream_changes_no_rate():
+    """Ignored, as PX4 ignores it (DroneKit sends ALL at 4 Hz on connect): no link slows down."""
+    w = Wire()
+    before = dict(w.server.schedule.rates_hz)
+    w.deliver(w.gcs.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_ALL, 4, 1))
+    w.deliver(w.gcs.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_POSITION, 0, 0))
+    assert w.server.schedule.rates_hz == before
+    assert w.sent("STATUSTEXT") == []
 
 
 def test_unknown_command_is_unsupported_and_every_command_gets_one_ack():

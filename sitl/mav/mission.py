@@ -1,14 +1,22 @@
 """The MAVLink mission protocol as PX4 speaks it (mavlink.io/en/services/mission.html).
 
-Upload (the vehicle pulls): MISSION_COUNT -> MISSION_REQUEST_INT (MISSION_REQUEST once the client
-has answered with the float MISSION_ITEM) per item -> MISSION_ITEM_INT / MISSION_ITEM -> MISSION_ACK.
-A request not answered within RETRY_S is sent again, at most MAX_RETRIES times, then the upload is
-abandoned with a STATUSTEXT. Every item is checked and converted to the paper frame (through
-sitl/frames.py) as it arrives; the new mission replaces the old one only when the last item has
-arrived and the whole plan checks out, so a failed, cancelled or timed-out upload leaves the previous
-mission flying. Download (the client pulls): MISSION_REQUEST_LIST -> MISSION_COUNT -> per
-MISSION_REQUEST_INT / MISSION_REQUEST the item as uploaded -> the client's MISSION_ACK. Clear:
-MISSION_CLEAR_ALL (or MISSION_COUNT 0) -> MISSION_ACK.
+Float or INT, per link (PX4's `_int_mode` of mavlink_mission.cpp, one per MAVLink instance): every
+link starts in float mode and follows the last mission message its client sent: MISSION_ITEM_INT
+or MISSION_REQUEST_INT switch it to INT, MISSION_ITEM or MISSION_REQUEST back to float, and a
+MISSION_ACK UNSUPPORTED during an upload flips it (MAVSDK's answer to a float request). Uploads
+are requested and downloads answered in the link's mode, so a client that only speaks the float
+messages (DroneKit) and one that only speaks INT (MAVSDK) both get their own. A fleet vehicle keeps
+a mode per link too: on a shared socket each vehicle has its own channel.
+
+Upload (the vehicle pulls): MISSION_COUNT -> MISSION_REQUEST (MISSION_REQUEST_INT in INT mode) per
+item -> MISSION_ITEM / MISSION_ITEM_INT -> MISSION_ACK. A request not answered within RETRY_S is
+sent again, at most MAX_RETRIES times, then the upload is abandoned with a STATUSTEXT. Every item is
+checked and converted to the paper frame (through sitl/frames.py) as it arrives; the new mission
+replaces the old one only when the last item has arrived and the whole plan checks out, so a failed,
+cancelled or timed-out upload leaves the previous mission flying. Download (the client pulls):
+MISSION_REQUEST_LIST -> MISSION_COUNT -> per MISSION_REQUEST_INT / MISSION_REQUEST the item as
+uploaded, MISSION_ITEM_INT / MISSION_ITEM -> the client's MISSION_ACK. Clear: MISSION_CLEAR_ALL (or
+MISSION_COUNT 0) -> MISSION_ACK.
 
 Geofence and rally points are not implemented: their download is an empty list (MISSION_COUNT 0),
 an upload of one or more items is MAV_MISSION_UNSUPPORTED with a STATUSTEXT, a clear is accepted.
@@ -186,7 +194,6 @@ class Upload:
     endpoint: object
     partner: tuple[int, int]
     count: int
-    int_mode: bool = True
     last_sent_s: float = 0.0
     retries: int = 0
 
@@ -209,6 +216,8 @@ class MissionProtocol:
         self.wire: tuple[WireItem, ...] = ()
         self.upload: Upload | None = None
         self.download: Download | None = None
+        self.int_links: set[object] = set()
+        """The links (endpoints) in INT mode; every other link is in float mode (see the module's doc)."""
         self.last_done: tuple[tuple[int, int], int] | None = None
         """(partner, count) of the last completed upload: a repeated last item is re-acknowledged."""
         self._next_current_s = 0.0
@@ -221,9 +230,20 @@ class MissionProtocol:
     def ack(self, ctx: "Context", endpoint, partner, result: int, mission_type: int = M.MAV_MISSION_TYPE_MISSION):
         ctx.reply(endpoint, ctx.mav.mission_ack_encode(partner[0], partner[1], result, mission_type))
 
+    def int_mode(self, endpoint) -> bool:
+        """The link speaks the INT mission messages (else the float ones)."""
+        return endpoint in self.int_links
+
+    def set_int_mode(self, endpoint, int_mode: bool) -> None:
+        if int_mode:
+            self.int_links.add(endpoint)
+        else:
+            self.int_links.discard(endpoint)
+
     def request(self, ctx: "Context", up: Upload) -> None:
         seq = len(up.wire)
-        encode = ctx.mav.mission_request_int_encode if up.int_mode else ctx.mav.mission_request_encode
+        int_mode = self.int_mode(up.endpoint)
+        encode = ctx.mav.mission_request_int_encode if int_mode else ctx.mav.mission_request_encode
         ctx.reply(up.endpoint, encode(up.partner[0], up.partner[1], seq, M.MAV_MISSION_TYPE_MISSION))
         up.last_sent_s = ctx.v.t
 
@@ -318,6 +338,7 @@ class MissionProtocol:
         self.request(ctx, self.upload)
 
     def on_item(self, ctx: "Context", endpoint, msg, int_message: bool) -> None:
+        self.set_int_mode(endpoint, int_message)
         partner = (msg.get_srcSystem(), msg.get_srcComponent())
         mtype = getattr(msg, "mission_type", M.MAV_MISSION_TYPE_MISSION)
         up = self.upload
@@ -333,7 +354,6 @@ class MissionProtocol:
             return
         if msg.seq != len(up.wire):
             return  # a repeat or out of order: the retry asks again for the one we need
-        up.int_mode = int_message
         up.retries = 0
         w = wire_item(msg, int_message)
         try:
@@ -377,7 +397,8 @@ class MissionProtocol:
         if up is None or up.partner != partner:
             return
         if msg.type == M.MAV_MISSION_UNSUPPORTED:
-            up.int_mode = not up.int_mode  # the client does not speak this request: try the other (PX4)
+            # the client does not speak this request: try the other (PX4; MAVSDK refuses MISSION_REQUEST)
+            self.set_int_mode(up.endpoint, not self.int_mode(up.endpoint))
             self.request(ctx, up)
         elif msg.type == M.MAV_MISSION_OPERATION_CANCELLED or msg.type != M.MAV_MISSION_ACCEPTED:
             self.upload = None
@@ -393,6 +414,7 @@ class MissionProtocol:
         ctx.reply(endpoint, ctx.mav.mission_count_encode(partner[0], partner[1], count, mtype))
 
     def on_request(self, ctx: "Context", endpoint, msg, int_mode: bool) -> None:
+        self.set_int_mode(endpoint, int_mode)
         partner = (msg.get_srcSystem(), msg.get_srcComponent())
         mtype = getattr(msg, "mission_type", M.MAV_MISSION_TYPE_MISSION)
         if self.upload is not None and self.upload.partner == partner:

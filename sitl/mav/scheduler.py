@@ -1,7 +1,7 @@
 """Stream rates in simulated time: which messages are due this period.
 
 Rates start at protocol.DEFAULT_STREAM_RATES_HZ and change with SET_MESSAGE_INTERVAL (one
-message) or REQUEST_DATA_STREAM (ArduPilot's groups). A message is due when its next due time
+message; REQUEST_DATA_STREAM is ignored, as PX4 ignores it: sitl/mav/services.py). A message is due when its next due time
 has come; after a long gap it resynchronises instead of sending a burst.
 """
 
@@ -10,20 +10,6 @@ from __future__ import annotations
 import math
 
 from sitl.mav import protocol
-
-DATA_STREAM_GROUPS = {
-    1: (),  # RAW_SENSORS: no raw sensor messages are sent
-    2: ("SYS_STATUS", "GPS_RAW_INT", "EXTENDED_SYS_STATE", "BATTERY_STATUS", "ESTIMATOR_STATUS"),
-    3: (),  # RC_CHANNELS: no RC
-    4: ("POSITION_TARGET_LOCAL_NED",),
-    6: ("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ODOMETRY", "LOCAL_POSITION_NED_COV"),
-    10: ("ATTITUDE", "ATTITUDE_QUATERNION", "SIM_STATE", "HIL_STATE_QUATERNION"),
-    11: ("VFR_HUD",),
-    12: ("HOME_POSITION",),
-}
-"""MAV_DATA_STREAM id -> the messages it rates (0, MAV_DATA_STREAM_ALL, is all of them but
-HEARTBEAT, whose rate a data-stream request never changes)."""
-
 
 class StreamScheduler:
     """Per message: a rate in Hz (0 = off) and the next simulated time it is due."""
@@ -73,9 +59,3 @@ class StreamScheduler:
 
     def reset(self, name: str) -> None:
         self.set_rate(name, self.defaults[name])
-
-    def request_data_stream(self, stream_id: int, rate_hz: int, start: bool) -> None:
-        names = ([n for n in self.rates_hz if n != "HEARTBEAT"] if stream_id == 0
-                 else DATA_STREAM_GROUPS.get(stream_id, ()))
-        for name in names:
-            self.set_rate(name, float(rate_hz) if start and rate_hz > 0 else 0.0)

@@ -1,5 +1,9 @@
-"""The small services: ground-station heartbeats, FTP, PING, TIMESYNC, ArduPilot's
-REQUEST_DATA_STREAM and SETUP_SIGNING (the mission protocol is sitl/mav/mission.py)."""
+"""The small services: ground-station heartbeats, FTP, PING, TIMESYNC and SETUP_SIGNING (the
+mission protocol is sitl/mav/mission.py).
+
+REQUEST_DATA_STREAM (deprecated; DroneKit and MAVProxy send it on connect) is ignored, as PX4
+ignores it: it has no handler. One client's request would otherwise change the rates every link
+sends at (the stream schedule is the vehicle's); SET_MESSAGE_INTERVAL is the way to ask for a rate."""
 
 from __future__ import annotations
 
@@ -52,10 +56,6 @@ def on_timesync(ctx: "Context", endpoint, msg) -> None:
         ctx.reply(endpoint, ctx.mav.timesync_encode(now_ns, msg.ts1, *extra))
 
 
-def on_request_data_stream(ctx: "Context", endpoint, msg) -> None:
-    ctx.schedule.request_data_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
-
-
 def on_setup_signing(ctx: "Context", endpoint, msg) -> None:
     """A new signing key for every link, refused while armed (as ArduPilot); all-zero key and
     timestamp turn signing off. While signing, only a frame signed with the current key gets here."""
@@ -74,7 +74,6 @@ HANDLERS = {
     "FILE_TRANSFER_PROTOCOL": on_file_transfer_protocol,
     "PING": on_ping,
     "TIMESYNC": on_timesync,
-    "REQUEST_DATA_STREAM": on_request_data_stream,
     "SETUP_SIGNING": on_setup_signing,
 }
 """Message type -> handler(ctx, endpoint, msg)."""
