@@ -122,13 +122,9 @@ class Link:
 
 def _mission_item(mav, message: outgoing.MissionItem, target_system: int, target_component: int):
     item, current = message.item, int(message.seq == 0)
-    if message.as_int:
-        frame, x, y, z = item.wire()
-        return mav.mission_item_int_encode(target_system, target_component, message.seq, frame, item.command, current,
-                                           item.autocontinue, *item.params, x, y, z, mavlink.MAV_MISSION_TYPE_MISSION)
-    return mav.mission_item_encode(target_system, target_component, message.seq, item.frame, item.command, current,
-                                   item.autocontinue, *item.params, item.x, item.y, item.z,
-                                   mavlink.MAV_MISSION_TYPE_MISSION)
+    frame, x, y, z = item.wire()
+    return mav.mission_item_int_encode(target_system, target_component, message.seq, frame, item.command, current,
+                                       item.autocontinue, *item.params, x, y, z, mavlink.MAV_MISSION_TYPE_MISSION)
 
 
 def encode(mav, message: outgoing.Outgoing, target_system: int, target_component: int):

@@ -33,8 +33,8 @@ class MissionState:
     """The mission this ground station uploads (from --mission), empty without one."""
     upload: str = "none"
     """none, uploading, accepted, or why it failed."""
-    requests: list[tuple[int, bool]] = field(default_factory=list)
-    """(seq, as MISSION_ITEM_INT) asked for by the vehicle and not answered yet."""
+    requests: list[int] = field(default_factory=list)
+    """Items (seq) asked for by the vehicle (MISSION_REQUEST or _INT) and not answered yet."""
     ack: int | None = None
     """The vehicle's MISSION_ACK to our upload (MAV_MISSION_RESULT), None before it."""
     current: int | None = None
@@ -90,7 +90,7 @@ def _ours(msg) -> bool:
 
 def mission_request(state, msg, now_s) -> None:
     if _ours(msg):
-        state.mission.requests.append((msg.seq, msg.get_type() == "MISSION_REQUEST_INT"))
+        state.mission.requests.append(msg.seq)
 
 
 def mission_ack(state, msg, now_s) -> None:

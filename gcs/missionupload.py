@@ -2,8 +2,9 @@
 
 Socket-free, like gcs.pilot: step(state, now_s) returns what to send now. MISSION_COUNT first (sent
 again after COUNT_RETRY_S without a request, COUNT_TRIES times in all); then each MISSION_REQUEST_INT
-is answered with that MISSION_ITEM_INT (a MISSION_REQUEST with the float MISSION_ITEM); the vehicle's
-MISSION_ACK ends it. Silence for TRANSFER_TIMEOUT_S during the transfer fails it.
+or MISSION_REQUEST is answered with that MISSION_ITEM_INT, as QGroundControl answers (a PX4 link
+starts in float mode and switches to INT at the first MISSION_ITEM_INT: the positions keep their
+1e-7 degree, never float32's decimetres); the vehicle's MISSION_ACK ends it. Silence for TRANSFER_TIMEOUT_S during the transfer fails it.
 """
 
 from gcs.mav import mavlink
@@ -30,10 +31,10 @@ class MissionUploader:
         if self.finished:
             return []
         out: list[Outgoing] = []
-        for seq, as_int in mission.requests:
+        for seq in mission.requests:
             self._last_heard_s = now_s
             if 0 <= seq < len(self.items):
-                out.append(MissionItem(seq, self.items[seq], as_int))
+                out.append(MissionItem(seq, self.items[seq]))
         mission.requests.clear()
         if mission.ack is not None:
             self.finished = True

@@ -62,11 +62,10 @@ class MissionCount:
 
 @dataclass(frozen=True, slots=True)
 class MissionItem:
-    """Item seq of the mission, as MISSION_ITEM_INT (as_int) or the float MISSION_ITEM."""
+    """Item seq of the mission, as MISSION_ITEM_INT."""
 
     seq: int
     item: PlanItem
-    as_int: bool = True
 
 
 Outgoing = GcsHeartbeat | CommandLong | PositionTarget | ParamSet | ParamRequestList | MissionCount | MissionItem

@@ -215,3 +215,26 @@ def test_one_vehicle_of_a_fleet_flies_a_mission_the_others_report_none(start_fle
         assert abs(f.from_system(sysid, "LOCAL_POSITION_NED")[-1].z) < 0.05
     lp = f.from_system(2, "LOCAL_POSITION_NED")[-1]
     assert math.hypot(lp.x - 2.0, lp.y - 2.0) < 0.5
+
+
+def test_mission_float_or_int_mode_is_per_vehicle_and_per_link(start_fleet):
+    """Vehicle 2's shared channel turned INT by an upload leaves vehicle 1 on the same socket, and
+    vehicle 2's own API link, in float mode (each vehicle keeps one mode per link)."""
+    import mission_client as mc
+
+    f = start_fleet(2)
+    f.step(5)
+    items = [mc.Item(mavlink.MAV_CMD_NAV_TAKEOFF, z=1.5)] * 3
+    f.sysid = 2
+    ack, requests = mc.upload(f, items)
+    assert ack.type == mavlink.MAV_MISSION_ACCEPTED and ack.get_srcSystem() == 2
+    assert requests == ["MISSION_REQUEST"] + ["MISSION_REQUEST_INT"] * 2
+    assert mc.upload(f, items)[1] == ["MISSION_REQUEST_INT"] * 3
+    f.sysid = 1
+    assert mc.upload(f, items, float_items=True)[1] == ["MISSION_REQUEST"] * 3
+    api = f.api[1]
+    mark = len(api.log)
+    api.send(api.mav.mission_count_encode(2, 1, len(items), mavlink.MAV_MISSION_TYPE_MISSION))
+    f.step(3)
+    got = [r.type for r in api.log[mark:] if r.type in mc.REQUESTS]
+    assert got[:1] == ["MISSION_REQUEST"], got

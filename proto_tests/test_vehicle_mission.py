@@ -30,7 +30,8 @@ def test_upload_download_clear_round_trip(vehicle):
     items[1] = items[1]._replace(params=(1.5, 0.7, 0.0, 90.0))  # hold 1.5 s, radius 0.7 m, yaw 90 deg
     ack, requests = mc.upload(v, items)
     assert ack.type == M.MAV_MISSION_ACCEPTED, ack
-    assert requests == ["MISSION_REQUEST_INT"] * 4
+    assert requests == ["MISSION_REQUEST"] + ["MISSION_REQUEST_INT"] * 3, \
+        "a new link is asked in float (PX4), then in INT once it answered with MISSION_ITEM_INT"
     got = mc.download(v)
     assert [(g.seq, g.command, g.frame, g.x, g.y, g.z) for g in got] == \
         [(i, it.command, it.frame, it.x, it.y, pytest.approx(it.z)) for i, it in enumerate(items)]
@@ -47,26 +48,62 @@ def test_upload_download_clear_round_trip(vehicle):
 
 
 def test_float_mission_item_of_old_clients_is_accepted_and_served(vehicle):
+    """A client that speaks only the float messages (DroneKit): asked with MISSION_REQUEST throughout,
+    served MISSION_ITEM; after an INT upload on the same link its float answers switch it back."""
     v = vehicle
     v.step(2)
     home = v.home()
     items = square(home)
-    v.send(v.mav.mission_count_encode(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION))
-    first = v.until(lambda m: m.get_type() in mc.REQUESTS, 0.5, "first request")
-    assert first.type == "MISSION_REQUEST_INT"
-    v.send(mc.mission_item(v, 0, items[0], float_items=True))
-    kinds = [first.type]
-    for seq in range(1, len(items)):
-        r = v.until(lambda m: m.get_type() in mc.REQUESTS, 0.5, f"request {seq}")
-        kinds.append(r.type)
-        assert r.msg.seq == seq
-        v.send(mc.mission_item(v, seq, items[seq], float_items=True))
-    assert kinds[1:] == ["MISSION_REQUEST"] * 3, "after a float MISSION_ITEM the vehicle asks with MISSION_REQUEST"
-    assert v.until(lambda m: m.get_type() == "MISSION_ACK", 0.5, "ACK").msg.type == M.MAV_MISSION_ACCEPTED
+    ack, requests = mc.upload(v, items, float_items=True)
+    assert ack.type == M.MAV_MISSION_ACCEPTED, ack
+    assert requests == ["MISSION_REQUEST"] * 4, "a new link is in float mode, and MISSION_ITEM keeps it there"
     got = mc.download(v, int_requests=False)
     assert [g.frame for g in got] == [M.MAV_FRAME_GLOBAL_RELATIVE_ALT] * 4
     for g, it in zip(got, items):
         assert g.x == pytest.approx(it.x * 1e-7, abs=5e-6) and g.y == pytest.approx(it.y * 1e-7, abs=5e-6)  # float32
+    assert mc.upload(v, items)[1] == ["MISSION_REQUEST"] + ["MISSION_REQUEST_INT"] * 3
+    assert mc.upload(v, items)[1] == ["MISSION_REQUEST_INT"] * 4, "the link stays in INT mode"
+    assert mc.upload(v, items, float_items=True)[1] == ["MISSION_REQUEST_INT"] + ["MISSION_REQUEST"] * 3
+
+
+def test_mavsdk_style_unsupported_to_a_float_request_switches_to_int(vehicle):
+    """MAVSDK answers MISSION_REQUEST with MISSION_ACK UNSUPPORTED: asked again at once, in INT."""
+    v = vehicle
+    v.step(2)
+    items = square(v.home())
+    v.send(v.mav.mission_count_encode(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION))
+    r = v.until(lambda m: m.get_type() in mc.REQUESTS, 0.5, "first request")
+    assert (r.type, r.msg.seq) == ("MISSION_REQUEST", 0)
+    v.send(v.mav.mission_ack_encode(1, 1, M.MAV_MISSION_UNSUPPORTED, M.MAV_MISSION_TYPE_MISSION))
+    r = v.until(lambda m: m.get_type() in mc.REQUESTS, 0.3, "request after UNSUPPORTED")
+    assert (r.type, r.msg.seq) == ("MISSION_REQUEST_INT", 0)
+    for seq in range(len(items)):
+        v.send(mc.mission_item(v, seq, items[seq]))
+        r = v.until(lambda m: m.get_type() in mc.REQUESTS + ("MISSION_ACK",), 0.5, f"after item {seq}")
+        assert r.type == ("MISSION_ACK" if seq == len(items) - 1 else "MISSION_REQUEST_INT"), r.msg
+    assert r.msg.type == M.MAV_MISSION_ACCEPTED
+
+
+def test_mission_mode_is_per_link(start_vehicle):
+    """Link 2 still in float mode while link 1 is in INT (PX4: one mode per MAVLink instance)."""
+    v = start_vehicle(extra_udp=1)
+    v.step(2)
+    items = square(v.home())
+    assert mc.upload(v, items)[0].type == M.MAV_MISSION_ACCEPTED  # link 1 now in INT mode
+    second = v.extra_conns[0]
+    addr = next(("127.0.0.1", link[1][1]) for link in v.links if link[0] == "udp" and link[2][1] == v.udp_ports[1])
+    second.port.sendto(v.mav.mission_count_encode(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION).pack(second.mav), addr)
+    got = []
+    for _ in range(20):
+        got += [r.msg for r in v.drain(second) if r.type in mc.REQUESTS]
+        if got:
+            break
+        v.step(1)
+    assert [g.get_type() for g in got] == ["MISSION_REQUEST"], got
+    second.port.sendto(v.mav.mission_ack_encode(1, 1, M.MAV_MISSION_OPERATION_CANCELLED,
+                                                M.MAV_MISSION_TYPE_MISSION).pack(second.mav), addr)
+    v.step(2)
+    assert mc.upload(v, items)[1] == ["MISSION_REQUEST_INT"] * 4
 
 
 def test_failed_cancelled_and_timed_out_uploads_keep_the_previous_mission(vehicle):
