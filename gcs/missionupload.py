@@ -4,7 +4,8 @@ Socket-free, like gcs.pilot: step(state, now_s) returns what to send now. MISSIO
 again after COUNT_RETRY_S without a request, COUNT_TRIES times in all); then each MISSION_REQUEST_INT
 or MISSION_REQUEST is answered with that MISSION_ITEM_INT, as QGroundControl answers (a PX4 link
 starts in float mode and switches to INT at the first MISSION_ITEM_INT: the positions keep their
-1e-7 degree, never float32's decimetres); the vehicle's MISSION_ACK ends it. Silence for TRANSFER_TIMEOUT_S during the transfer fails it.
+1e-7 degree, never float32's decimetres); the vehicle's MISSION_ACK ends it. Silence for
+TRANSFER_TIMEOUT_S during the transfer fails it.
 """
 
 from gcs.mav import mavlink

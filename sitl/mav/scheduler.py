@@ -1,8 +1,8 @@
 """Stream rates in simulated time: which messages are due this period.
 
-Rates start at protocol.DEFAULT_STREAM_RATES_HZ and change with SET_MESSAGE_INTERVAL (one
-message; REQUEST_DATA_STREAM is ignored, as PX4 ignores it: sitl/mav/services.py). A message is due when its next due time
-has come; after a long gap it resynchronises instead of sending a burst.
+Rates start at protocol.DEFAULT_STREAM_RATES_HZ and change with SET_MESSAGE_INTERVAL, one message
+at a time (REQUEST_DATA_STREAM is ignored, as PX4 ignores it: sitl/mav/services.py). A message is
+due when its next due time has come; after a long gap it resynchronises instead of sending a burst.
 """
 
 from __future__ import annotations
