@@ -34,7 +34,7 @@ from sitl.mav.context import Identity  # noqa: E402
 from sitl.mav.link import Endpoint, Link  # noqa: E402
 from sitl.mav.mavlink import mavlink  # noqa: E402
 from sitl.mav.server import Server  # noqa: E402
-from sitl.vehicle import Vehicle  # noqa: E402
+from sitl.flight.vehicle import Vehicle  # noqa: E402
 
 import bench_start  # noqa: E402
 

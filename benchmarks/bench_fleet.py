@@ -31,7 +31,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from sitl import params  # noqa: E402
-from sitl.fleet import Fleet  # noqa: E402
+from sitl.flight.vehicle import fleet_of  # noqa: E402
 from sitl.fleetcli import freeze_heap  # noqa: E402
 from sitl.mav import protocol  # noqa: E402
 from sitl.mav.fleetserver import grid_homes, open_fleet  # noqa: E402
@@ -39,7 +39,7 @@ from sitl.mav.context import Identity  # noqa: E402
 from sitl.mav.link import open_link  # noqa: E402
 from sitl.mav.scheduler import StreamScheduler  # noqa: E402
 from sitl.mav.server import Server, home_from_text  # noqa: E402
-from sitl.vehicle import Vehicle  # noqa: E402
+from sitl.flight.vehicle import Vehicle  # noqa: E402
 
 T = 0.02
 HOME = home_from_text("47.397742,8.545594,488.0")
@@ -59,7 +59,7 @@ def _fly(v: Vehicle) -> None:
 
 def build_fleet(n: int, profile: str, gcs_port: int, api_base: int):
     p = params.with_overrides(params.defaults(), {"dt": T, "ground": 1})
-    fleet = Fleet([dict(p) for _ in range(n)], [np.random.default_rng(i) for i in range(n)])
+    fleet = fleet_of([dict(p) for _ in range(n)], [np.random.default_rng(i) for i in range(n)])
     homes = grid_homes(HOME, n, 5.0)
     idents = [Identity(1 + i % 254, protocol.VEHICLE_COMPID, 12, homes[i]) for i in range(n)]  # 12: PX4
     server = open_fleet(fleet, idents, [(gcs_port, 0)], api_base, "127.0.0.1", protocol.STREAM_PROFILES[profile])

@@ -6,88 +6,12 @@ with seeds[i], so run i of a batch is bit-identical to a single run with that se
 
 from __future__ import annotations
 
-import math
 from typing import Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
 from sitl import loop, okf, scenarios, smc
-
-
-class SeededBatch:
-    """A stand-in for np.random.Generator over a batch: row i of every draw comes from its own
-    generator (seeded with seeds[i]), so a run does not depend on the others in its batch.
-
-    Each generator's stream is drawn ahead in blocks (one call per generator per block, not one
-    per period) and served in order: row i gets exactly the numbers generators[i].random would
-    give call by call, and uniform(low, high) = low + (high - low) random(), as numpy computes it.
-    """
-
-    BUFFER_DOUBLES = 1 << 22
-    """About how many draws are held ahead for the whole batch (32 MB)."""
-
-    def __init__(self, seeds: Sequence[int]):
-        self._start([np.random.default_rng(int(s)) for s in seeds])
-
-    @classmethod
-    def of_generators(cls, generators: Sequence[np.random.Generator]) -> "SeededBatch":
-        """Over generators that already exist (a fleet's vehicles' own): row i is generators[i]."""
-        out = cls.__new__(cls)
-        out._start(list(generators))
-        return out
-
-    def _start(self, generators: list[np.random.Generator]) -> None:
-        self.generators = generators
-        self._ahead = np.empty((len(self.generators), max(64, self.BUFFER_DOUBLES // max(1, len(self.generators)))))
-        self._used = self._ahead.shape[1]
-
-    def random(self, size: tuple[int, ...]) -> np.ndarray:
-        """Draws in [0, 1) of shape `size`, whose first axis is the batch axis."""
-        m = math.prod(size[1:])
-        width = self._ahead.shape[1]
-        if m > width:
-            return np.stack([g.random(size[1:]) for g in self.generators])
-        if self._used + m > width:
-            left = width - self._used
-            self._ahead[:, :left] = self._ahead[:, self._used:]
-            for g, row in zip(self.generators, self._ahead):
-                g.random(out=row[left:])
-            self._used = 0
-        out = self._ahead[:, self._used:self._used + m].reshape(size).copy()
-        self._used += m
-        return out
-
-    def uniform(self, low: float, high: float, size: tuple[int, ...]) -> np.ndarray:
-        """Uniform draws on [low, high) of shape `size` (the first axis is the batch axis)."""
-        return low + (high - low) * self.random(size)
-
-
-class DrawnAhead:
-    """One generator's stream drawn ahead in blocks, served call by call: random(size) gives
-    exactly what generator.random(size) would (a block of doubles is the same stream as the
-    calls it replaces), for a fraction of the per-call cost. SeededBatch of one generator would
-    do the same with a batch axis to add and strip and a copy per call; this serves views of
-    blocks it never overwrites (a new block is a new array): 0.7 us a period against 1.15 us."""
-
-    BLOCK_DOUBLES = 1 << 14
-
-    def __init__(self, seed: int):
-        self.generator = np.random.default_rng(int(seed))
-        self._ahead = np.empty(0)
-        self._used = 0
-
-    def random(self, size: tuple[int, ...]) -> np.ndarray:
-        m = math.prod(size)
-        if self._used + m > self._ahead.size:
-            left = self._ahead[self._used:]
-            self._ahead = np.concatenate([left, self.generator.random(max(self.BLOCK_DOUBLES, m))])
-            self._used = 0
-        out = self._ahead[self._used:self._used + m].reshape(size)
-        self._used += m
-        return out
-
-    def uniform(self, low: float, high: float, size: tuple[int, ...]) -> np.ndarray:
-        return low + (high - low) * self.random(size)
+from sitl.sensors import DrawnAhead, SeededBatch
 
 
 class Trace(NamedTuple):

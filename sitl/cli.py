@@ -268,7 +268,7 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
     from sitl.mav.mavlink import mavlink
     from sitl.mav.scheduler import StreamScheduler
     from sitl.mav.server import Server
-    from sitl.vehicle import Vehicle
+    from sitl.flight.vehicle import Vehicle
 
     try:
         link = open_link(udp, args.target_host, tcp, sysid, protocol.VEHICLE_COMPID, signing=signing)

@@ -10,7 +10,7 @@ import tomllib
 import numpy as np
 
 from sitl import realtime
-from sitl.fleet import Fleet
+from sitl.flight.vehicle import fleet_of
 from sitl.mav import protocol
 from sitl.mav.fleetserver import grid_homes, open_fleet
 from sitl.mav.context import Identity
@@ -52,7 +52,7 @@ def serve(args, p: dict[str, float], home, first_sysid: int, shared_ports: list[
     autopilot = mavlink.MAV_AUTOPILOT_PX4 if args.autopilot == "px4" else mavlink.MAV_AUTOPILOT_GENERIC
     homes = grid_homes(home, n, args.spacing) if homes is None else homes
     idents = [Identity(first_sysid + i, protocol.VEHICLE_COMPID, autopilot, homes[i]) for i in range(n)]
-    fleet = Fleet([dict(p) for _ in range(n)], [np.random.default_rng(args.seed + i) for i in range(n)],
+    fleet = fleet_of([dict(p) for _ in range(n)], [np.random.default_rng(args.seed + i) for i in range(n)],
                   [args.paper] * n)
     try:
         server = open_fleet(fleet, idents, shared_ports, api_base, args.target_host,

@@ -264,7 +264,18 @@ BATTERY = (
        "battery model: drain multiplier k (charge drawn = k I T; 0 never drains)"),
 )
 
-PARAMS: tuple[Param, ...] = PLANT + SMC + FIXED + OKF + ADAPTIVE + OPTIONS + NOISE + VEHICLE + MISSION + BATTERY
+GEOFENCE = (
+    _opt("gf_action", "GF_ACTION", 2, ("none", "warning", "hold", "return", "terminate", "land"), "PX4",
+         "geofence breach: nothing; a warning; hold; return; flight termination (motors off, reboot to fly "
+         "again); land"),
+    _p("gf_max_hor", "GF_MAX_HOR_DIST", 0.0, "m", 0.0, 10000.0, "PX4",
+       "geofence: largest horizontal distance of the estimate from home (0: no limit)"),
+    _p("gf_max_ver", "GF_MAX_VER_DIST", 0.0, "m", 0.0, 10000.0, "PX4",
+       "geofence: largest height of the estimate above home (0: no limit)"),
+)
+
+PARAMS: tuple[Param, ...] = (PLANT + SMC + FIXED + OKF + ADAPTIVE + OPTIONS + NOISE + VEHICLE + MISSION + BATTERY
+                             + GEOFENCE)
 BY_SYMBOL: dict[str, Param] = {p.symbol: p for p in PARAMS}
 BY_MAV_NAME: dict[str, Param] = {p.mav_name: p for p in PARAMS}
 

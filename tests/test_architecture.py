@@ -18,7 +18,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 SITL = ROOT / "sitl"
 NUMERICS = ["params", "plant", "sensors", "okf", "smc", "loop", "scenarios", "batch", "metrics", "frames",
-            "vehicle", "battery"]
+            "battery", "flight/types", "flight/envelope", "flight/commander", "flight/failsafe", "flight/navigator",
+            "flight/position", "flight/rows", "flight/vehicle"]
 DRIVERS = {"cli.py", "fleetcli.py", "realtime.py", "batch_cli.py", "figures.py", "campaign.py"}
 PACKAGE_FILES = {"__init__.py", "__main__.py"}
 FORBIDDEN_IN_NUMERICS = {"pymavlink", "socket", "time", "rich", "asyncio", "select"}
@@ -71,9 +72,9 @@ def test_the_known_drivers_exist():
 
 
 def test_discovery_sees_the_whole_package():
-    found = {path.name for path in _pure_modules()}
-    assert {f"{n}.py" for n in NUMERICS} <= found
-    assert not found & DRIVERS and "server.py" not in found
+    found = {str(path.relative_to(SITL).with_suffix("")) for path in _pure_modules()}
+    assert set(NUMERICS) <= found
+    assert not {f"{n}.py" for n in found} & DRIVERS and "mav/server" not in found
 
 
 def test_pure_modules_never_touch_the_wire_the_clock_or_the_screen():
@@ -86,8 +87,8 @@ def test_pure_modules_import_only_pure_modules_of_the_package():
     pure = {_module_name(path) for path in _pure_modules()}
     for path in _pure_modules():
         for name in _imports(path):
-            if name.split(".")[0] != "sitl" or name == "sitl":
-                continue
+            if name.split(".")[0] != "sitl" or (ROOT / Path(*name.split("."))).is_dir():
+                continue  # not ours, or a package (`from sitl.flight import failsafe` names both)
             # "sitl.plant.accelerations" names a module or something inside one
             assert name in pure or name.rsplit(".", 1)[0] in pure, \
                 f"{path.relative_to(ROOT)} imports {name}, which is not a pure module"

@@ -1,10 +1,15 @@
-"""sitl.fleet: n vehicles as one batch, each bit-identical to a single vehicle with its seed."""
+"""sitl.flight.rows: n vehicles as one batch, each bit-identical to a single vehicle with its seed."""
 
 import numpy as np
 import pytest
 
-from sitl import battery, fleet, params, vehicle
-from sitl.vehicle import Mode, Setpoint, Vehicle
+from sitl import battery, params
+from sitl.flight import envelope
+from sitl.flight.envelope import outside_envelope
+from sitl.flight.vehicle import Vehicle, fleet_of
+from sitl.mav.fleetserver import grid_offsets_m
+
+from sitl.flight.types import Mode, Setpoint
 
 PERIODS = 260
 
@@ -38,7 +43,7 @@ def _script(v: Vehicle, k: int, which: int) -> None:
 
 def test_fleet_vehicles_are_bit_identical_to_single_vehicles_with_their_seeds():
     seeds = [11, 12, 13, 14]
-    fl = fleet.Fleet([_params() for _ in seeds], [np.random.default_rng(s) for s in seeds])
+    fl = fleet_of([_params() for _ in seeds], [np.random.default_rng(s) for s in seeds])
     singles = [Vehicle(_params(), np.random.default_rng(s)) for s in seeds]
     for k in range(PERIODS):
         for which, (fv, sv) in enumerate(zip(fl.vehicles, singles)):
@@ -69,7 +74,7 @@ def test_fleet_vehicles_are_bit_identical_to_single_vehicles_with_their_seeds():
 
 
 def test_a_crash_and_a_reboot_touch_only_their_own_row():
-    fl = fleet.Fleet([_params() for _ in range(3)], [np.random.default_rng(s) for s in range(3)])
+    fl = fleet_of([_params() for _ in range(3)], [np.random.default_rng(s) for s in range(3)])
     for _ in range(3):
         fl.step()
     bad = fl.vehicles[1].state._replace(x=np.full(12, np.nan))
@@ -92,20 +97,20 @@ def test_outside_envelope_agrees_with_envelope_breach():
     x[np.arange(400), big] *= rng.choice([1.0, 1e3, 1e6], 400)
     x[::37, 4] = np.nan
     x[::41, 0] = np.inf
-    x[::43, 3] = vehicle.ENVELOPE_TILT_RAD
-    mask = fleet.outside_envelope(x)
-    expected = np.array([vehicle.envelope_breach(row) is not None for row in x])
+    x[::43, 3] = envelope.ENVELOPE_TILT_RAD
+    mask = outside_envelope(x)
+    expected = np.array([envelope.envelope_breach(row) is not None for row in x])
     np.testing.assert_array_equal(mask, expected)
     assert 0 < mask.sum() < len(x)
 
 
 def test_a_fleet_needs_one_control_period():
     with pytest.raises(ValueError, match="same control period"):
-        fleet.Fleet([_params(dt=0.02), _params(dt=0.01)], [np.random.default_rng(0)] * 2)
+        fleet_of([_params(dt=0.02), _params(dt=0.01)], [np.random.default_rng(0)] * 2)
 
 
 def test_grid_offsets():
-    assert fleet.grid_offsets_m(5, 5.0) == [(0.0, 0.0), (0.0, 5.0), (0.0, 10.0), (5.0, 0.0), (5.0, 5.0)]
+    assert grid_offsets_m(5, 5.0) == [(0.0, 0.0), (0.0, 5.0), (0.0, 10.0), (5.0, 0.0), (5.0, 5.0)]
 
 
 def test_discharged_rows_is_discharged_per_vehicle():

@@ -1,4 +1,4 @@
-"""A fleet of 3 (sitl.fleet) against its 3 single twins (sitl.vehicle.Vehicle), bit for bit per period.
+"""A fleet of 3 (sitl.flight.vehicle.fleet_of) against its 3 single twins (fleets of one), bit for bit per period.
 
 Vehicle i of a fleet has its own parameters, generator and paper scenario; a single Vehicle with the
 same seed, parameters and scenario must give the same numbers and the same discrete state in every
@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sitl import batch, fleet, scenarios
-from sitl.vehicle import Vehicle
+from sitl import batch, scenarios
+from sitl.flight.vehicle import fleet_of
+from sitl.flight.vehicle import Vehicle
 from tests import vehicle_script as vs
 
 SEEDS = (3, 4, 5)
@@ -38,7 +39,7 @@ def _compare(k: int, twins: list[tuple[Vehicle, Vehicle]], messages: list[int]) 
 
 def _fly_paper(names: list[str], periods: int) -> None:
     ps = [_paper_params(name) for name in names]
-    fl = fleet.Fleet([dict(p) for p in ps], [np.random.default_rng(s) for s in SEEDS], names)
+    fl = fleet_of([dict(p) for p in ps], [np.random.default_rng(s) for s in SEEDS], names)
     singles = [Vehicle(dict(p), np.random.default_rng(s), paper=name) for p, s, name in zip(ps, SEEDS, names)]
     twins = list(zip(fl.vehicles, singles))
     for k in range(periods):
@@ -61,7 +62,7 @@ def test_a_fleet_of_different_scenarios_flies_as_its_single_twins():
 def test_a_fleet_flies_the_scripted_flight_as_its_single_twins():
     """Three vehicles (seeds 3, 4, 5) each fly the whole script inside one fleet, their twins alone."""
     ps = [vs.flight_params() for _ in SEEDS]
-    fl = fleet.Fleet(ps, [np.random.default_rng(s) for s in SEEDS])
+    fl = fleet_of(ps, [np.random.default_rng(s) for s in SEEDS])
     singles = [Vehicle(vs.flight_params(), np.random.default_rng(s)) for s in SEEDS]
     vehicles = fl.vehicles + singles
     pilots = [vs.Pilot(v) for v in vehicles]

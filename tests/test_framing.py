@@ -70,7 +70,7 @@ def test_frame_equals_pymavlinks_pack_for_every_stream_message():
     from sitl.mav import streams
     from sitl.mav.link import Link
     from sitl.mav.server import Identity, Server
-    from sitl.vehicle import Vehicle
+    from sitl.flight.vehicle import Vehicle
 
     v = Vehicle(params.defaults(), np.random.default_rng(1), paper="4.1")
     server = Server(v, Link([]), Identity(3, 1, M.MAV_AUTOPILOT_PX4, frames.Home(47, 8, 500)))

@@ -181,7 +181,7 @@ def test_batch_rows_are_bit_identical_to_single_runs_and_batch_shapes_broadcast(
 
 
 def test_seeded_batch_serves_each_generator_stream_in_order():
-    seeded = batch.SeededBatch([5, 6])
+    seeded = sensors.SeededBatch([5, 6])
     seeded._ahead, seeded._used = np.empty((2, 16)), 16  # a tiny buffer: many refills
     got = np.concatenate([seeded.random((2, 6)) if k % 3 else seeded.uniform(-1.0, 1.0, (2, 5))
                           for k in range(60)], axis=1)

@@ -11,7 +11,8 @@ from sitl.mav.link import Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
 from sitl.mav.server import Identity, Server
-from sitl.vehicle import Mode, Vehicle
+from sitl.flight.vehicle import Vehicle
+from sitl.flight.types import Mode
 from tests.test_realtime import RecordingEndpoint
 
 M = mavlink
@@ -114,7 +115,7 @@ def test_offboard_needs_a_setpoint_stream_first():
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e30])
 def test_non_finite_or_huge_setpoint_is_rejected_and_the_target_kept(bad):
     w = Wire()
-    w.v.mode = Mode.OFFBOARD
+    w.v.commander.enter(Mode.OFFBOARD)
     w.deliver(w.gcs.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0x0DF8,
                                                           1, 2, -3, 0, 0, 0, 0, 0, 0, 0, 0))
     before = w.v.last_setpoint

@@ -11,7 +11,7 @@ from sitl.mav.commands import CAPABILITIES
 from sitl.mav.link import Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.server import Identity, Server
-from sitl.vehicle import Vehicle
+from sitl.flight.vehicle import Vehicle
 from tests.test_realtime import RecordingEndpoint
 
 M = mavlink

@@ -10,7 +10,8 @@ from sitl.mav.context import Identity
 from sitl.mav.link import Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.server import Server
-from sitl.vehicle import Mode, Vehicle
+from sitl.flight.vehicle import Vehicle
+from sitl.flight.types import Mode
 from tests.test_realtime import RecordingEndpoint
 
 M = mavlink
@@ -49,7 +50,7 @@ def test_server_status_reports_every_mode(autopilot):
     server = Server(v, Link([RecordingEndpoint()]), Identity(1, 1, autopilot, frames.Home(47, 8, 500)))
     table = modes.PX4_MODES if autopilot == M.MAV_AUTOPILOT_PX4 else modes.GENERIC_MODES
     for mode in Mode:
-        v.mode = mode
+        v.commander.enter(mode)
         st = server.status()
         assert st.custom_mode == table[mode], mode
         assert st.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED

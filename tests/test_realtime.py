@@ -9,7 +9,7 @@ from sitl.mav.context import Identity
 from sitl.mav.link import Endpoint, Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.server import Server
-from sitl.vehicle import Vehicle
+from sitl.flight.vehicle import Vehicle
 
 
 class FakeClock:
@@ -57,7 +57,8 @@ class Recorder:
 
     def period(self):
         self.server.period()
-        self.samples.append(self.server.v.last_sample)
+        s = self.server.v.last_sample  # valid until the next period: keep a copy
+        self.samples.append(s._replace(**{f: np.copy(a) for f, a in s._asdict().items() if isinstance(a, np.ndarray)}))
 
     def handle_incoming(self):
         return self.server.handle_incoming()

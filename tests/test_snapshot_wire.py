@@ -86,7 +86,7 @@ def test_each_stream_reads_only_the_parts_its_needs_entry_names():
     from sitl.mav.link import Link
     from sitl.mav.server import Identity, Server
     from sitl.mav.mavlink import mavlink
-    from sitl.vehicle import Vehicle
+    from sitl.flight.vehicle import Vehicle
 
     v = Vehicle(params.defaults(), np.random.default_rng(2), paper="4.2")
     server = Server(v, Link([]), Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, HOME))

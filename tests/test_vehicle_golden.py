@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sitl.vehicle import Mode
+from sitl.flight.types import Mode
 from tests import vehicle_script as vs
 
 GOLDEN = Path(__file__).parent / "golden" / "vehicle_flight.npz"

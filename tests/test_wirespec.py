@@ -10,7 +10,7 @@ from sitl.mav import framing, snapshot, streams, wirespec
 from sitl.mav.link import Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.server import Identity, Server
-from sitl.vehicle import Vehicle
+from sitl.flight.vehicle import Vehicle
 
 HOME = frames.Home(47.397742, 8.545594, 488.0)
 

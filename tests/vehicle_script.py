@@ -17,7 +17,9 @@ from typing import Callable, Iterator
 import numpy as np
 
 from sitl import batch, mission, params, scenarios
-from sitl.vehicle import Mode, Refused, Setpoint, Vehicle
+from sitl.flight.vehicle import Vehicle
+
+from sitl.flight.types import Mode, Refused, Setpoint
 
 HEARTBEAT_PERIODS = 50
 """A ground-station HEARTBEAT every this many periods (1 Hz at T = 0.02 s)."""
@@ -180,10 +182,10 @@ def flight(v: Vehicle, pilot: Pilot) -> Iterator[None]:
     yield from on("takeoff before the link loss", lambda: v.mode is Mode.HOLD, 10.0)
     v.reposition(np.array([-1.0, 1.0, 1.5]), None)
     pilot.gcs = False
-    yield from on("link loss: return", lambda: v.mode is Mode.RETURN and v.gcs_lost, 6.0)
+    yield from on("link loss: return", lambda: v.mode is Mode.RETURN and v.failsafe.gcs_lost, 6.0)
     yield from wait(60)
     pilot.gcs = True
-    yield from on("link regained", lambda: not v.gcs_lost, 2.0)
+    yield from on("link regained", lambda: not v.failsafe.gcs_lost, 2.0)
     yield from on("landed after the link loss", lambda: not v.armed, 30.0)
     yield from wait(20)
     # the battery drains fast: LOW warns, CRITICAL returns, EMERGENCY lands; arming is then refused
@@ -256,10 +258,10 @@ def floats(v: Vehicle) -> dict[str, np.ndarray]:
         "truth": np.concatenate([s.x, smp.truth, smp.truth_acc]),
         "estimate": np.concatenate([smp.est, s.xh.ravel(), s.P.ravel(), v.estimate]),
         "filter": np.concatenate([smp.nu, smp.S, smp.q, smp.r, s.ad.ravel()]),
-        "measurement": np.asarray(smp.y, dtype=float),
+        "measurement": np.array(smp.y, dtype=float),  # a copy: the sample is valid until the next period
         "control": np.concatenate([smp.u, smp.s, s.omega, s.acc_cmd]),
         "reference": np.concatenate([v.ref.pos, v.ref.vel, v.ref.acc]),
-        "target": np.concatenate([tg.pos_m, [tg.psi_rad, tg.speed_m_s, v.touchdown_s]]),
+        "target": np.concatenate([tg.pos_m, [tg.psi_rad, tg.speed_m_s, v.nav.touchdown_s]]),
         "battery": np.array([bat.charge_c, bat.energy_j, load[0], load[1], reading.voltage_v, reading.current_a,
                              reading.remaining]),
     }
@@ -269,9 +271,9 @@ def ints(v: Vehicle, messages: int) -> dict[str, int]:
     """This period's discrete state (mode by name, MODE_CODES)."""
     return {
         "mode": MODE_CODES[v.mode.name], "armed": int(v.armed), "warning": int(v.battery.warning),
-        "crashed": int(v.crashed is not None), "fault": int(v.controller_fault), "offboard_lost": int(v.offboard_lost),
-        "gcs_lost": int(v.gcs_lost), "landed": int(v.landed), "on_ground": int(v.on_ground),
-        "return_leg": LEG_CODES[v.return_leg.value], "mission_current": v.mission.current,
+        "crashed": int(v.crashed is not None), "fault": int(v.controller_fault), "offboard_lost": int(v.failsafe.offboard_lost),
+        "gcs_lost": int(v.failsafe.gcs_lost), "landed": int(v.landed), "on_ground": int(v.on_ground),
+        "return_leg": LEG_CODES[v.nav.return_leg.value], "mission_current": v.mission.current,
         "mission_state": STATE_CODES[v.mission.state.value], "reached": len(v.mission.reached), "messages": messages,
     }
 

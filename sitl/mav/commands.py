@@ -19,7 +19,7 @@ from sitl.mav import modes
 from sitl.mav.context import BadValue, Command, Context, Unsupported
 from sitl.mav.mavlink import mavlink
 from sitl.mav.wireframes import GLOBAL_AMSL_FRAMES, GLOBAL_RELATIVE_FRAMES, LOCAL_SCALE, SETPOINT_LIMIT_M
-from sitl.vehicle import Refused
+from sitl.flight.types import Refused
 
 log = logging.getLogger(__name__)
 M = mavlink

@@ -16,7 +16,7 @@ from sitl import frames
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
 from sitl.mav.signing import Signing
-from sitl.vehicle import Vehicle
+from sitl.flight.vehicle import Vehicle
 
 
 class Identity(NamedTuple):

@@ -17,20 +17,21 @@ STATUSTEXT queue): one vehicle's code is the single vehicle's code.
 from __future__ import annotations
 
 import logging
+import math
 import selectors
 import time
 
 import numpy as np
 
 from sitl import frames
-from sitl.fleet import Fleet, grid_offsets_m
+from sitl.flight.types import Mode
+from sitl.flight.rows import Fleet
 from sitl.mav import protocol
 from sitl.mav.context import Identity
 from sitl.mav.link import Endpoint, Link, LinkError, UdpEndpoint
 from sitl.mav.scheduler import StreamScheduler
 from sitl.mav.server import Server
 from sitl.mav.snapshot import kinematics_rows
-from sitl.vehicle import Mode
 
 log = logging.getLogger(__name__)
 
@@ -233,8 +234,14 @@ def open_fleet(fleet: Fleet, idents: list[Identity], shared_ports: list[tuple[in
     return FleetServer(fleet, servers, shared, apis)
 
 
+def grid_offsets_m(n: int, spacing_m: float) -> list[tuple[float, float]]:
+    """(north_m, east_m) of n homes on a square grid, spacing_m apart, row by row from the first."""
+    side = max(1, math.ceil(math.sqrt(n)))
+    return [((i // side) * spacing_m, (i % side) * spacing_m) for i in range(n)]
+
+
 def grid_homes(home: frames.Home, n: int, spacing_m: float) -> list[frames.Home]:
-    """n homes on a square grid spacing_m apart, north and east of `home` (sitl.fleet.grid_offsets_m)."""
+    """n homes on a square grid spacing_m apart, north and east of `home` (grid_offsets_m)."""
     out = []
     for north_m, east_m in grid_offsets_m(n, spacing_m):
         lat, lon, alt = frames.geodetic_from_ned(north_m, east_m, 0.0, home)

@@ -20,7 +20,7 @@ from sitl.mav.mavlink import mavlink
 from sitl.mav.paramproto import ParamServer
 from sitl.mav.scheduler import StreamScheduler
 from sitl.mav.signing import INVALID_SIGNATURE, Signing
-from sitl.vehicle import Vehicle
+from sitl.flight.vehicle import Vehicle
 
 log = logging.getLogger(__name__)
 

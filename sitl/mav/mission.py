@@ -36,7 +36,7 @@ from typing import TYPE_CHECKING, NamedTuple
 from sitl import frames, mission
 from sitl.mav.mavlink import mavlink
 from sitl.mav.wireframes import GLOBAL_AMSL_FRAMES, GLOBAL_RELATIVE_FRAMES, LOCAL_SCALE, SETPOINT_LIMIT_M
-from sitl.vehicle import Mode, Refused
+from sitl.flight.types import Mode, Refused
 
 if TYPE_CHECKING:
     from sitl.mav.context import Command, Context

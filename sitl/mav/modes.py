@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pymavlink import mavutil
 
-from sitl.vehicle import Mode
+from sitl.flight.types import Mode
 
 AUTO = mavutil.PX4_CUSTOM_MAIN_MODE_AUTO
 OFFBOARD = mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD

@@ -17,7 +17,9 @@ from sitl.mav.context import Identity
 from sitl.mav.handlers import Handlers, new_context
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
-from sitl.vehicle import Mode, Vehicle
+from sitl.flight.vehicle import Vehicle
+
+from sitl.flight.types import Mode
 
 log = logging.getLogger(__name__)
 M = mavlink

@@ -26,7 +26,7 @@ from sitl import frames
 from sitl.mav.context import BadValue
 from sitl.mav.mavlink import mavlink
 from sitl.mav.wireframes import SETPOINT_LIMIT_M
-from sitl.vehicle import Setpoint
+from sitl.flight.types import Setpoint
 
 if TYPE_CHECKING:
     from sitl.mav.context import Context

@@ -18,7 +18,7 @@ from numba import njit
 
 from sitl import battery, frames
 from sitl.mav import fields
-from sitl.vehicle import Vehicle
+from sitl.flight.vehicle import Vehicle
 
 class cached_property:  # noqa: N801 - used as functools.cached_property is
     """functools.cached_property without its per-instance lock (Python 3.11 takes an RLock on

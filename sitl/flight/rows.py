@@ -1,41 +1,52 @@
-"""Many vehicles in one process, advanced by one compiled call per control period.
+"""Every vehicle's per-period state as rows of arrays, advanced by one compiled call per period:
+a single vehicle is a fleet of one.
 
-`Fleet` holds the onboard loop state of n vehicles as arrays with a leading axis (n, ...): it is
-authoritative, and each `FleetVehicle` (a `sitl.vehicle.Vehicle`: its own modes, failsafes,
-parameters, setpoints and random generator) reads and writes its row through views, so no state
-is stacked or unstacked per period. A period is: every vehicle `prepare()`s (mode logic, its
-reference), one `kernels.step_fleet` call advances all rows, every battery discharges at once
+`Fleet` holds the onboard loop state of n vehicles as arrays with a leading axis (n, ...); it is
+authoritative, and each vehicle (sitl.flight.vehicle.Vehicle, a `Row` of it) reads and writes
+its row through views, so nothing is stacked or unstacked per period. A period (`step`) is:
+every vehicle `prepare()`s (failsafes, navigation, its reference and noise), one
+`kernels.step_fleet` call advances all rows, every battery discharges at once
 (`battery.discharged_rows`), and the few vehicles outside the flight envelope crash
-(`check_envelope`). The kernel runs the same `kernels.vehicle_period` as a
-single vehicle, and vehicle i draws its twelve uniforms per period from its own generator in the
-order `loop.step` does, so vehicle i of a fleet is bit-identical to a single vehicle with its
-seed (tests/test_fleet.py).
+(`check_envelope`). Vehicle i draws its twelve uniforms per period from its own generator
+(`sensors.SeededBatch`: the numbers twelve calls of rng.random(12) would give), so vehicle i of
+a fleet is bit-identical to a fleet of one with its seed (tests/test_fleet_twins.py).
 
-Per-vehicle parameters: each row has its own packed parameters, rebuilt only for a vehicle whose
-parameters changed (`FleetVehicle.params_changed`, which the wire's PARAM_SET and reboot call),
-and its own noise amplitudes, reloaded whenever the noise its `prepare()` chose for the period
-(`Vehicle.period_noise`, what a single vehicle passes to `loop.step`) differs from the last.
+Parameters: each row has its own packed parameters and battery row, rebuilt for a vehicle whose
+parameters changed (`params_changed`, which the wire's PARAM_SET and reboot call), and its own
+noise amplitudes, reloaded whenever the noise its `prepare()` chose for the period changes.
 
-Paper frame, simulated time, no I/O and no clock, as sitl.vehicle.
+Paper frame, simulated time, no I/O and no clock.
 """
 
 from __future__ import annotations
 
 import logging
-import math
-from typing import Sequence
+from typing import Protocol
 
 import numpy as np
 
-from sitl import batch, battery, kernels, loop, packing, sensors
-from sitl import vehicle as vehicle_mod
-from sitl.vehicle import Vehicle
+from sitl import battery, kernels, loop, packing, sensors
+from sitl.flight.envelope import outside_envelope
 
 log = logging.getLogger(__name__)
 
 _STATE_SHAPES = {"x": (12,), "xh": (6, 2), "P": (6, 2, 2), "acc_cmd": (6,), "omega": (4,),
                  "ad": (6, kernels.N_AD)}
 _RECORD_SHAPES = {"y": (6,), "est": (12,), "nu": (6,), "S": (6,), "u": (4,), "s": (4,), "truth_acc": (6,)}
+
+
+class Stepped(Protocol):
+    """What the rows need of a vehicle each period (sitl.flight.vehicle.Vehicle)."""
+
+    p: dict
+    rng: np.random.Generator
+    ref: object
+    armed: bool
+    period_noise: sensors.NoiseModel
+
+    def prepare(self) -> None: ...
+
+    def check_envelope(self) -> None: ...
 
 
 class _Buffer:
@@ -50,21 +61,14 @@ class _Buffer:
 
 
 class Fleet:
-    """n vehicles' onboard loops as one batch. ps: each vehicle's live parameter mapping (all with
-    the same control period dt, s); rngs: each vehicle's generator; papers: the paper scenario
-    each starts (None: none)."""
+    """The rows of n vehicles, all with the control period dt (s). Vehicles attach themselves
+    (`attach`, in order: row i is the i-th); `step` advances all of them."""
 
-    def __init__(self, ps: Sequence[dict], rngs: Sequence[np.random.Generator],
-                 papers: Sequence[str | None] | None = None):
-        n = len(ps)
-        if n < 1 or len(rngs) != n:
-            raise ValueError(f"a fleet needs one parameter mapping and one generator per vehicle, "
-                             f"got {n} and {len(rngs)}")
-        dts = {float(p["dt"]) for p in ps}
-        if len(dts) != 1:
-            raise ValueError(f"every vehicle of a fleet runs the same control period, got {sorted(dts)}")
+    def __init__(self, n: int, dt: float):
+        if n < 1:
+            raise ValueError(f"a fleet needs at least one vehicle, got {n}")
         self.n = n
-        self.dt = dts.pop()
+        self.dt = float(dt)
         self.k = 0
         """Index of the next sample of every vehicle (t = k dt)."""
         self._buffers = (_Buffer(n), _Buffer(n))
@@ -95,11 +99,19 @@ class Fleet:
         self._refs: list = [None] * n
         self._noise: list = [None] * n
         self._stale: set[int] = set(range(n))
-        self.vehicles: list[FleetVehicle] = []
-        for i, (p, rng) in enumerate(zip(ps, rngs)):
-            self.vehicles.append(FleetVehicle(self, i, p, rng, None if papers is None else papers[i]))
-        self._uniforms = batch.SeededBatch.of_generators([v.rng for v in self.vehicles])
-        """Each vehicle's generator drawn ahead in blocks, served in order (as a Monte Carlo batch)."""
+        self.vehicles: list[Stepped] = []
+        self._uniforms: sensors.SeededBatch | None = None
+        """Each vehicle's generator drawn ahead in blocks, served in order (built at the first step)."""
+
+    def attach(self, vehicle: Stepped) -> int:
+        """Register the next vehicle; returns its row."""
+        if len(self.vehicles) == self.n:
+            raise ValueError(f"the fleet's {self.n} rows are taken")
+        if float(vehicle.p["dt"]) != self.dt:
+            raise ValueError(f"every vehicle of a fleet runs the same control period, got "
+                             f"{sorted({self.dt, float(vehicle.p['dt'])})}")
+        self.vehicles.append(vehicle)
+        return len(self.vehicles) - 1
 
     # ----- the rows the vehicles see --------------------------------------------------------------
     @property
@@ -111,9 +123,15 @@ class Fleet:
         """The state before the last step (the truth of the last sample)."""
         return self._buffers[1 - self._parity]
 
+    def views(self, i: int) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+        """Row i of both buffers' state arrays (views)."""
+        return tuple(tuple(a[i] for a in buf.arrays()) for buf in self._buffers)
+
     # ----- one period -----------------------------------------------------------------------------
     def step(self) -> None:
         """One control period for every vehicle: prepare all, one compiled step, the envelope."""
+        if len(self.vehicles) != self.n:
+            raise ValueError(f"{len(self.vehicles)} of the fleet's {self.n} vehicles attached")
         refs, noises, vehicles = self._refs, self._noise, self.vehicles
         ref_pos, ref_vel, ref_acc, armed = self.ref_pos, self.ref_vel, self.ref_acc, self.armed
         for i, v in enumerate(vehicles):
@@ -165,19 +183,21 @@ class Fleet:
     def _draw(self) -> None:
         """This period's twelve uniforms per vehicle, from each vehicle's own generator: the
         numbers twelve calls of rng.random(12) would give a single vehicle, in the same order."""
-        self._draws = self._uniforms.random((len(self.vehicles), 12))
+        if self._uniforms is None:
+            self._uniforms = sensors.SeededBatch.of_generators([v.rng for v in self.vehicles])
+        self._draws = self._uniforms.random((self.n, 12))
 
     def _refresh(self, rows) -> None:
         """The packed parameters and battery row of the vehicles whose parameters changed."""
         for i in rows:
-            v = self.vehicles[i]
-            self.c[i] = packing.packed(v.p)
-            self.bat_params[:, i] = battery.row_values(v.p)
+            p = self.vehicles[i].p
+            self.c[i] = packing.packed(p)
+            self.bat_params[:, i] = battery.row_values(p)
 
     def _set_noise(self, i: int, noise: sensors.NoiseModel) -> None:
-        """Vehicle i's noise for this period (the NoiseModel its prepare() chose, as a single
-        vehicle passes it to loop.step): reloaded whenever it changes, as qstep's process noise
-        switching on mid-run or a changed SIM_NOISE_* parameter."""
+        """Vehicle i's noise for this period (the NoiseModel its prepare() chose): reloaded
+        whenever it changes, as qstep's process noise switching on mid-run or a changed
+        SIM_NOISE_* parameter."""
         self.noise_start_s[i] = noise.start_s
         self.amp[:, i] = noise.meas_pos_m, noise.meas_ang_rad, noise.proc_acc
         self._noise[i] = noise
@@ -187,35 +207,24 @@ class Fleet:
         self._stale.add(i)
 
 
-def outside_envelope(x: np.ndarray) -> np.ndarray:
-    """(n,) bool: the rows of x (n, 12) that vehicle.envelope_breach would report (the same
-    compiled check, vehicle.breach_rows)."""
-    codes = np.empty(x.shape[0], dtype=np.int64)
-    vehicle_mod.breach_rows(np.ascontiguousarray(x, dtype=np.float64), codes)
-    return codes != 0
+class Row:
+    """Vehicle `index`'s row of `fleet` as the loop's named types: `state` (a loop.VehicleState of
+    views, built once per period; writing it, at a reboot or a crash, copies into the row),
+    `last_sample` (a loop.Sample of the fleet's record, valid until the next period), the battery.
+    The base of sitl.flight.vehicle.Vehicle."""
 
-
-class FleetVehicle(Vehicle):
-    """A Vehicle whose loop state and last sample are row `index` of a Fleet's arrays.
-
-    `state` reads the row as a loop.VehicleState of views (built once per period) and writing it
-    (a reboot, a crash) copies into the row; `last_sample` is built from the fleet's record when
-    first read in a period. Everything else is Vehicle's.
-    """
-
-    def __init__(self, fleet: Fleet, index: int, p: dict, rng: np.random.Generator, paper: str | None = None):
+    def __init__(self, fleet: Fleet, index: int):
         self.fleet = fleet
         self.index = index
-        self._views = tuple(tuple(a[index] for a in buf.arrays()) for buf in fleet._buffers)
+        self._views = fleet.views(index)
         self._state_at = -1
-        self._state = None
+        self._state: loop.VehicleState | None = None
         self._sample_at = -1
-        self._sample = None
+        self._sample: loop.Sample | None = None
         self._no_sample_at = 0
-        self._battery_at = -1
-        self._battery = None
         """The fleet's k at which last_sample was set to None (a reset): None until the next step."""
-        super().__init__(p, rng, paper)
+        self._battery_at = -1
+        self._battery: battery.BatteryState | None = None
 
     @property
     def state(self) -> loop.VehicleState:
@@ -242,17 +251,14 @@ class FleetVehicle(Vehicle):
         if self._sample_at != f.k:
             i, rec = self.index, f.record
             q, r = f.held_noise()
-            q, r = q[i], r[i]
             self._sample = loop.Sample((f.k - 1) * f.dt, f.previous.x[i], rec["y"][i], rec["est"][i],
                                        f.current.P[i], rec["nu"][i], rec["S"][i], rec["u"][i], rec["s"][i],
-                                       rec["truth_acc"][i], q, r)
+                                       rec["truth_acc"][i], q[i], r[i])
             self._sample_at = f.k
         return self._sample
 
-    @last_sample.setter
-    def last_sample(self, sample: loop.Sample | None) -> None:
-        if sample is not None:
-            raise ValueError("a fleet vehicle's sample is the fleet's record")
+    def forget_sample(self) -> None:
+        """No last sample until the next step (a reset)."""
         self._no_sample_at = self.fleet.k
 
     @property
@@ -261,8 +267,20 @@ class FleetVehicle(Vehicle):
         return self._no_sample_at != self.fleet.k
 
     @property
+    def last_sample_t(self) -> float:
+        """Simulated time of the last sample (s; 0 before the first)."""
+        f = self.fleet
+        return 0.0 if self._no_sample_at == f.k else (f.k - 1) * f.dt
+
+    @property
     def t(self) -> float:
-        return self.fleet.k * self.p["dt"]
+        """Simulated time of the next sample (s)."""
+        return self.fleet.k * self.fleet.dt
+
+    @property
+    def controller_fault(self) -> bool:
+        """True once the controller produced a non-finite command (sticky until reboot)."""
+        return bool(self.fleet.fault[self.index])
 
     @property
     def battery(self) -> battery.BatteryState:
@@ -278,41 +296,17 @@ class FleetVehicle(Vehicle):
         f, i = self.fleet, self.index
         f.bat_charge_c[i], f.bat_energy_j[i], f.bat_warning[i] = state.charge_c, state.energy_j, int(state.warning)
         f.bat_levels[i] = battery.BatteryWarning(state.warning)
+        f.bat_loaded[i] = False
         self._battery_at = -1
 
     @property
     def battery_warning(self) -> battery.BatteryWarning:
+        """The worst battery level reached (read by the failsafes every period)."""
         return self.fleet.bat_levels[self.index]
 
     @property
     def battery_load(self) -> tuple[float, float] | None:
+        """(terminal voltage V, current A) of the last period, None before the first."""
         f, i = self.fleet, self.index
         return (float(f.bat_load[0, i]), float(f.bat_load[1, i])) if f.bat_loaded[i] else None
-
-    @battery_load.setter
-    def battery_load(self, load: tuple[float, float] | None) -> None:
-        if load is not None:
-            raise ValueError("a fleet vehicle's battery load is the fleet's (Fleet._discharge)")
-        self.fleet.bat_loaded[self.index] = False
-
-    @property
-    def controller_fault(self) -> bool:
-        return bool(self.fleet.fault[self.index])
-
-    @property
-    def last_sample_t(self) -> float:
-        f = self.fleet
-        return 0.0 if self._no_sample_at == f.k else (f.k - 1) * f.dt
-
-    def advance(self) -> loop.Sample:
-        raise RuntimeError("a fleet vehicle advances with its fleet (Fleet.step)")
-
-    def params_changed(self) -> None:
-        self.fleet.params_changed(self.index)
-
-
-def grid_offsets_m(n: int, spacing_m: float) -> list[tuple[float, float]]:
-    """(north_m, east_m) of n homes on a square grid, spacing_m apart, row by row from the first."""
-    side = max(1, math.ceil(math.sqrt(n)))
-    return [((i // side) * spacing_m, (i % side) * spacing_m) for i in range(n)]
 

@@ -1,0 +1,408 @@
+"""The vehicle: the facade sitl.mav uses over the commander (arming, modes), the navigator (targets),
+the failsafes and position control, on its row of a fleet (sitl.flight.rows). A vehicle made on
+its own is a fleet of one; `fleet_of` makes n that step together.
+
+Paper frame (x North, y West, z Up; m, rad, s) and simulated time; the MAVLink handlers convert
+frames before they call in. No I/O, no clock: a driver calls `advance()` (or `Fleet.step()`)
+once per control period. Commands raise `Refused` with the reason. Failsafe actions never raise:
+an action that makes no sense in the arming state (land while disarmed) is a no-op.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import operator
+from collections import deque
+from typing import Sequence
+
+import numpy as np
+
+from sitl import battery, loop, mission, params, plant, scenarios, sensors, smc
+from sitl.flight import failsafe
+from sitl.flight.commander import Commander
+from sitl.flight.envelope import ENVELOPE_POS_M, envelope_breach
+from sitl.flight.navigator import Event, Navigator
+from sitl.flight.position import PositionControl
+from sitl.flight.rows import Fleet, Row
+from sitl.flight.types import (ARRIVED_M, GROUND_REF_M, LANDED_ALT_M, LANDED_SPEED_M_S, MAX_QUEUED_TEXTS,
+                               NOTICE_INTERVAL_S, FailsafeAction, Mode, Refused, Setpoint)
+
+log = logging.getLogger(__name__)
+_noise_key = operator.itemgetter("noise_pos", "noise_ang", "noise_acc")
+_FLYING = (Mode.TAKEOFF, Mode.LAND, Mode.MISSION, Mode.RETURN)
+"""The modes in which the navigator makes progress."""
+
+
+class Vehicle(Row):
+    """One simulated vehicle. p: the live parameter mapping (symbols of sitl.params), shared with
+    the parameter protocol; a change takes effect at the next period after `params_changed()`.
+    rng: its random generator. fleet: the rows it steps in (None: a fleet of one of its own)."""
+
+    def __init__(self, p: dict[str, float], rng: np.random.Generator, paper: str | None = None,
+                 fleet: Fleet | None = None):
+        self.p, self.rng = p, rng
+        fleet = Fleet(1, p["dt"]) if fleet is None else fleet
+        super().__init__(fleet, fleet.attach(self))
+        self.messages: deque[tuple[int, str]] = deque(maxlen=MAX_QUEUED_TEXTS)
+        """(MAV_SEVERITY, text) waiting to go out as STATUSTEXT."""
+        self._noticed_at: dict[str, float] = {}
+        self._noise_params: tuple[tuple | None, sensors.NoiseModel | None] = (None, None)
+        self.paper: scenarios.Scenario | None = None
+        self.pending_params: dict[str, float] = {}
+        """Stored parameter values not yet in force (symbol -> value): they apply at reboot, or
+        (params.Applies.START) at the next start of sitl-quad."""
+        self.commander, self.nav = Commander(), Navigator()
+        self._reset()
+        if paper is not None:
+            self.start_paper(scenarios.SCENARIOS[paper])
+
+    def _reset(self) -> None:
+        """At rest at home, disarmed, filter restarted; simulated time goes on."""
+        self.state = loop.initial_state(self.p)
+        self.forget_sample()
+        self.commander.reset()
+        self.nav.reset()
+        self.position = PositionControl()
+        self.period_noise = self.noise()
+        """The noise of the period prepare() prepared last (sitl.sensors.NoiseModel)."""
+        self.last_setpoint: Setpoint | None = None
+        self.last_setpoint_t: float | None = None
+        """Simulated time (s) of the last valid offboard setpoint, None before the first."""
+        self.failsafe = failsafe.FailsafeState()
+        self.battery = battery.BatteryState()
+        """A reboot puts in a full battery, as a restarted PX4 SITL."""
+        self.params_changed()
+
+    # ----- what the wire reports ------------------------------------------------------------------
+    armed = property(lambda self: self.commander.armed)
+    mode = property(lambda self: self.commander.mode)
+    crashed = property(lambda self: self.commander.crashed, doc="Why the vehicle crashed, None while it has not.")
+    mission = property(lambda self: self.nav.mission, doc="The loaded mission (sitl.mission.Executor).")
+    target = property(lambda self: self.nav.target, doc="Where the current mode wants the vehicle.")
+    ref = property(lambda self: self.position.ref, doc="This period's controller reference (smc.Reference).")
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """The filter's estimate (12,) in the plant-state layout (last x(k|k))."""
+        return loop.estimate_vector(self.state.xh)
+
+    @property
+    def on_ground(self) -> bool:
+        """The estimate rests on the ground: low and not moving vertically."""
+        z_m, vz_m_s = self.state.xh[2].tolist()
+        return z_m < LANDED_ALT_M and abs(vz_m_s) < LANDED_SPEED_M_S
+
+    @property
+    def landed(self) -> bool:
+        """On the ground as far as the vehicle knows, or disarmed. Armed on the ground with the
+        reference on the ground (before a takeoff) counts as landed, as PX4's land detector has it
+        (MAVSDK's in_air() is false then); in LAND only the touchdown does."""
+        if not self.armed:
+            return True
+        if self.mode in (Mode.TAKEOFF, Mode.RETURN, Mode.PAPER):
+            return False
+        if self.mode == Mode.LAND or self.nav.mission_landing(self.mode):
+            return self.on_ground
+        return bool(self.ref.pos[2] <= GROUND_REF_M and self.state.xh[2, 0] < GROUND_REF_M + ARRIVED_M)
+
+    @property
+    def battery_reading(self) -> battery.Reading:
+        """The battery's reading after the last period (unloaded before the first)."""
+        return battery.reading_after(self.battery, self.battery_load, self.p)
+
+    def truth_accelerations(self) -> np.ndarray:
+        """The true accelerations (6,) at the last sample: Eqs. 1-2 on the truth, with the
+        command the rotors delivered (m/s^2, rad/s^2; the process noise not included)."""
+        s = self.last_sample
+        if s is None:
+            return np.zeros(6)
+        if s.truth_acc is not None:
+            return s.truth_acc
+        delivered, omega = plant.applied_input(s.u, self.p)
+        return plant.accelerations(s.truth, delivered, omega, self.p)
+
+    def say(self, severity: int, text: str) -> None:
+        self.messages.append((severity, text))
+        log.info("%s", text)
+
+    def notice(self, cause: str, severity: int, text: str) -> None:
+        """say() at most once per NOTICE_INTERVAL_S of simulated time for one cause."""
+        last = self._noticed_at.get(cause)
+        if last is not None and self.t - last < NOTICE_INTERVAL_S:
+            return
+        self._noticed_at[cause] = self.t
+        self.say(severity, text)
+
+    # ----- commands (each raises Refused with the reason) -----------------------------------------
+    def arm(self) -> None:
+        if self.armed:
+            return
+        self.commander.check_arm(self.controller_fault, self.battery.warning, self.battery_reading.remaining,
+                                 self.setpoint_fresh())
+        self.commander.arm()
+        if self.mode == Mode.READY:
+            self.nav.hold_here(self.estimate)
+            self.commander.enter(Mode.HOLD)
+        elif self.mode == Mode.MISSION:
+            self._resume_mission()
+        self.say(6, "Armed")
+
+    def disarm(self, force: bool = False) -> None:
+        if not self.armed:
+            return
+        if not (force or self.landed or self.estimate[2] < LANDED_ALT_M):
+            raise Refused("Disarming denied: not landed")
+        self._disarm_now("Disarmed")
+
+    def takeoff(self, altitude_m: float | None) -> None:
+        """Climb to altitude_m above home (None: MIS_TAKEOFF_ALT). Accepted while disarmed."""
+        alt = self.p["takeoff_alt"] if altitude_m is None else float(altitude_m)
+        if not 0.1 <= alt <= 100.0:
+            raise Refused(f"Takeoff denied: altitude {alt:.2f} m outside [0.1, 100] m")
+        self.commander.need_not_paper("Takeoff")
+        self.nav.takeoff(self.estimate, alt)
+        self.commander.enter(Mode.TAKEOFF)
+        self.say(6, f"Takeoff to {alt:.2f} m")
+
+    def hold(self) -> None:
+        """HOLD; accepted on the ground while disarmed (the vehicle then stays READY, which
+        reports as HOLD, as a disarmed PX4 does)."""
+        self.commander.need_not_paper("Hold")
+        if not self.armed:
+            self.commander.enter(Mode.READY)
+            return
+        self._hold_now()
+
+    def land(self) -> None:
+        self.commander.need_armed("Land")
+        self._land()
+
+    def return_home(self) -> None:
+        self.commander.need_armed("Return")
+        self._return()
+
+    def offboard(self) -> None:
+        """OFFBOARD, accepted when a setpoint arrived within COM_OF_LOSS_T (PX4); the last
+        setpoint takes effect at once."""
+        self.commander.need_not_paper("Offboard")
+        if not self.setpoint_fresh():
+            raise Refused("Offboard denied: no setpoint within COM_OF_LOSS_T")
+        self.commander.enter(Mode.OFFBOARD)
+        self.failsafe.offboard_lost = False
+        self.say(6, "Offboard")
+
+    def start_mission(self) -> None:
+        """AUTO.MISSION: fly the loaded mission from its current item (accepted disarmed too: it
+        starts when armed, as PX4)."""
+        self.commander.need_not_paper("Mission")
+        if self.mission.count == 0:
+            raise Refused("Mission denied: no mission loaded")
+        self.commander.need_no_crash("Mission")
+        self.commander.enter(Mode.MISSION)
+        if self.armed:
+            self._resume_mission()
+        self.say(6, "Mission started" if self.mission.state is not mission.State.ACTIVE else "Mission resumed")
+
+    def load_mission(self, plan: mission.Plan) -> None:
+        """A new mission (paper frame, checked); in MISSION it is flown from its current item at once.
+        An empty plan clears the mission (in MISSION the vehicle then holds)."""
+        self.nav.mission = mission.Executor(plan)
+        if self.mode == Mode.MISSION:
+            if not plan.items:
+                self.nav.hold_here(self.estimate)
+                self.commander.enter(Mode.HOLD if self.armed else Mode.READY)
+            elif self.armed:
+                self._resume_mission()
+
+    def set_mission_current(self, seq: int) -> None:
+        """DO_SET_MISSION_CURRENT: continue from item seq (flown at once in MISSION)."""
+        try:
+            self.mission.set_current(seq)
+        except ValueError as why:
+            raise Refused(str(why)) from None
+        if self.mode == Mode.MISSION and self.armed:
+            self._resume_mission()
+
+    def reposition(self, pos: np.ndarray, psi: float | None) -> None:
+        """DO_REPOSITION: fly to paper [x, y, z] and hold there."""
+        self.commander.need_armed("Reposition")
+        self.nav.reposition(pos, psi)
+        self.commander.enter(Mode.HOLD)
+
+    def reboot(self) -> None:
+        """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: back at home, disarmed, the filter and any crash,
+        termination or controller fault cleared, as a restarted PX4 SITL (parameters are kept, and
+        the stored ones that apply at reboot come into force; simulated time goes on)."""
+        if self.armed:
+            raise Refused("Reboot denied: armed")
+        params.apply_at_reboot(self.p, self.pending_params)
+        self._reset()
+        self.paper = None
+        self.say(6, "Rebooted: at home, disarmed")
+
+    def setpoint(self, sp: Setpoint) -> None:
+        """An offboard setpoint (paper frame, finite, checked by the caller). Every one is proof
+        of life; it moves the target only in OFFBOARD (the last one is kept for when OFFBOARD
+        starts)."""
+        self.last_setpoint, self.last_setpoint_t = sp, self.t
+        self.failsafe.offboard_lost = False
+
+    def setpoint_fresh(self) -> bool:
+        """A valid setpoint arrived within COM_OF_LOSS_T of simulated time (at least one period)."""
+        if self.last_setpoint_t is None:
+            return False
+        return self.t - self.last_setpoint_t <= max(self.p["of_loss_t"], self.p["dt"]) + 1e-9
+
+    def gcs_heartbeat(self) -> None:
+        """A ground station's HEARTBEAT arrived now."""
+        if self.failsafe.gcs_lost:
+            self.say(6, "Data link regained")
+        self.failsafe.gcs_heartbeat_t, self.failsafe.gcs_lost = self.t, False
+
+    def start_paper(self, scenario: scenarios.Scenario) -> None:
+        """Section 4 live: armed, the fixed reference, the scenario's noise (from t = 10 s)."""
+        self.paper = scenario
+        self.commander.start_paper()
+        self.position.ref = smc.hold(np.array(scenario.ref_pos))
+
+    def params_changed(self) -> None:
+        """The parameters changed (PARAM_SET, reboot): this vehicle's row is rebuilt before the next step."""
+        self.fleet.params_changed(self.index)
+
+    # ----- one control period ---------------------------------------------------------------------
+    def noise(self) -> sensors.NoiseModel:
+        """The noise of the period at self.t: the paper scenario's at that time (qstep switches its
+        process noise on mid-run), else SIM_NOISE_POS / _ANG / _ACC from the start."""
+        if self.paper is not None:
+            return scenarios.noise_at(self.paper, self.t)
+        key = _noise_key(self.p)
+        if key != self._noise_params[0]:  # the same object while the parameters are unchanged
+            self._noise_params = (key, sensors.NoiseModel(*key, 0.0))
+        return self._noise_params[1]
+
+    def advance(self) -> loop.Sample:
+        """One control period of a vehicle made on its own (a fleet of one): Fleet.step."""
+        if self.fleet.n != 1:
+            raise RuntimeError("a vehicle of a fleet advances with its fleet (Fleet.step)")
+        self.fleet.step()
+        return self.last_sample
+
+    def prepare(self) -> None:
+        """The mode logic before a period's step: failsafes, navigation, this period's reference
+        (self.ref) and noise (self.period_noise)."""
+        if self.mode != Mode.PAPER:
+            for detect in failsafe.DETECTORS:
+                trigger = detect(self)
+                if trigger is not None:
+                    done = "" if trigger.action is None else f", {self.act(trigger.action)}"
+                    self.say(trigger.severity, trigger.text + done)
+            if self.mode in _FLYING:
+                self._navigate()
+            self._position()
+        self.period_noise = self.noise()
+
+    def check_envelope(self) -> None:
+        """Crash when the state has left the flight envelope: motors off, disarmed, the wreck at
+        rest on the ground below the last finite position inside the envelope; the filter
+        restarted there so that everything reported stays finite."""
+        cause = envelope_breach(self.state.x)
+        if cause is None:
+            return
+        last_x = self.last_sample.truth
+        where = np.clip(np.where(np.isfinite(last_x[0:2]), last_x[0:2], 0.0), -ENVELOPE_POS_M, ENVELOPE_POS_M)
+        psi = float(last_x[5]) if math.isfinite(last_x[5]) else 0.0
+        wreck = np.zeros(12)
+        wreck[0:2], wreck[5] = where, math.remainder(psi, 2.0 * math.pi)
+        xh, P = loop.initial_state(self.p, x0=wreck)[2:4]
+        xh[:, 0] = wreck[plant.DOF_POS]
+        self.state = self.state._replace(x=wreck, xh=xh, P=P, acc_cmd=np.zeros(6), omega=np.zeros(4))
+        self.commander.crash(cause)
+        self.paper = None
+        self.position.ref = smc.hold(wreck[plant.DOF_POS])
+        self.say(2, f"Crash: {cause}; motors off. Reboot to restart")
+
+    def act(self, action: FailsafeAction) -> str:
+        """Carry out a failsafe action whatever the arming state; returns what was done."""
+        if not self.armed:
+            if self.mode == Mode.OFFBOARD:
+                self.commander.enter(Mode.READY)
+            return "disarmed: nothing to do"
+        if action is FailsafeAction.LAND:
+            self._land()
+            return "landing"
+        if action is FailsafeAction.RETURN:
+            self._return()
+            return "returning"
+        if action is FailsafeAction.HOLD:
+            self._hold_now()
+            return "holding"
+        if action is FailsafeAction.TERMINATE:
+            self.commander.terminate("geofence")
+            return "flight terminated"
+        return "no action"
+
+    # ----- the modes' parts -----------------------------------------------------------------------
+    def _navigate(self) -> None:
+        mode, est = self.mode, self.estimate
+        event = self.nav.progress(mode, self.armed, est, self.t, self._mission_limits, self.p)
+        if event is Event.TAKEOFF_DONE:
+            self.commander.enter(Mode.HOLD)
+            self.say(6, "Takeoff complete, holding")
+        elif event is Event.TOUCHDOWN:
+            self._disarm_now("Landed, disarmed")
+            if mode == Mode.MISSION:
+                self.mission.touched_down(self.t, est[0:3])
+        elif event is Event.LAND:
+            self._land()
+        elif event is Event.RETURN:
+            self._return()
+
+    def _position(self) -> None:
+        """This period's reference from the target (sitl.flight.position)."""
+        if not self.armed:
+            self.position.idle(self.state.xh)
+        elif self.mode == Mode.OFFBOARD and self.last_setpoint is not None:
+            self.nav.target = self.position.follow(self.last_setpoint, self.p)
+        else:
+            self.position.update(self.target, self.mode, self.mode == Mode.MISSION,
+                                 self.mode == Mode.LAND or self.nav.mission_landing(self.mode), self.p)
+
+    @property
+    def _mission_limits(self) -> mission.Limits:
+        return mission.Limits(self.p["acc_rad"], self.p["alt_rad"], self.p["takeoff_alt"],
+                              min(self.p["xy_cruise"], self.p["xy_vel_max"]))
+
+    def _resume_mission(self) -> None:
+        self.nav.resume_mission(self.estimate, self.landed or self.estimate[2] < GROUND_REF_M, self._mission_limits)
+
+    def _hold_now(self) -> None:
+        self.nav.hold_here(self.estimate)
+        self.commander.enter(Mode.HOLD)
+
+    def _land(self) -> None:
+        self.nav.land(self.estimate)
+        self.commander.enter(Mode.LAND)
+        self.say(6, "Landing")
+
+    def _return(self) -> None:
+        self.nav.return_home(self.estimate, self.p["rtl_alt"])
+        self.commander.enter(Mode.RETURN)
+        self.say(6, "Returning to launch")
+
+    def _disarm_now(self, text: str) -> None:
+        self.commander.disarm()
+        self.say(6, text)
+
+
+def fleet_of(ps: Sequence[dict], rngs: Sequence[np.random.Generator],
+             papers: Sequence[str | None] | None = None) -> Fleet:
+    """n vehicles (each its parameter mapping, generator and paper scenario or None) as one fleet
+    (all with the same control period); `fleet.vehicles[i]` is vehicle i."""
+    if len(ps) < 1 or len(rngs) != len(ps):
+        raise ValueError(f"a fleet needs one parameter mapping and one generator per vehicle, "
+                         f"got {len(ps)} and {len(rngs)}")
+    fleet = Fleet(len(ps), ps[0]["dt"])
+    for i, (p, rng) in enumerate(zip(ps, rngs)):
+        Vehicle(p, rng, None if papers is None else papers[i], fleet=fleet)
+    return fleet
