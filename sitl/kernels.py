@@ -38,24 +38,27 @@ JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 them, smc.attitude_gains); Q0..Q0+5 and R0..R0+5 are the filter's Q_i and R_i (Eqs. 9-10)."""
 R0 = Q0 + 6
 (AD_ON, AD_LAM_Q, AD_LAM_R, AD_LAM_RS, AD_JUMP, AD_GATE, AD_NIS_HIGH, AD_STEP, AD_LNQ_MIN, AD_LNQ_MAX,
- AD_R_MIN_POS, AD_R_MIN_ANG, AD_R_MAX, AD_DRIFT) = range(R0 + 6, R0 + 20)
+ AD_R_MIN_POS, AD_R_MIN_ANG, AD_R_MAX, AD_DRIFT, AD_LNQ_WIDE, AD_FLOOR) = range(R0 + 6, R0 + 22)
 """The adaptive preset's settings (sitl.okf.AdaptSettings, in that order): on (1.0 / 0.0), the
 forgetting factors 1 - T / window of Q, of R and of R's short average, the restart ratio, the NIS
 gate, the short-average NIS above which Q's information forgets fast, the largest step of ln Q, ln Q's floor and ceiling, R's floors (positions, angles) and ceiling, the drift score above which
-Q's information forgets fast."""
-N_PACKED = AD_DRIFT + 1
+Q's information forgets fast, the ln Q that a restart of R's average raises ln Q to at least, and
+the covariance floor P >= Q H + R J (1.0 / 0.0)."""
+N_PACKED = AD_FLOOR + 1
 
 # ----- the adaptive noise estimator's state: columns of `ad` (6, N_AD), one row per DOF -----------
 (AD_LOG_Q, AD_R, AD_M2, AD_M2_W, AD_M2S, AD_M2S_W, AD_Y1, AD_Y2, AD_U1, AD_HIST,
  AD_DX0, AD_DX1, AD_DP00, AD_DP01, AD_DP11, AD_INFO, AD_NIS, AD_GRAD_S, AD_INFO_S,
- AD_H00, AD_H01, AD_H11, AD_J00, AD_J01, AD_J11) = range(25)
-N_AD = 25
+ AD_H00, AD_H01, AD_H11, AD_J00, AD_J01, AD_J11, AD_M2_C, AD_NEW) = range(27)
+N_AD = 27
 """ln Q and R the filter uses next period; the long and short weighted averages of the squared
 second difference m^2 and their weight sums; y(k-1), y(k-2), u(k-2) and how many of the last
 measurements were finite (0..2); d x(k|k) / d ln Q, d P(k|k) / d ln Q (p00, p01, p11); the
 Fisher information of ln Q with forgetting; the short averages of nu^2 / E, of the score of ln Q
 and of its one-sample information; H = d P(k|k) / d Q and J = d P(k|k) / d R at the gains the
-filter used (p00, p01, p11), for the innovation variance E (see sitl.okf.adapt)."""
+filter used (p00, p01, p11), for the innovation variance E (see sitl.okf.adapt); the weighted
+average of E[m^2] / R over the samples in m^2's average (6, less just after an upward restart)
+and how many samples followed the last upward restart (0..2, 2 for "all of them new")."""
 
 # ----- the plant, Eqs. 1-3 -----------------------------------------------------------------------
 
@@ -242,6 +245,7 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
         for j in range(N_AD):
             ad_out[i, j] = ad[i, j]
         finite = math.isfinite(y[i])
+        restarted = False
         # R: covariance matching of the second difference m = y(k) - 2 y(k-1) + y(k-2) - model input
         if finite and ad[i, AD_HIST] >= 2.0:
             m = y[i] - 2.0 * ad[i, AD_Y1] + ad[i, AD_Y2] - T * T * ad[i, AD_U1] - b * (acc[i] - ad[i, AD_U1])
@@ -249,11 +253,27 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
             m2 = ad[i, AD_M2] + (m * m - ad[i, AD_M2]) / w
             ws = c[AD_LAM_RS] * ad[i, AD_M2S_W] + 1.0
             m2s = ad[i, AD_M2S] + (m * m - ad[i, AD_M2S]) / ws
-            if m2s > c[AD_JUMP] * ad[i, AD_M2] or c[AD_JUMP] * m2s < ad[i, AD_M2]:  # moved: restart at m^2
+            # E[m^2] / R of this sample: 6, or 1 and 5 for the first two after a rise (y(k-1), y(k-2) were
+            # measured under the old, smaller noise); no restart on those two (an average of one or two
+            # samples, and a restart picked by a large m^2 would make R too large)
+            share = 6.0 if ad[i, AD_NEW] >= 2.0 else (5.0 if ad[i, AD_NEW] >= 1.0 else 1.0)
+            m2c = ad[i, AD_M2_C] + (share - ad[i, AD_M2_C]) / w
+            new = min(ad[i, AD_NEW] + 1.0, 2.0)
+            moved = m2s > c[AD_JUMP] * ad[i, AD_M2] or c[AD_JUMP] * m2s < ad[i, AD_M2]
+            if moved and ad[i, AD_NEW] >= 2.0:  # moved (not within two samples of a rise): restart at m^2
+                # a rise from an average older than its short window (not the start, not again after a
+                # restart: a restart picked by one large m^2 is no rise at this sample)
+                up = (m2s > c[AD_JUMP] * ad[i, AD_M2] and ad[i, AD_M2_W] > 0.0
+                      and ad[i, AD_M2_W] * (1.0 - c[AD_LAM_RS]) >= 1.0)
                 m2 = m2s = m * m
                 w = ws = 1.0
+                m2c, new = (1.0, 1.0) if up else (6.0, 2.0)
+                restarted = True
             if math.isfinite(m2) and math.isfinite(m2s):
                 ad_out[i, AD_M2], ad_out[i, AD_M2_W], ad_out[i, AD_M2S], ad_out[i, AD_M2S_W] = m2, w, m2s, ws
+                ad_out[i, AD_M2_C], ad_out[i, AD_NEW] = m2c, new
+            else:
+                restarted = False
         if finite:
             ad_out[i, AD_Y2], ad_out[i, AD_Y1] = ad[i, AD_Y1], y[i]
             ad_out[i, AD_HIST] = 2.0 if ad[i, AD_HIST] >= 1.0 else 1.0
@@ -270,11 +290,14 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
         if ad_out[i, AD_M2_W] > 0.0:
             m2 = ad_out[i, AD_M2]
             r_min = c[AD_R_MIN_POS] if i < 3 else c[AD_R_MIN_ANG]
-            ad_out[i, AD_R] = _clip(max(m2 - T * T * T * T * Q[i] / 2.0, m2 / 2.0) / 6.0, r_min, c[AD_R_MAX])
+            ad_out[i, AD_R] = _clip(max(m2 - T * T * T * T * Q[i] / 2.0, m2 / 2.0) / ad_out[i, AD_M2_C], r_min, c[AD_R_MAX])
         # R's average younger than its short window (start, restart): Q holds, R is not known yet
         young = ad_out[i, AD_M2_W] * (1.0 - c[AD_LAM_RS]) < 1.0
         # Q: recursive maximum likelihood of ln Q (Gauss-Newton on the innovations' likelihood)
         q, s = Q[i], S[i]
+        lnq0 = ad[i, AD_LOG_Q]  # a restart of R's average (the noise changed): Q is not known either
+        if restarted and c[AD_LNQ_WIDE] > lnq0:
+            lnq0 = c[AD_LNQ_WIDE]
         dxp0, dxp1 = ad[i, AD_DX0] + T * ad[i, AD_DX1], ad[i, AD_DX1]  # d x(k|k-1) / d ln Q
         e00, e01, e11 = ad[i, AD_DP00], ad[i, AD_DP01], ad[i, AD_DP11]
         d00 = e00 + 2.0 * T * e01 + T * T * e11 + g0 * g0 * q  # d P(k|k-1) / d ln Q
@@ -322,7 +345,7 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
                 step = _clip(step, -c[AD_STEP], c[AD_STEP])
                 ad_out[i, AD_H00], ad_out[i, AD_H01], ad_out[i, AD_H11] = m00, m01, m11
                 ad_out[i, AD_J00], ad_out[i, AD_J01], ad_out[i, AD_J11] = l00, l01, l11
-                ad_out[i, AD_LOG_Q] = _clip(ad[i, AD_LOG_Q] + step, c[AD_LNQ_MIN], c[AD_LNQ_MAX])
+                ad_out[i, AD_LOG_Q] = _clip(lnq0 + step, c[AD_LNQ_MIN], c[AD_LNQ_MAX])
                 ad_out[i, AD_DX0], ad_out[i, AD_DX1] = n0, n1
                 ad_out[i, AD_DP00], ad_out[i, AD_DP01], ad_out[i, AD_DP11] = n00, n01, n11
                 ad_out[i, AD_INFO], ad_out[i, AD_NIS] = info, nis
@@ -336,7 +359,35 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
         ad_out[i, AD_J00], ad_out[i, AD_J01], ad_out[i, AD_J11] = j00, j01, j11
         ad_out[i, AD_DX0], ad_out[i, AD_DX1] = dxp0, dxp1  # not fused (or not finite): predicted only
         ad_out[i, AD_DP00], ad_out[i, AD_DP01], ad_out[i, AD_DP11] = d00, d01, d11
-        ad_out[i, AD_LOG_Q] = _clip(ad[i, AD_LOG_Q], c[AD_LNQ_MIN], c[AD_LNQ_MAX])
+        ad_out[i, AD_LOG_Q] = _clip(lnq0, c[AD_LNQ_MIN], c[AD_LNQ_MAX])
+
+
+@njit(**JIT)
+def okf_floor(P, ad, c):
+    """In place, per DOF: P(k|k) += the positive part of (Q H + R J - P(k|k)), with the Q, R, H, J
+    of the estimator state ad after okf_adapt (okf.floor). Adaptive preset only."""
+    if c[AD_ON] == 0.0 or c[AD_FLOOR] == 0.0:
+        return
+    for i in range(6):
+        q, r = math.exp(ad[i, AD_LOG_Q]), ad[i, AD_R]
+        # D = Q H + R J - P; its positive part: D (both eigenvalues >= 0), or hi v v' (v hi's unit eigenvector)
+        a = q * ad[i, AD_H00] + r * ad[i, AD_J00] - P[i, 0, 0]
+        b = q * ad[i, AD_H01] + r * ad[i, AD_J01] - P[i, 0, 1]
+        d = q * ad[i, AD_H11] + r * ad[i, AD_J11] - P[i, 1, 1]
+        mean, half = 0.5 * (a + d), math.sqrt(0.25 * (a - d) * (a - d) + b * b)
+        hi, lo = mean + half, mean - half
+        if not hi > 0.0:
+            continue
+        if lo >= 0.0:
+            fa, fb, fd = a, b, d
+        else:
+            g = hi / (hi - lo)  # hi times the projector (D - lo I) / (hi - lo) on hi's eigenvector
+            fa, fb, fd = g * (a - lo), g * b, g * (d - lo)
+        if math.isfinite(fa + fb + fd):
+            P[i, 0, 0] += fa
+            P[i, 0, 1] += fb
+            P[i, 1, 0] += fb
+            P[i, 1, 1] += fd
 
 
 # ----- the controller, Eq. 4 ---------------------------------------------------------------------
@@ -453,6 +504,7 @@ def vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, arme
     okf_predict(xh, P, acc_cmd, c, Q, xp, Pp)  # estimate, Eqs. 8-9
     okf_update(xp, Pp, y, R, xh_out, P_out, nu, S)  # Eqs. 10-12
     okf_adapt(ad, Pp, S, nu, y, acc_cmd, c, Q, ad_out)  # the adaptive preset's Q, R for the next period
+    okf_floor(P_out, ad_out, c)  # P not below what the present Q and R give at the gains used
     if c[GROUND] != 0.0 and xh_out[2, 0] < 0.0:  # never below the ground, never sinking there
         xh_out[2, 0] = 0.0
         xh_out[2, 1] = _not_below_zero(xh_out[2, 1])

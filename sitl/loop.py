@@ -210,6 +210,7 @@ def _reference_step(s, ref, p, noise, rng, armed):
     xp, Pp = okf.predict(s.xh, s.P, s.acc_cmd, model)  # estimate, Eqs. 8-9
     xh, P, nu, S = okf.update(xp, Pp, y, model)  # Eqs. 10-12
     ad = okf.adapt(s.ad, Pp, S, nu, y, s.acc_cmd, model, settings)  # the adaptive preset's next Q, R
+    P = okf.floor(P, ad, settings)  # not below what the present Q and R give at the gains used
     if p["ground"]:
         xh = above_ground(xh)
     est = estimate_vector(xh)

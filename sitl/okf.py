@@ -20,8 +20,8 @@ from typing import Mapping, NamedTuple
 import numpy as np
 
 from sitl.kernels import (AD_DP00, AD_DP01, AD_DP11, AD_DX0, AD_DX1, AD_H00, AD_H01, AD_H11, AD_HIST, AD_INFO,
-                          AD_J00, AD_J01, AD_J11, AD_LOG_Q, AD_M2, AD_M2_W, AD_GRAD_S, AD_INFO_S, AD_M2S, AD_M2S_W,
-                          AD_NIS, AD_R, AD_U1, AD_Y1, AD_Y2, N_AD)
+                          AD_J00, AD_J01, AD_J11, AD_LOG_Q, AD_M2, AD_M2_C, AD_M2_W, AD_GRAD_S, AD_INFO_S, AD_M2S,
+                          AD_M2S_W, AD_NEW, AD_NIS, AD_R, AD_U1, AD_Y1, AD_Y2, N_AD)
 
 
 class Preset(enum.IntEnum):
@@ -128,7 +128,10 @@ class AdaptSettings(NamedTuple):
     R's short average (`short_window_s`); jump: the ratio between the two that restarts both
     at the newest sample; gate: the NIS above which ln Q rises by `step`, the largest change of
     ln Q in one period (rate sqrt(T), see `adapt`); nis_high: the short-average NIS above which Q's information
-    forgets with lam_rs; ln Q's floor and ceiling, R's floors (positions, angles) and ceiling.
+    forgets with lam_rs; ln Q's floor and ceiling, R's floors (positions, angles) and ceiling;
+    drift: the z-score of the short score average above which Q's information forgets with lam_rs;
+    lnq_wide: the ln Q a restart of R's average raises ln Q to at least; floor: P(k|k) not below
+    Q H + R J (`floor`).
     """
 
     on: bool
@@ -145,6 +148,8 @@ class AdaptSettings(NamedTuple):
     r_min_ang: float
     r_max: float
     drift: float
+    lnq_wide: float
+    floor: bool
 
 
 RESTART_SHARE = 5.0
@@ -169,7 +174,7 @@ def adapt_settings(p: Mapping[str, float], T: float) -> AdaptSettings:
                          _forget(T, short_window_s(p, T)), p["ad_jump"], p["ad_gate"], p["ad_nis_high"],
                          p["ad_rate"] * math.sqrt(T),
                          math.log(p["ad_q_min"]), math.log(p["ad_q_max"]), p["ad_r_min_pos"], p["ad_r_min_ang"],
-                         p["ad_r_max"], p["ad_drift"])
+                         p["ad_r_max"], p["ad_drift"], math.log(p["ad_q_wide"]), bool(p["ad_p_floor"]))
 
 
 def _forget(T: float, window_s: float) -> float:
@@ -184,6 +189,8 @@ def initial_adaptive(batch_shape: tuple[int, ...], m: FilterModel) -> np.ndarray
     ad[..., AD_LOG_Q] = np.log(m.Q)
     ad[..., AD_R] = m.R
     ad[..., AD_NIS] = 1.0
+    ad[..., AD_M2_C] = 6.0
+    ad[..., AD_NEW] = 2.0
     return ad
 
 
@@ -205,7 +212,14 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
     E[m^2] = 6 R + T^4 Q / 2 whatever the filter's gain; R = (avg m^2 - T^4 Q / 2) / 6, the Q term
     at most half of it, between the floor and the ceiling. The average forgets with lam_r;
     when its short average differs from the average so far by more than `jump`, both restart
-    at the newest m^2.
+    at the newest m^2. After a rise (a restart upwards from an average older than the short
+    window), y(k-1) and y(k-2) of the first two samples were measured under the old noise: their
+    m^2 hold 1 and 5 of the six R's, so R divides by the weighted average of these shares (column
+    AD_M2_C) instead of 6, and no restart is tested on those two samples (with 6 R was 1/6, 1/2,
+    2/3 of the new noise over the first three periods; a restart picked by one large m^2 would
+    make it too large). A restart also raises ln Q to at least lnq_wide: the noise changed, and
+    what was learnt about Q belongs to the old one (the start of Q's learning is then wide, not at
+    the floor the quiet phase left it at; ln Q holds while R's average is young, as below).
 
     Q, recursive maximum likelihood of theta = ln Q (Gauss-Newton on the innovations' likelihood
     l = -1/2 (ln E + nu^2 / E), E below), with the sensitivities of the filter to theta:
@@ -253,12 +267,19 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         m2 = ad[..., AD_M2] + (mm * mm - ad[..., AD_M2]) / w
         ws = settings.lam_rs * ad[..., AD_M2S_W] + 1.0
         m2s = ad[..., AD_M2S] + (mm * mm - ad[..., AD_M2S]) / ws
-        jump = (m2s > settings.jump * ad[..., AD_M2]) | (settings.jump * m2s < ad[..., AD_M2])
+        share = np.where(ad[..., AD_NEW] >= 2.0, 6.0, np.where(ad[..., AD_NEW] >= 1.0, 5.0, 1.0))
+        m2c = ad[..., AD_M2_C] + (share - ad[..., AD_M2_C]) / w
+        new = np.minimum(ad[..., AD_NEW] + 1.0, 2.0)
+        rise = m2s > settings.jump * ad[..., AD_M2]
+        jump = (rise | (settings.jump * m2s < ad[..., AD_M2])) & (ad[..., AD_NEW] >= 2.0)
+        up = rise & (ad[..., AD_M2_W] > 0.0) & (ad[..., AD_M2_W] * (1.0 - settings.lam_rs) >= 1.0)  # from an old average
         m2, w = np.where(jump, mm * mm, m2), np.where(jump, 1.0, w)
         m2s, ws = np.where(jump, mm * mm, m2s), np.where(jump, 1.0, ws)
+        m2c, new = np.where(jump, np.where(up, 1.0, 6.0), m2c), np.where(jump, np.where(up, 1.0, 2.0), new)
         use &= np.isfinite(m2) & np.isfinite(m2s)
-        for col, val in ((AD_M2, m2), (AD_M2_W, w), (AD_M2S, m2s), (AD_M2S_W, ws)):
+        for col, val in ((AD_M2, m2), (AD_M2_W, w), (AD_M2S, m2s), (AD_M2S_W, ws), (AD_M2_C, m2c), (AD_NEW, new)):
             out[..., col] = np.where(use, val, ad[..., col])
+        restarted = use & jump
         out[..., AD_Y2] = np.where(finite, ad[..., AD_Y1], ad[..., AD_Y2])
         out[..., AD_Y1] = np.where(finite, y, ad[..., AD_Y1])
         out[..., AD_HIST] = np.where(finite, np.where(ad[..., AD_HIST] >= 1.0, 2.0, 1.0), 0.0)
@@ -273,10 +294,12 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
             return out
         m2 = out[..., AD_M2]
         r_min = np.array([settings.r_min_pos] * 3 + [settings.r_min_ang] * 3)
-        r_new = _clip(np.maximum(m2 - T * T * T * T * m.Q / 2.0, m2 / 2.0) / 6.0, r_min, settings.r_max)
+        r_new = _clip(np.maximum(m2 - T * T * T * T * m.Q / 2.0, m2 / 2.0) / out[..., AD_M2_C], r_min,
+                      settings.r_max)
         out[..., AD_R] = np.where(out[..., AD_M2_W] > 0.0, r_new, ad[..., AD_R])
         young = out[..., AD_M2_W] * (1.0 - settings.lam_rs) < 1.0
-        # Q: recursive maximum likelihood of ln Q
+        # Q: recursive maximum likelihood of ln Q, from at least lnq_wide after a restart of R's average
+        lnq0 = np.where(restarted & (settings.lnq_wide > ad[..., AD_LOG_Q]), settings.lnq_wide, ad[..., AD_LOG_Q])
         q = m.Q
         dxp0, dxp1 = ad[..., AD_DX0] + T * ad[..., AD_DX1], ad[..., AD_DX1]
         e00, e01, e11 = ad[..., AD_DP00], ad[..., AD_DP01], ad[..., AD_DP11]
@@ -317,7 +340,7 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         ok = (finite & np.isfinite(step) & np.isfinite(info + nis + grad_s + info_s)
               & np.isfinite(n0 + n1 + n00 + n01 + n11 + m00 + m01 + m11 + l00 + l01 + l11))
         step = _clip(step, -settings.step, settings.step)
-        lnq = np.where(ok, ad[..., AD_LOG_Q] + step, ad[..., AD_LOG_Q])
+        lnq = np.where(ok, lnq0 + step, lnq0)
         out[..., AD_LOG_Q] = _clip(lnq, settings.lnq_min, settings.lnq_max)
         restart = ~np.isfinite(dxp0 + dxp1 + d00 + d01 + d11)
         predicted = [np.where(restart, 0.0, a) for a in (dxp0, dxp1, d00, d01, d11)]
@@ -333,6 +356,37 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         out[..., AD_GRAD_S] = np.where(ok, grad_s, ad[..., AD_GRAD_S])
         out[..., AD_INFO_S] = np.where(ok, info_s, ad[..., AD_INFO_S])
     return out
+
+
+def floor(P: np.ndarray, ad: np.ndarray, settings: AdaptSettings) -> np.ndarray:
+    """P(k|k) (..., 6, 2, 2) not let below Q H + R J, with ln Q, R, H and J of the estimator state ad
+    after `adapt` (the next period's Q and R): P + the positive part of D = Q H + R J - P.
+
+    Q H + R J is the error covariance of the gains the filter actually used had the present Q and R
+    been the noise all along (Joseph form: linear in the noise for any gain). With Q and R held, P is
+    that plus what is left of P(0), so D <= 0 and nothing changes; when R (or Q) rises, P rises with it
+    at once instead of following over the filter's time constant. That is the case when the noise
+    switches on: the measurements were fused with the old, small R, whose estimate restarts
+    within a sample, and P stayed at what the old noise gives (the whole-run NEES target in
+    docs/paper.md). The positive part of the symmetric 2 x 2 D: D when both eigenvalues are >= 0,
+    else hi (D - lo I) / (hi - lo) (hi v v', v the unit eigenvector of the larger eigenvalue hi),
+    so P + D+ >= P and >= Q H + R J. Fixed presets, a non-finite D: P unchanged.
+    """
+    if not (settings.on and settings.floor):
+        return P
+    with np.errstate(all="ignore"):
+        q, r = np.exp(ad[..., AD_LOG_Q]), ad[..., AD_R]
+        a = q * ad[..., AD_H00] + r * ad[..., AD_J00] - P[..., 0, 0]
+        b = q * ad[..., AD_H01] + r * ad[..., AD_J01] - P[..., 0, 1]
+        d = q * ad[..., AD_H11] + r * ad[..., AD_J11] - P[..., 1, 1]
+        mean, half = 0.5 * (a + d), np.sqrt(0.25 * (a - d) * (a - d) + b * b)
+        hi, lo = mean + half, mean - half
+        g = hi / (hi - lo)
+        both = lo >= 0.0
+        fa, fb, fd = np.where(both, a, g * (a - lo)), np.where(both, b, g * b), np.where(both, d, g * (d - lo))
+        keep = (hi > 0.0) & np.isfinite(fa + fb + fd)
+        fa, fb, fd = np.where(keep, fa, 0.0), np.where(keep, fb, 0.0), np.where(keep, fd, 0.0)
+    return _sym(P[..., 0, 0] + fa, P[..., 0, 1] + fb, P[..., 1, 1] + fd)
 
 
 def _clip(v: np.ndarray, low: float, high: float) -> np.ndarray:

@@ -22,7 +22,7 @@ SYMBOLS = ("m", "g", "Ix", "Iy", "Iz", "Jr", "b", "l", "d", "K1", "K2", "K3", "K
            "phi1", "phi2", "phi3", "phi4", "k1", "k2", "k5", "k6", "c3", "c4", "c7", "c8", "tilt_max",
            "filter", "okf_b", "q_pos", "q_ang", "r_pos", "r_ang",
            "ad_win_q", "ad_win_r", "ad_jump", "ad_gate", "ad_nis_high", "ad_rate", "ad_q_min", "ad_q_max",
-           "ad_r_min_pos", "ad_r_min_ang", "ad_r_max", "ad_drift", "ad_short_n")
+           "ad_r_min_pos", "ad_r_min_ang", "ad_r_max", "ad_drift", "ad_short_n", "ad_q_wide", "ad_p_floor")
 """Every parameter the kernels read: the cache key is their values, in this order."""
 _key = operator.itemgetter(*SYMBOLS)
 _CACHE_SIZE = 8
@@ -66,7 +66,7 @@ def pack(p: Mapping[str, float]) -> np.ndarray:
     c[k.B_POS] = model.b_pos
     c[k.Q0:k.Q0 + 6] = model.Q
     c[k.R0:k.R0 + 6] = model.R
-    c[k.AD_ON:k.AD_DRIFT + 1] = [float(v) for v in okf.adapt_settings(p, T)]
+    c[k.AD_ON:k.AD_FLOOR + 1] = [float(v) for v in okf.adapt_settings(p, T)]
     c.flags.writeable = False
     return c
 

@@ -169,6 +169,11 @@ ADAPTIVE = (
        "adaptive: ceiling of the estimated R"),
     _p("ad_drift", "OKF_AD_DRIFT", 3.0, "-", 0.5, 1e6, "docs/paper.md",
        "adaptive: when the short (OKF_AD_SHORT_N) average of ln Q's score exceeds this many of its sigmas, Q's information forgets over that short window"),
+    _p("ad_q_wide", "OKF_AD_Q_WIDE", 0.05, "(m/s^2)^2 | (rad/s^2)^2", 1e-12, 1e3, "docs/paper.md",
+       "adaptive: when R's average restarts (the noise changed), ln Q restarts from at least this (Q is not known "
+       "either; at or below OKF_AD_Q_MIN: off)"),
+    _opt("ad_p_floor", "OKF_AD_P_FLOOR", 1, ("off", "on"), "docs/paper.md",
+         "adaptive: P(k|k) is not let below Q H + R J, the covariance the present Q and R give at the gains used"),
     _p("ad_short_n", "OKF_AD_SHORT_N", 5.0, "periods", 2.0, 1e4, "docs/paper.md",
        "adaptive: the short averages (R's restart test, the NIS and score guards) remember the longer of R window / 5 "
        "and this many periods (nu^2 / S is one number a period: an average of n scatters by about sqrt(2 / n))"),

@@ -5,7 +5,7 @@ the bound's helpers agree with scipy."""
 import numpy as np
 import pytest
 
-from sitl import batch, bounds, kernels, loop, okf, params, scenarios, sensors, smc
+from sitl import batch, bounds, kernels, loop, metrics, okf, params, scenarios, sensors, smc
 
 
 def _params(**over):
@@ -50,6 +50,7 @@ def _reference_periods(p, n, periods, draw):
         xp, Pp = okf.predict(xh, P, acc, m)
         xh, P, nu, S = okf.update(xp, Pp, y, m)
         ad = okf.adapt(ad, Pp, S, nu, y, acc, m, settings)
+        P = okf.floor(P, ad, settings)
         yield P, ad
 
 
@@ -137,3 +138,39 @@ def test_after_a_process_noise_step_q_climbs_to_the_truth_without_running_away()
     assert np.median(ratio(19.8)) < 0.5  # below the coming step: nothing to find before it
     assert 0.3 < np.median(ratio(25.0)) < 3.0
     assert np.quantile(ratio(25.0), 0.9) < 5.0 and np.quantile(ratio(30.0), 0.9) < 5.0
+
+
+@pytest.mark.parametrize("dt, runs", [(0.2, 40), (0.01, 20)])
+def test_whole_run_nees_is_honest_from_the_switch_on(dt, runs):
+    """4.2, seeds 0..runs-1: the median over runs of the NEES mean over the whole noisy run
+    (metrics nees_mean, t in [10, 40] s) is inside [1.5, 2.5], as in the steady window. Before
+    the covariance floor, R's restart shares and the restart of ln Q from OKF_AD_Q_WIDE it was
+    2.91 (0.2 s) and 3.91 (0.01 s) over 200 runs: P stayed at what the noiseless phase gave while
+    the first noisy measurements were fused with R at its floor, and at 0.01 s Q sat at its floor."""
+    p = batch.scenario_params(_params(dt=dt), scenarios.SCENARIOS["4.2"])
+    nees = metrics.compute(batch.run(p, scenarios.SCENARIOS["4.2"], list(range(runs))))["nees_mean"]
+    assert 1.5 <= np.median(nees) <= 2.5
+
+
+def test_r_restarts_unbiased_and_q_restarts_wide_when_the_noise_switches_on():
+    """Exact measurements, then 4.2's measurement noise: the second differences of the first two
+    noisy periods hold 1 and 5 of the six R's (y(k-1), y(k-2) are exact), so R is right on average
+    from the first noisy period (with the share 6 throughout it was 1/6, 1/2, 2/3 of it), and ln Q
+    restarts from at least OKF_AD_Q_WIDE (it held)."""
+    p = _params(ad_q_wide=0.5, dt=0.05)  # T^4 Q / 2 small beside the angles' R whatever Q
+    n, on = 400, 60
+    amp = np.array([0.1] * 3 + [0.01] * 3)
+    rng, k = np.random.default_rng(4), [0]
+
+    def draw():
+        k[0] += 1
+        return np.zeros((n, 6)), amp * rng.uniform(-1.0, 1.0, (n, 6)) * (k[0] > on)
+
+    r_true = amp ** 2 / 3.0
+    history = [ad for _, ad in _reference_periods(p, n, on + 3, draw)]
+    before = history[on - 1]
+    assert np.all(np.exp(before[..., kernels.AD_LOG_Q]) < 0.2)  # Q on its way down from 1: nothing moves
+    for ad in history[on:]:
+        r = np.mean(ad[..., kernels.AD_R], axis=0) / r_true
+        assert np.all(np.abs(r - 1.0) < 0.2), r
+        assert np.all(np.exp(ad[..., kernels.AD_LOG_Q]) >= p["ad_q_wide"] * (1 - 1e-12))

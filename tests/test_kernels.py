@@ -146,6 +146,69 @@ def test_one_period_equals_the_reference_period(over):
         state = nxt
 
 
+@pytest.mark.parametrize("dt, on", [(0.2, 60), (0.01, 150)])
+def test_a_noise_switch_on_after_exact_measurements_equals_the_reference(dt, on):
+    """The adaptive preset across 4.2's switch-on (R's restart, its first two shares, ln Q raised to
+    OKF_AD_Q_WIDE, P raised to Q H + R J): the compiled and the numpy period agree to 1e-12. The
+    noise comes on at period `on`, when R's average is older than its short window (1 s)."""
+    p = _params(filter="adaptive", dt=dt)
+    noise = scenarios.SCENARIOS["4.2"].noise._replace(start_s=on * dt)
+    ref = smc.hold(np.array(scenarios.PAPER_REF))
+    state = loop.initial_state(p)
+    rng = np.random.default_rng(SEED + 5)
+    raised = restarted = 0
+    for k in range(on + 30):
+        draw_state = rng.bit_generator.state
+        nxt, sample = loop.step(state, ref, p, noise, rng)
+        rng_ref = np.random.default_rng()
+        rng_ref.bit_generator.state = draw_state
+        want_nxt, want = loop.reference_step(state, ref, p, noise, rng_ref)
+        for name in loop.Sample._fields:
+            np.testing.assert_allclose(getattr(sample, name), getattr(want, name), **TOL, err_msg=f"{name} at {k}")
+        for name in loop.VehicleState._fields[1:]:
+            np.testing.assert_allclose(getattr(nxt, name), getattr(want_nxt, name), **TOL, err_msg=f"{name} at {k}")
+        model = okf.noise(state.ad, okf.model_from_params(p, dt), okf.adapt_settings(p, dt))
+        unfloored = okf.update(*okf.predict(state.xh, state.P, state.acc_cmd, model), sample.y, model)[1]
+        raised += bool(np.any(sample.P[:, 0, 0] > unfloored[:, 0, 0] * (1 + 1e-9)))
+        restarted += bool(np.any(nxt.ad[:, kernels.AD_NEW] < 2.0))
+        state = nxt
+    assert restarted > 0 and raised > 0  # an upward restart and the floor were exercised
+
+
+def test_covariance_floor_equals_the_reference_and_is_the_positive_part():
+    """okf_floor on random P, Q, R, H, J: the numpy okf.floor to 1e-12; P + D+ is above P and above
+    Q H + R J; where D = Q H + R J - P <= 0, P is unchanged."""
+    rng = np.random.default_rng(SEED + 6)
+    p = _params(filter="adaptive")
+    c, settings = packing.pack(p), okf.adapt_settings(p, p["dt"])
+    for _ in range(200):
+        ad = np.zeros((6, kernels.N_AD))
+        ad[:, kernels.AD_LOG_Q], ad[:, kernels.AD_R] = rng.normal(-2.0, 2.0, 6), np.exp(rng.normal(-5.0, 2.0, 6))
+        for cols in ((kernels.AD_H00, kernels.AD_H01, kernels.AD_H11), (kernels.AD_J00, kernels.AD_J01, kernels.AD_J11)):
+            m = rng.normal(size=(6, 2, 2)) * np.exp(rng.normal(-3.0, 1.0, (6, 1, 1)))
+            spd = m @ np.swapaxes(m, -1, -2)
+            ad[:, cols[0]], ad[:, cols[1]], ad[:, cols[2]] = spd[:, 0, 0], spd[:, 0, 1], spd[:, 1, 1]
+        m = rng.normal(size=(6, 2, 2)) * np.exp(rng.normal(-4.0, 2.0, (6, 1, 1)))
+        P = m @ np.swapaxes(m, -1, -2) + 1e-9 * np.eye(2)
+        want = okf.floor(P, ad, settings)
+        got = P.copy()
+        kernels.okf_floor(got, ad, c)
+        np.testing.assert_allclose(got, want, **TOL)
+        q, r = np.exp(ad[:, kernels.AD_LOG_Q]), ad[:, kernels.AD_R]
+        honest = okf._sym(*(q * ad[:, h] + r * ad[:, j] for h, j in ((kernels.AD_H00, kernels.AD_J00),
+                                                                     (kernels.AD_H01, kernels.AD_J01),
+                                                                     (kernels.AD_H11, kernels.AD_J11))))
+        scale = np.max(np.abs(want), axis=(1, 2))[:, None]
+        assert np.all(np.linalg.eigvalsh(want - P) >= -1e-12 * scale)
+        assert np.all(np.linalg.eigvalsh(want - honest) >= -1e-12 * scale)
+        below = np.all(np.linalg.eigvalsh(honest - P) <= 0.0, axis=-1)
+        np.testing.assert_array_equal(want[below], P[below])
+    tuned = packing.pack(_params(filter="tuned"))
+    got = P.copy()
+    kernels.okf_floor(got, ad, tuned)
+    np.testing.assert_array_equal(got, P)  # a fixed preset: no floor
+
+
 def test_a_non_finite_command_gives_zero_thrust_and_a_sticky_fault():
     p = _params()
     state = loop.initial_state(p)._replace(omega=np.full(4, np.nan))
