@@ -290,7 +290,8 @@ def okf_adapt(ad, Pp, S, nu, y, acc, c, Q, ad_out):
         if ad_out[i, AD_M2_W] > 0.0:
             m2 = ad_out[i, AD_M2]
             r_min = c[AD_R_MIN_POS] if i < 3 else c[AD_R_MIN_ANG]
-            ad_out[i, AD_R] = _clip(max(m2 - T * T * T * T * Q[i] / 2.0, m2 / 2.0) / ad_out[i, AD_M2_C], r_min, c[AD_R_MAX])
+            r = max(m2 - T * T * T * T * Q[i] / 2.0, m2 / 2.0) / ad_out[i, AD_M2_C]
+            ad_out[i, AD_R] = _clip(r, r_min, c[AD_R_MAX])
         # R's average younger than its short window (start, restart): Q holds, R is not known yet
         young = ad_out[i, AD_M2_W] * (1.0 - c[AD_LAM_RS]) < 1.0
         # Q: recursive maximum likelihood of ln Q (Gauss-Newton on the innovations' likelihood)

@@ -272,7 +272,8 @@ def adapt(ad: np.ndarray, Pp: np.ndarray, S: np.ndarray, nu: np.ndarray, y: np.n
         new = np.minimum(ad[..., AD_NEW] + 1.0, 2.0)
         rise = m2s > settings.jump * ad[..., AD_M2]
         jump = (rise | (settings.jump * m2s < ad[..., AD_M2])) & (ad[..., AD_NEW] >= 2.0)
-        up = rise & (ad[..., AD_M2_W] > 0.0) & (ad[..., AD_M2_W] * (1.0 - settings.lam_rs) >= 1.0)  # from an old average
+        # a rise from an average older than its short window (not the start, not again after a restart)
+        up = rise & (ad[..., AD_M2_W] > 0.0) & (ad[..., AD_M2_W] * (1.0 - settings.lam_rs) >= 1.0)
         m2, w = np.where(jump, mm * mm, m2), np.where(jump, 1.0, w)
         m2s, ws = np.where(jump, mm * mm, m2s), np.where(jump, 1.0, ws)
         m2c, new = np.where(jump, np.where(up, 1.0, 6.0), m2c), np.where(jump, np.where(up, 1.0, 2.0), new)

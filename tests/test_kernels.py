@@ -184,7 +184,9 @@ def test_covariance_floor_equals_the_reference_and_is_the_positive_part():
     for _ in range(200):
         ad = np.zeros((6, kernels.N_AD))
         ad[:, kernels.AD_LOG_Q], ad[:, kernels.AD_R] = rng.normal(-2.0, 2.0, 6), np.exp(rng.normal(-5.0, 2.0, 6))
-        for cols in ((kernels.AD_H00, kernels.AD_H01, kernels.AD_H11), (kernels.AD_J00, kernels.AD_J01, kernels.AD_J11)):
+        h_cols = (kernels.AD_H00, kernels.AD_H01, kernels.AD_H11)
+        j_cols = (kernels.AD_J00, kernels.AD_J01, kernels.AD_J11)
+        for cols in (h_cols, j_cols):
             m = rng.normal(size=(6, 2, 2)) * np.exp(rng.normal(-3.0, 1.0, (6, 1, 1)))
             spd = m @ np.swapaxes(m, -1, -2)
             ad[:, cols[0]], ad[:, cols[1]], ad[:, cols[2]] = spd[:, 0, 0], spd[:, 0, 1], spd[:, 1, 1]
