@@ -14,6 +14,7 @@ import math
 from typing import TYPE_CHECKING, Callable, NamedTuple
 
 from sitl import frames
+from sitl.mav import compinfo, metadata
 from sitl.mav import mission as mission_wire
 from sitl.mav import modes
 from sitl.mav.mavlink import mavlink
@@ -275,6 +276,10 @@ def cmd_request_message(ctx: "Context", endpoint, cmd: Command) -> int:
     msg_id = int(msg_id)
     if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         ctx.reply(endpoint, autopilot_version(ctx))
+        return M.MAV_RESULT_ACCEPTED
+    if msg_id in compinfo.BUILDERS:
+        time_boot_ms = int(round(ctx.v.last_sample_t * 1e6)) // 1000
+        ctx.reply(endpoint, compinfo.BUILDERS[msg_id](time_boot_ms, metadata.build().general_crc, metadata.GENERAL_URI))
         return M.MAV_RESULT_ACCEPTED
     name = _message_name(msg_id)
     if name in ctx.schedule.rates_hz:

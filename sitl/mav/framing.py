@@ -209,10 +209,26 @@ def send_frames_to_all(build, count: int, endpoints) -> None:
 
 def as_message(msg):
     """A pymavlink message object for msg (a Packed payload is decoded: the rare path of an
-    encoder that signs, or that has a send callback)."""
+    encoder that signs, or that has a send callback). A message the dialect lacks
+    (COMPONENT_METADATA: sitl.mav.compinfo) becomes a RawMessage that packs its payload as it is."""
     if type(msg) is not Packed:
         return msg
+    if msg.msg_id not in mavlink.mavlink_map:
+        return RawMessage(msg)
     return _DECODER.decode(bytearray(frame(msg, 0, 0, 0)))
+
+
+class RawMessage(mavlink.MAVLink_message):
+    """A Packed payload of a message pymavlink's dialect does not have, as a pymavlink message:
+    its pack(mav) frames (and signs) the payload with the Packed CRC_EXTRA, as a generated class would."""
+
+    def __init__(self, packed: Packed):
+        mavlink.MAVLink_message.__init__(self, packed.msg_id, packed.name)
+        self.packed = packed
+        self.crc_extra = packed.crc_extra
+
+    def pack(self, mav, force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.packed.payload, force_mavlink1=force_mavlink1)
 
 
 _DECODER = mavlink.MAVLink(None)

@@ -1,7 +1,7 @@
 """Incoming messages: routed by message type to the module that handles that job.
 
 One dispatch style everywhere: each job's module has a table `HANDLERS = {message type:
-handler(ctx, endpoint, msg)}` (commands.py, setpoints.py, paramproto.py, mission.py, services.py), and the
+handler(ctx, endpoint, msg)}` (commands.py, setpoints.py, paramproto.py, mission.py, services.py, ftp.py), and the
 commands have `COMMANDS = {MAV_CMD: handler(ctx, endpoint, cmd)}`. Messages addressed to another
 system or component are not ours to act on or to acknowledge.
 """
@@ -12,7 +12,7 @@ import logging
 from typing import Callable, NamedTuple
 
 from sitl import frames
-from sitl.mav import commands, mission, paramproto, services, setpoints
+from sitl.mav import commands, ftp, metadata, mission, paramproto, services, setpoints
 from sitl.mav.mavlink import mavlink
 from sitl.mav.paramproto import ParamServer
 from sitl.mav.scheduler import StreamScheduler
@@ -52,6 +52,8 @@ class Context:
         self.missions = mission.MissionProtocol()
         """The mission protocol's state (stored mission, transfers, what was last streamed)."""
         self.signing = signing if signing is not None else Signing()
+        self.ftp = ftp.LinkServers(lambda: metadata.build().files)
+        """The MAVLink FTP server of each link (the component metadata files)."""
 
     def params(self, endpoint) -> ParamServer:
         return ParamServer(self.v.p, self.v.pending_params, lambda m: self.reply(endpoint, m), self.broadcast,
@@ -59,7 +61,7 @@ class Context:
 
 
 HANDLERS = {**commands.HANDLERS, **setpoints.HANDLERS, **paramproto.HANDLERS, **mission.HANDLERS,
-            **services.HANDLERS}
+            **services.HANDLERS, **ftp.HANDLERS}
 """Every handled message type; anything else is ignored."""
 
 

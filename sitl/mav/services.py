@@ -1,5 +1,6 @@
-"""The small services: ground-station heartbeats, FTP, PING, TIMESYNC, ArduPilot's
-REQUEST_DATA_STREAM and SETUP_SIGNING (the mission protocol is sitl/mav/mission.py)."""
+"""The small services: ground-station heartbeats, PING, TIMESYNC, ArduPilot's
+REQUEST_DATA_STREAM and SETUP_SIGNING (the mission protocol is sitl/mav/mission.py, FTP
+sitl/mav/ftp.py)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,6 @@ if TYPE_CHECKING:
     from sitl.mav.handlers import Context
 
 M = mavlink
-FTP_NAK = 129
-FTP_ERR_UNKNOWN_COMMAND = 7
 MAX_SIGNING_TIMESTAMP = 2 ** 48 - 1
 """A signature block carries 48 bits of timestamp."""
 
@@ -21,22 +20,6 @@ def on_heartbeat(ctx: "Context", endpoint, msg) -> None:
     """A ground station's heartbeat keeps the data link alive (NAV_DLL_ACT, COM_DL_LOSS_T)."""
     if msg.type == M.MAV_TYPE_GCS:
         ctx.v.gcs_heartbeat()
-
-
-def on_file_transfer_protocol(ctx: "Context", endpoint, msg) -> None:
-    """NAK every request (UnknownCommand), so that clients fall back to the parameter protocol."""
-    payload = bytearray(msg.payload)
-    seq = payload[0] | (payload[1] << 8)
-    opcode = payload[3]
-    nak = bytearray(251)
-    nak[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
-    nak[2] = payload[2]
-    nak[3] = FTP_NAK
-    nak[4] = 1
-    nak[5] = opcode
-    nak[12] = FTP_ERR_UNKNOWN_COMMAND
-    ctx.reply(endpoint, ctx.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
-                                                              list(nak)))
 
 
 def on_ping(ctx: "Context", endpoint, msg) -> None:
@@ -75,7 +58,6 @@ def on_setup_signing(ctx: "Context", endpoint, msg) -> None:
 
 HANDLERS = {
     "HEARTBEAT": on_heartbeat,
-    "FILE_TRANSFER_PROTOCOL": on_file_transfer_protocol,
     "PING": on_ping,
     "TIMESYNC": on_timesync,
     "REQUEST_DATA_STREAM": on_request_data_stream,
