@@ -8,7 +8,8 @@ well within QGC's timeouts:
 1. REQUEST_MESSAGE(AUTOPILOT_VERSION 148) -> COMMAND_ACK ACCEPTED and AUTOPILOT_VERSION
 2. REQUEST_MESSAGE(PROTOCOL_VERSION 300)  -> COMMAND_ACK (older QGC; UNSUPPORTED is fine)
 3. REQUEST_MESSAGE(AVAILABLE_MODES 435)   -> COMMAND_ACK (standard modes; UNSUPPORTED is fine)
-4. REQUEST_MESSAGE(COMPONENT_METADATA 397 / COMPONENT_INFORMATION 395) -> COMMAND_ACK
+4. REQUEST_MESSAGE(COMPONENT_METADATA 397 / COMPONENT_INFORMATION 395) -> COMMAND_ACK ACCEPTED and the
+   message (the FTP download of the files it names: proto_tests/test_vehicle_metadata.py)
 5. PARAM_REQUEST_LIST to (1, MAV_COMP_ID_ALL) -> PARAM_VALUE for every index 0..N-1,
    param_count constant and equal to len(sitl.params.PARAMS)
 6. MISSION_REQUEST_LIST for mission_type 0, 1, 2 -> MISSION_COUNT 0, then MISSION_ACK
@@ -124,9 +125,13 @@ def test_qgc_initial_connect_sequence(link, record_property):
                                ("COMPONENT_INFORMATION", MSG_COMPONENT_INFORMATION, ())):
         ack, t_ack, _, _ = request_message(gcs, msg_id, *more)
         assert ack.result in (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_DENIED), ack
+        if msg_id in (MSG_COMPONENT_METADATA, MSG_COMPONENT_INFORMATION):
+            assert ack.result == M.MAV_RESULT_ACCEPTED, f"{name}: QGC would fall back to its bundled PX4 metadata"
         if ack.result == M.MAV_RESULT_ACCEPTED:
-            # an accepted request must be followed by the message itself
-            gcs.wait(lambda m, i=msg_id: m.get_msgId() == i, STEP_BUDGET_S, what=name)
+            # an accepted request must be followed by the message itself (one pymavlink's dialect
+            # lacks, 395 / 397, arrives as UNKNOWN_<id>: proto_tests/test_vehicle_metadata.py decodes it)
+            gcs.wait(lambda m, i=msg_id: m.get_msgId() == i or m.get_type() == f"UNKNOWN_{i}", STEP_BUDGET_S,
+                     what=name)
         timings[f"{name} ack"] = t_ack
 
     # 5. parameters: everything, by index 0..N-1, constant count

@@ -107,7 +107,7 @@ def test_request_home_position(vehicle):
     assert hps[0].latitude != 0 or hps[0].longitude != 0
 
 
-@pytest.mark.parametrize("msgid", [435, 397, 60000])
+@pytest.mark.parametrize("msgid", [435, 396, 60000])
 def test_request_message_not_served_is_not_accepted(vehicle, msgid):
     v = vehicle
     v.step(2)
@@ -142,9 +142,11 @@ def _ftp_payload(seq: int, opcode: int, data: bytes = b"", offset: int = 0) -> b
     return body + bytes(251 - len(body))
 
 
-@pytest.mark.parametrize("opcode,path", [(FTP_OPEN_FILE_RO, b"@PARAM/param.pck?withdefaults=1"),
-                                         (FTP_LIST_DIRECTORY, b"/")])
-def test_ftp_gets_a_quick_nak(vehicle, opcode, path):
+@pytest.mark.parametrize("opcode,path,error", [(FTP_OPEN_FILE_RO, b"@PARAM/param.pck?withdefaults=1", 10),
+                                               (FTP_LIST_DIRECTORY, b"/", 7)])
+def test_ftp_gets_a_quick_nak(vehicle, opcode, path, error):
+    """MAVProxy's parameter download over FTP: FileNotFound (10), so it falls back to the parameter
+    protocol; ListDirectory is not served: UnknownCommand (7)."""
     v = vehicle
     v.step(2)
     k0 = v.k
@@ -156,6 +158,7 @@ def test_ftp_gets_a_quick_nak(vehicle, opcode, path):
     seq, session, op, size, req_opcode = struct.unpack("<HBBBB", payload[:6])
     assert op == FTP_NAK, f"FTP reply opcode {op}, want NAK (129)"
     assert req_opcode == opcode, f"FTP NAK req_opcode {req_opcode}, want {opcode}"
+    assert (seq, size, payload[12]) == (8, 1, error), f"seq {seq}, size {size}, error {payload[12]}"
     assert replies[0].target_system in (0, GCS_SYSID)
 
 

@@ -133,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _parameters(args) -> dict[str, float]:
     """The parameters at start; ValueError names the flag (and the parameter and its range)."""
-    p = params.with_overrides(params.defaults(), {"dt": args.dt, "ground": 1})
+    p = params.with_overrides(params.vehicle_defaults(), {"dt": args.dt})
     if args.config:
         try:
             p = params.with_overrides(p, params.load_overrides(args.config))

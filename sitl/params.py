@@ -277,6 +277,16 @@ def defaults() -> dict[str, float]:
     return {p.symbol: p.value for p in PARAMS}
 
 
+VEHICLE_START: dict[str, float] = {"ground": 1.0}
+"""sitl-quad's start values where they differ from the declared defaults (sitl-batch keeps those):
+the vehicle stands on a ground plane. These are the defaults its parameter metadata announces."""
+
+
+def vehicle_defaults() -> dict[str, float]:
+    """A fresh mapping {symbol: value} of sitl-quad's values at start, before any --config / --param."""
+    return with_overrides(defaults(), VEHICLE_START)
+
+
 def with_overrides(base: Mapping[str, float], overrides: Mapping[str, object]) -> dict[str, float]:
     """A copy of `base` with overrides applied, keyed by symbol or MAVLink name.
 

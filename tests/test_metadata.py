@@ -70,11 +70,13 @@ def _entries():
 
 def test_every_parameter_is_described_as_declared():
     entries = _entries()
+    start = params.vehicle_defaults()
     assert list(entries) == [p.mav_name for p in params.PARAMS]
+    assert entries["QUAD_GROUND"]["default"] == 1  # sitl-quad stands on the ground plane (params.VEHICLE_START)
     for p in params.PARAMS:
         e = entries[p.mav_name]
         assert e["type"] == ("Int32" if p.integer else "Float")
-        for key, value in (("default", p.value), ("min", p.low), ("max", p.high)):
+        for key, value in (("default", start[p.symbol]), ("min", p.low), ("max", p.high)):
             if p.integer:
                 assert e[key] == int(value) and isinstance(e[key], int), (p.mav_name, key)
             else:

@@ -155,15 +155,16 @@ def long_description(p: params.Param) -> str:
     return " ".join(parts)
 
 
-def parameter_entry(p: params.Param) -> dict:
-    """One entry of the parameter file, in the keys QGroundControl's FactMetaData reads."""
+def parameter_entry(p: params.Param, default: float) -> dict:
+    """One entry of the parameter file, in the keys QGroundControl's FactMetaData reads; default:
+    the value sitl-quad starts with (params.vehicle_defaults)."""
     category, group = group_of(p)
     entry: dict = {"name": p.mav_name, "type": "Int32" if p.integer else "Float",
-                   "default": wire_number(p, p.value), "min": wire_number(p, p.low), "max": wire_number(p, p.high)}
+                   "default": wire_number(p, default), "min": wire_number(p, p.low), "max": wire_number(p, p.high)}
     if p.unit not in ("", "-"):
         entry["units"] = p.unit
     if not p.integer:
-        entry["decimalPlaces"] = decimal_places(wire_number(p, p.value))
+        entry["decimalPlaces"] = decimal_places(wire_number(p, default))
     entry.update(group=group, category=category, shortDesc=short_description(p), longDesc=long_description(p))
     if p.choices:
         entry["values"] = [{"value": i, "description": name} for i, name in enumerate(p.choices)]
@@ -172,8 +173,10 @@ def parameter_entry(p: params.Param) -> dict:
 
 
 def parameters_json() -> bytes:
-    """The parameter file, uncompressed: every declared parameter, in the vehicle's index order."""
-    doc = {"version": 1, "parameters": [parameter_entry(p) for p in params.PARAMS]}
+    """The parameter file, uncompressed: every declared parameter, in the vehicle's index order,
+    with sitl-quad's start values as defaults (PX4-named ones too: ours, not PX4's)."""
+    start = params.vehicle_defaults()
+    doc = {"version": 1, "parameters": [parameter_entry(p, start[p.symbol]) for p in params.PARAMS]}
     return (json.dumps(doc, indent=1, ensure_ascii=True) + "\n").encode("ascii")
 
 
