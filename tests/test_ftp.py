@@ -171,3 +171,20 @@ def test_fuzz_never_raises_and_always_answers_seq_plus_one():
         assert first["seq"] == (head.seq + 1) & 0xFFFF and first["req_opcode"] == head.opcode, (n, first)
         assert all(len(p) == 251 for p in out)
         assert len(s.sessions) <= ftp.MAX_SESSIONS
+
+
+def test_sessions_are_per_link_and_the_files_are_built_on_the_first_request():
+    built = []
+
+    def files():
+        built.append(1)
+        return FILES
+
+    links = ftp.LinkServers(files)
+    assert built == []
+    a, b = object(), object()
+    assert links.for_link(a) is links.for_link(a) and links.for_link(a) is not links.for_link(b)
+    sid = open_file(links.for_link(a))["session"]
+    r = one(links.for_link(b), 30, Op.READ_FILE, session=sid, size=10)
+    assert r["data"] == bytes((Err.INVALID_SESSION,))  # the same client on another link has no session there
+    assert one(links.for_link(a), 32, Op.READ_FILE, session=sid, size=10)["data"] == FILE[:10]
