@@ -10,8 +10,11 @@ Needs the 'interop' extra (MAVProxy); skipped when MAVProxy is not installed.
 
 from __future__ import annotations
 
+import json
+import lzma
 import re
 import socket
+import time
 
 import pytest
 
@@ -67,6 +70,24 @@ def wait_mode(mp: ih.MavProxy, name: str, custom_mode: int, since: int, timeout:
     gives it: its prompt, which it re-prints as "NAME> " in front of the first line after a change."""
     mp.wait_for(rf"< HEARTBEAT \{{type : 2, autopilot : 12, .*custom_mode : {custom_mode},", timeout, since=since)
     assert mp.prompt_at(mp.last_index) == name, mp.tail(8)
+
+
+def test_mavproxy_ftp_gets_the_component_metadata_and_is_refused_the_rest(session, tmp_path):
+    """MAVProxy's own FTP client (its session ids, its burst reads) downloads the parameter
+    metadata QGroundControl reads; a listing is refused (UnknownCommand) and MAVProxy says so."""
+    sitl, mp = session
+    wait_connected(mp)
+    mp.wait_for(r"Received (\d+) parameters", 20.0)  # after its @PARAM/param.pck try was refused
+    dest = tmp_path / "parameters.json.xz"
+    _, m = mp.command(f"ftp get /etc/extras/parameters.json.xz {dest}", r"Wrote (\d+) bytes to", 20.0)
+    size = int(m.group(1))
+    deadline = time.monotonic() + STEP_TIMEOUT_S  # MAVProxy prints "Wrote" before it closes the file
+    while not (dest.exists() and dest.stat().st_size == size) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    doc = json.loads(lzma.decompress(dest.read_bytes()))
+    assert [e["name"] for e in doc["parameters"]] == [p.mav_name for p in sitl_params.PARAMS]
+    mp.command("ftp list /", r"LIST: OP .*opcode:129 req_opcode:3 size:1 .*\[7\]", STEP_TIMEOUT_S)
+    assert sitl.proc.poll() is None
 
 
 def test_mavproxy_sees_vehicle_and_fetches_every_parameter(session):

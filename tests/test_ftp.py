@@ -34,8 +34,8 @@ def one(server, *a, owner=QGC, now=0.0, **kw):
     return parse(out[0])
 
 
-def open_file(server, path=b"/etc/extras/f.bin", seq=1, owner=QGC):
-    r = one(server, seq, Op.OPEN_FILE_RO, path, owner=owner)
+def open_file(server, path=b"/etc/extras/f.bin", seq=1, owner=QGC, session=0):
+    r = one(server, seq, Op.OPEN_FILE_RO, path, owner=owner, session=session)
     assert (r["opcode"], r["seq"], r["req_opcode"], r["size"]) == (Op.ACK, seq + 1, Op.OPEN_FILE_RO, 4)
     return r
 
@@ -43,9 +43,18 @@ def open_file(server, path=b"/etc/extras/f.bin", seq=1, owner=QGC):
 def test_open_gives_a_session_and_the_size_with_or_without_the_leading_slash():
     s = ftp.FtpServer(FILES)
     a = open_file(s)
-    assert struct.unpack("<I", a["data"])[0] == len(FILE)
-    b = open_file(s, b"etc/extras/f.bin", seq=3)
-    assert b["session"] != a["session"]
+    assert struct.unpack("<I", a["data"])[0] == len(FILE) and a["session"] == 0  # QGC asks for 0
+    b = open_file(s, b"etc/extras/f.bin", seq=3, session=195)  # MAVProxy picks its own id
+    assert b["session"] == 195 and set(s.sessions) == {0, 195}
+
+
+def test_a_session_id_held_by_another_client_is_not_given_and_one_held_by_the_same_is_renewed():
+    s = ftp.FtpServer(FILES)
+    open_file(s)
+    other = open_file(s, seq=3, owner=(1, 230))
+    assert other["session"] not in (0,) and s.sessions[other["session"]].owner == (1, 230)
+    again = open_file(s, seq=5)  # QGC lost track of session 0 (a download cut short): it gets it anew
+    assert again["session"] == 0 and len(s.sessions) == 2
 
 
 def test_open_of_a_missing_file_is_file_not_found():
@@ -118,10 +127,10 @@ def test_sessions_belong_to_their_owner_and_terminate_and_reset_close_them():
 def test_no_more_than_max_sessions_and_idle_ones_close():
     s = ftp.FtpServer(FILES)
     for i in range(ftp.MAX_SESSIONS):
-        open_file(s, seq=2 * i)
-    r = one(s, 100, Op.OPEN_FILE_RO, b"etc/extras/f.bin")
+        open_file(s, seq=2 * i, session=i)
+    r = one(s, 100, Op.OPEN_FILE_RO, b"etc/extras/f.bin", session=9)
     assert r["data"] == bytes((Err.NO_SESSIONS_AVAILABLE,))
-    r = one(s, 102, Op.OPEN_FILE_RO, b"etc/extras/f.bin", now=ftp.SESSION_IDLE_S + 1)
+    r = one(s, 102, Op.OPEN_FILE_RO, b"etc/extras/f.bin", session=9, now=ftp.SESSION_IDLE_S + 1)
     assert r["opcode"] == Op.ACK and len(s.sessions) == 1
 
 

@@ -3,8 +3,11 @@
 The operations QGroundControl's FTPManager downloads a file with, as PX4's mavlink_ftp.cpp answers
 them (https://mavlink.io/en/services/ftp.html):
 
-- OpenFileRO: ACK with a new session id and the file's size (uint32, size 4); NAK FileNotFound for
-  a path that is not served, NoSessionsAvailable when MAX_SESSIONS of the link are open.
+- OpenFileRO: ACK with a session id and the file's size (uint32, size 4). The id is the one the
+  request carries when that is free (as ArduPilot: MAVProxy picks its own ids and routes the replies
+  by them; QGroundControl asks for 0 and reads the id from the ACK), else the next free one; a
+  client opening an id it already holds gets it anew (it lost track of it). NAK FileNotFound for a
+  path that is not served, NoSessionsAvailable when MAX_SESSIONS of the link are open.
 - ReadFile: ACK with up to `size` bytes (0: as many as fit, 239) from `offset`, the offset echoed;
   NAK EOF from the end of the file on.
 - BurstReadFile: no ACK of its own; the chunks follow at once, each an ACK (req_opcode BurstReadFile)
@@ -17,7 +20,7 @@ Every reply has the request's sequence number + 1 and its opcode in req_opcode; 
 error in data[0] (size 1), numbered as MAV_FTP_ERR. Any other opcode (writes, ListDirectory, CRC32,
 ...) is NAK UnknownCommand, so that MAVProxy's `ftp` and its parameter download fall back as before;
 a `size` beyond 239 is NAK InvalidDataSize. A session belongs to the (system, component) that opened
-it; sessions idle for SESSION_IDLE_S of vehicle time are closed (PX4: 30 s). As PX4, a request
+it (and to the link); sessions idle for SESSION_IDLE_S of vehicle time are closed (PX4: 30 s). As PX4, a request
 repeated with the same sequence number (its reply was lost) gets the last reply again when that
 reply was small (at most 4 data bytes: an open, a terminate, a NAK); larger replies are data, re-read.
 (PX4 compares the sequence number only; here the whole request must be the same.)
@@ -168,11 +171,16 @@ class FtpServer:
         data = self.files.get(req.path())
         if data is None:
             return [nak(req, Err.FILE_NOT_FOUND)]
+        asked = self.sessions.get(req.session)
+        if asked is not None and asked.owner == owner:
+            del self.sessions[req.session]  # the client opens again what it thinks is free: it lost track
         if len(self.sessions) >= MAX_SESSIONS:
             return [nak(req, Err.NO_SESSIONS_AVAILABLE)]
-        while self.next_id in self.sessions:
-            self.next_id = (self.next_id + 1) % 256
-        sid, self.next_id = self.next_id, (self.next_id + 1) % 256
+        sid = req.session
+        if sid in self.sessions:
+            while self.next_id in self.sessions:
+                self.next_id = (self.next_id + 1) % 256
+            sid, self.next_id = self.next_id, (self.next_id + 1) % 256
         self.sessions[sid] = Session(sid, owner, data, now_s)
         return [reply(req, Op.ACK, struct.pack("<I", len(data)), session=sid)]
 
