@@ -62,7 +62,7 @@ class Context:
                  broadcast: Callable[[object], None], schedule: StreamScheduler,
                  send_now: Callable[[object, str], None], mav: mavlink.MAVLink,
                  params_changed: Callable[[], None] = lambda: None, signing: Signing | None = None, *,
-                 missions: Any, param_server: Callable[[Context, object], Any]):
+                 missions: Any, param_server: Callable[[Context, object], Any], ftp: Any = None):
         self.v = vehicle
         self.ident = ident
         self.reply = reply
@@ -74,6 +74,8 @@ class Context:
         self.missions = missions
         self.signing = signing if signing is not None else Signing()
         self._param_server = param_server
+        self.ftp = ftp
+        """The MAVLink FTP server of each link (sitl.mav.ftp.LinkServers)."""
 
     def params(self, endpoint) -> Any:
         return self._param_server(self, endpoint)

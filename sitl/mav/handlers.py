@@ -4,7 +4,7 @@ Only the servers (server.py, and fleetserver.py through it) import this module; 
 share sitl.mav.context (Context, Identity, Command, BadValue, Unsupported) instead.
 
 One dispatch style everywhere: each job's module has a table `HANDLERS = {message type:
-handler(ctx, endpoint, msg)}` (commands.py, setpoints.py, paramproto.py, mission.py, services.py), and the
+handler(ctx, endpoint, msg)}` (commands.py, setpoints.py, paramproto.py, mission.py, services.py, ftp.py), and the
 commands have `COMMANDS = {MAV_CMD: handler(ctx, endpoint, cmd)}`. Messages addressed to another
 system or component are not ours to act on or to acknowledge.
 """
@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 from typing import Callable
 
-from sitl.mav import commands, mission, paramproto, services, setpoints
+from sitl.mav import commands, ftp, metadata, mission, paramproto, services, setpoints
 from sitl.mav.context import Context, Identity
 from sitl.mav.mavlink import mavlink
 from sitl.mav.paramproto import ParamServer
@@ -29,10 +29,11 @@ def new_context(vehicle: Vehicle, ident: Identity, reply: Callable[[object, obje
                 broadcast: Callable[[object], None], schedule: StreamScheduler,
                 send_now: Callable[[object, str], None], mav: mavlink.MAVLink,
                 params_changed: Callable[[], None] = lambda: None, signing: Signing | None = None) -> Context:
-    """The Context of one vehicle's handlers (sitl.mav.context), with a fresh mission protocol and
-    the parameter server of this package."""
+    """The Context of one vehicle's handlers (sitl.mav.context), with a fresh mission protocol, the
+    parameter server of this package and an FTP server per link (the component metadata files)."""
     return Context(vehicle, ident, reply, broadcast, schedule, send_now, mav, params_changed, signing,
-                   missions=mission.MissionProtocol(), param_server=param_server)
+                   missions=mission.MissionProtocol(), param_server=param_server,
+                   ftp=ftp.LinkServers(lambda: metadata.build().files))
 
 
 def param_server(ctx: Context, endpoint) -> ParamServer:
@@ -42,7 +43,7 @@ def param_server(ctx: Context, endpoint) -> ParamServer:
 
 
 HANDLERS = {**commands.HANDLERS, **setpoints.HANDLERS, **paramproto.HANDLERS, **mission.HANDLERS,
-            **services.HANDLERS}
+            **services.HANDLERS, **ftp.HANDLERS}
 """Every handled message type; anything else is ignored."""
 
 
