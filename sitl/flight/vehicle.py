@@ -18,20 +18,25 @@ from typing import Sequence
 
 import numpy as np
 
-from sitl import battery, loop, mission, params, plant, scenarios, sensors, smc
+from sitl import battery, loop, params, plant, scenarios, sensors, smc
 from sitl.flight import failsafe
 from sitl.flight.commander import Commander
 from sitl.flight.envelope import ENVELOPE_POS_M, envelope_breach
-from sitl.flight.navigator import Event, Navigator
+from sitl.flight.navigator import Navigator
 from sitl.flight.position import PositionControl
 from sitl.flight.rows import Fleet, Row
 from sitl.flight.types import (ARRIVED_M, GROUND_REF_M, LANDED_ALT_M, LANDED_SPEED_M_S, MAX_QUEUED_TEXTS,
-                               NOTICE_INTERVAL_S, FailsafeAction, Mode, Refused, Setpoint)
+                               NOTICE_INTERVAL_S, Mode, Refused, Setpoint)
 
 log = logging.getLogger(__name__)
 _noise_key = operator.itemgetter("noise_pos", "noise_ang", "noise_acc")
 _FLYING = (Mode.TAKEOFF, Mode.LAND, Mode.MISSION, Mode.RETURN)
 """The modes in which the navigator makes progress."""
+
+
+def _commander(name: str) -> property:
+    """The commander's command `name`, as the vehicle's own (v.arm() is v.commander.arm())."""
+    return property(lambda self: getattr(self.commander, name), doc=getattr(Commander, name).__doc__)
 
 
 class Vehicle(Row):
@@ -52,7 +57,7 @@ class Vehicle(Row):
         self.pending_params: dict[str, float] = {}
         """Stored parameter values not yet in force (symbol -> value): they apply at reboot, or
         (params.Applies.START) at the next start of sitl-quad."""
-        self.commander, self.nav = Commander(), Navigator()
+        self.commander, self.nav = Commander(self), Navigator()
         self._reset()
         if paper is not None:
             self.start_paper(scenarios.SCENARIOS[paper])
@@ -81,6 +86,19 @@ class Vehicle(Row):
     mission = property(lambda self: self.nav.mission, doc="The loaded mission (sitl.mission.Executor).")
     target = property(lambda self: self.nav.target, doc="Where the current mode wants the vehicle.")
     ref = property(lambda self: self.position.ref, doc="This period's controller reference (smc.Reference).")
+
+    # ----- commands: the commander's (each raises Refused with the reason) ------------------------
+    arm = _commander("arm")
+    disarm = _commander("disarm")
+    takeoff = _commander("takeoff")
+    hold = _commander("hold")
+    land = _commander("land")
+    return_home = _commander("return_home")
+    offboard = _commander("offboard")
+    start_mission = _commander("start_mission")
+    load_mission = _commander("load_mission")
+    set_mission_current = _commander("set_mission_current")
+    reposition = _commander("reposition")
 
     @property
     def estimate(self) -> np.ndarray:
@@ -133,102 +151,6 @@ class Vehicle(Row):
             return
         self._noticed_at[cause] = self.t
         self.say(severity, text)
-
-    # ----- commands (each raises Refused with the reason) -----------------------------------------
-    def arm(self) -> None:
-        if self.armed:
-            return
-        self.commander.check_arm(self.controller_fault, self.battery.warning, self.battery_reading.remaining,
-                                 self.setpoint_fresh())
-        self.commander.arm()
-        if self.mode == Mode.READY:
-            self.nav.hold_here(self.estimate)
-            self.commander.enter(Mode.HOLD)
-        elif self.mode == Mode.MISSION:
-            self._resume_mission()
-        self.say(6, "Armed")
-
-    def disarm(self, force: bool = False) -> None:
-        if not self.armed:
-            return
-        if not (force or self.landed or self.estimate[2] < LANDED_ALT_M):
-            raise Refused("Disarming denied: not landed")
-        self._disarm_now("Disarmed")
-
-    def takeoff(self, altitude_m: float | None) -> None:
-        """Climb to altitude_m above home (None: MIS_TAKEOFF_ALT). Accepted while disarmed."""
-        alt = self.p["takeoff_alt"] if altitude_m is None else float(altitude_m)
-        if not 0.1 <= alt <= 100.0:
-            raise Refused(f"Takeoff denied: altitude {alt:.2f} m outside [0.1, 100] m")
-        self.commander.need_not_paper("Takeoff")
-        self.nav.takeoff(self.estimate, alt)
-        self.commander.enter(Mode.TAKEOFF)
-        self.say(6, f"Takeoff to {alt:.2f} m")
-
-    def hold(self) -> None:
-        """HOLD; accepted on the ground while disarmed (the vehicle then stays READY, which
-        reports as HOLD, as a disarmed PX4 does)."""
-        self.commander.need_not_paper("Hold")
-        if not self.armed:
-            self.commander.enter(Mode.READY)
-            return
-        self._hold_now()
-
-    def land(self) -> None:
-        self.commander.need_armed("Land")
-        self._land()
-
-    def return_home(self) -> None:
-        self.commander.need_armed("Return")
-        self._return()
-
-    def offboard(self) -> None:
-        """OFFBOARD, accepted when a setpoint arrived within COM_OF_LOSS_T (PX4); the last
-        setpoint takes effect at once."""
-        self.commander.need_not_paper("Offboard")
-        if not self.setpoint_fresh():
-            raise Refused("Offboard denied: no setpoint within COM_OF_LOSS_T")
-        self.commander.enter(Mode.OFFBOARD)
-        self.failsafe.offboard_lost = False
-        self.say(6, "Offboard")
-
-    def start_mission(self) -> None:
-        """AUTO.MISSION: fly the loaded mission from its current item (accepted disarmed too: it
-        starts when armed, as PX4)."""
-        self.commander.need_not_paper("Mission")
-        if self.mission.count == 0:
-            raise Refused("Mission denied: no mission loaded")
-        self.commander.need_no_crash("Mission")
-        self.commander.enter(Mode.MISSION)
-        if self.armed:
-            self._resume_mission()
-        self.say(6, "Mission started" if self.mission.state is not mission.State.ACTIVE else "Mission resumed")
-
-    def load_mission(self, plan: mission.Plan) -> None:
-        """A new mission (paper frame, checked); in MISSION it is flown from its current item at once.
-        An empty plan clears the mission (in MISSION the vehicle then holds)."""
-        self.nav.mission = mission.Executor(plan)
-        if self.mode == Mode.MISSION:
-            if not plan.items:
-                self.nav.hold_here(self.estimate)
-                self.commander.enter(Mode.HOLD if self.armed else Mode.READY)
-            elif self.armed:
-                self._resume_mission()
-
-    def set_mission_current(self, seq: int) -> None:
-        """DO_SET_MISSION_CURRENT: continue from item seq (flown at once in MISSION)."""
-        try:
-            self.mission.set_current(seq)
-        except ValueError as why:
-            raise Refused(str(why)) from None
-        if self.mode == Mode.MISSION and self.armed:
-            self._resume_mission()
-
-    def reposition(self, pos: np.ndarray, psi: float | None) -> None:
-        """DO_REPOSITION: fly to paper [x, y, z] and hold there."""
-        self.commander.need_armed("Reposition")
-        self.nav.reposition(pos, psi)
-        self.commander.enter(Mode.HOLD)
 
     def reboot(self) -> None:
         """MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN: back at home, disarmed, the filter and any crash,
@@ -295,10 +217,10 @@ class Vehicle(Row):
             for detect in failsafe.DETECTORS:
                 trigger = detect(self)
                 if trigger is not None:
-                    done = "" if trigger.action is None else f", {self.act(trigger.action)}"
+                    done = "" if trigger.action is None else f", {self.commander.act(trigger.action)}"
                     self.say(trigger.severity, trigger.text + done)
             if self.mode in _FLYING:
-                self._navigate()
+                self.commander.navigate()
             self._position()
         self.period_noise = self.noise()
 
@@ -322,42 +244,7 @@ class Vehicle(Row):
         self.position.ref = smc.hold(wreck[plant.DOF_POS])
         self.say(2, f"Crash: {cause}; motors off. Reboot to restart")
 
-    def act(self, action: FailsafeAction) -> str:
-        """Carry out a failsafe action whatever the arming state; returns what was done."""
-        if not self.armed:
-            if self.mode == Mode.OFFBOARD:
-                self.commander.enter(Mode.READY)
-            return "disarmed: nothing to do"
-        if action is FailsafeAction.LAND:
-            self._land()
-            return "landing"
-        if action is FailsafeAction.RETURN:
-            self._return()
-            return "returning"
-        if action is FailsafeAction.HOLD:
-            self._hold_now()
-            return "holding"
-        if action is FailsafeAction.TERMINATE:
-            self.commander.terminate("geofence")
-            return "flight terminated"
-        return "no action"
-
     # ----- the modes' parts -----------------------------------------------------------------------
-    def _navigate(self) -> None:
-        mode, est = self.mode, self.estimate
-        event = self.nav.progress(mode, self.armed, est, self.t, self._mission_limits, self.p)
-        if event is Event.TAKEOFF_DONE:
-            self.commander.enter(Mode.HOLD)
-            self.say(6, "Takeoff complete, holding")
-        elif event is Event.TOUCHDOWN:
-            self._disarm_now("Landed, disarmed")
-            if mode == Mode.MISSION:
-                self.mission.touched_down(self.t, est[0:3])
-        elif event is Event.LAND:
-            self._land()
-        elif event is Event.RETURN:
-            self._return()
-
     def _position(self) -> None:
         """This period's reference from the target (sitl.flight.position)."""
         if not self.armed:
@@ -368,31 +255,6 @@ class Vehicle(Row):
             self.position.update(self.target, self.mode, self.mode == Mode.MISSION,
                                  self.mode == Mode.LAND or self.nav.mission_landing(self.mode), self.p)
 
-    @property
-    def _mission_limits(self) -> mission.Limits:
-        return mission.Limits(self.p["acc_rad"], self.p["alt_rad"], self.p["takeoff_alt"],
-                              min(self.p["xy_cruise"], self.p["xy_vel_max"]))
-
-    def _resume_mission(self) -> None:
-        self.nav.resume_mission(self.estimate, self.landed or self.estimate[2] < GROUND_REF_M, self._mission_limits)
-
-    def _hold_now(self) -> None:
-        self.nav.hold_here(self.estimate)
-        self.commander.enter(Mode.HOLD)
-
-    def _land(self) -> None:
-        self.nav.land(self.estimate)
-        self.commander.enter(Mode.LAND)
-        self.say(6, "Landing")
-
-    def _return(self) -> None:
-        self.nav.return_home(self.estimate, self.p["rtl_alt"])
-        self.commander.enter(Mode.RETURN)
-        self.say(6, "Returning to launch")
-
-    def _disarm_now(self, text: str) -> None:
-        self.commander.disarm()
-        self.say(6, text)
 
 
 def fleet_of(ps: Sequence[dict], rngs: Sequence[np.random.Generator],
