@@ -1,5 +1,5 @@
 """The modes on the wire: every flight mode has its PX4 custom_mode and its generic number, and the
-generic numbers are a fixed table (they do not follow the order of sitl.vehicle.Mode)."""
+generic numbers are a fixed table (they do not follow the order of sitl.flight.types.Mode)."""
 
 import numpy as np
 import pytest

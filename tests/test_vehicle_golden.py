@@ -1,6 +1,6 @@
 """The golden per-period trace of one Vehicle flown through every command, mode and failsafe.
 
-tests/vehicle_script.py flies a `sitl.vehicle.Vehicle` directly (no sockets, no clock, seed 7):
+tests/vehicle_script.py flies a `sitl.flight.vehicle.Vehicle` (a fleet of one) directly (no sockets, no clock, seed 7):
 arm, takeoff, offboard (position, then velocity with a yaw rate), offboard loss (land), hold,
 reposition, land, a mission with DO_JUMP, CHANGE_SPEED, LOITER_TIME and RETURN, a commanded
 return interrupted by hold, link loss (return) and its recovery, the battery's low, critical

@@ -383,7 +383,7 @@ class Snapshot:
     @cached_property
     def _target(self) -> tuple[list[float], list[float], float]:
         """The reference in NED (converted again only when the vehicle has a new reference object:
-        an unchanged reference is the same object, sitl.vehicle)."""
+        an unchanged reference is the same object, sitl.flight.position)."""
         k = _kinematics(np.concatenate([self._ref.pos, self._ref.vel]), _ZEROS6, self.home)
         return k.pos_ned_m, k.vel_ned_m_s, k.euler_rad[2]
 
