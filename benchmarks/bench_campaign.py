@@ -28,14 +28,16 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from sitl import batch, campaign, params, scenarios  # noqa: E402
+from sitl import params, scenarios  # noqa: E402
+
+from sitl.campaign import batch, chunks as campaign  # noqa: E402
 
 SCENARIO = "4.2"
 SC = scenarios.SCENARIOS[SCENARIO]
 
 
 def _params(dt: float) -> dict[str, float]:
-    return batch.scenario_params(params.with_overrides(params.defaults(), {"dt": dt}), SC)
+    return scenarios.scenario_params(params.with_overrides(params.defaults(), {"dt": dt}), SC)
 
 
 def _timed(p, runs: int, size: int, client) -> float:

@@ -28,7 +28,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from sitl import batch, frames, loop, params, scenarios, smc  # noqa: E402
+from sitl import frames, loop, params, scenarios, smc  # noqa: E402
+
+from sitl.campaign import batch  # noqa: E402
 from sitl.mav import framing, snapshot  # noqa: E402
 from sitl.mav.context import Identity  # noqa: E402
 from sitl.mav.link import Endpoint, Link  # noqa: E402
@@ -107,7 +109,7 @@ def _sitl_server(links: int) -> Server:
 
 
 def _mc_params(dt: float) -> dict[str, float]:
-    return batch.scenario_params(params.with_overrides(params.defaults(), {"dt": dt}), SC)
+    return scenarios.scenario_params(params.with_overrides(params.defaults(), {"dt": dt}), SC)
 
 
 def _plain_single_run(p, seed: int) -> list:

@@ -145,9 +145,7 @@ def _parameters(args) -> dict[str, float]:
         except ValueError as exc:
             raise ValueError(f"--param: {exc}") from None
     if args.paper:
-        from sitl import batch
-
-        p = batch.scenario_params(p, scenarios.SCENARIOS[args.paper])
+        p = scenarios.scenario_params(p, scenarios.SCENARIOS[args.paper])
     return p
 
 

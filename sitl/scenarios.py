@@ -10,6 +10,7 @@ from typing import Mapping, NamedTuple
 
 import numpy as np
 
+from sitl import okf
 from sitl.sensors import NoiseModel
 
 
@@ -70,3 +71,12 @@ def reference(scenario: Scenario, batch_shape: tuple[int, ...] = ()) -> np.ndarr
 def steps(scenario: Scenario, p: Mapping[str, float]) -> int:
     """Number of control periods in the scenario at T = p["dt"]."""
     return int(round(scenario.duration_s / p["dt"]))
+
+
+def scenario_params(base: Mapping[str, float], scenario: Scenario) -> dict[str, float]:
+    """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise
+    (and Q's floor from OKF_Q_FLOOR); the paper's and the adaptive preset know nothing of it."""
+    p = dict(base)
+    if int(p["filter"]) == okf.Preset.TUNED:
+        p.update(tuned_filter(scenario.noise, p["q_floor"]))
+    return p

@@ -5,7 +5,11 @@ the bound's helpers agree with scipy."""
 import numpy as np
 import pytest
 
-from sitl import batch, bounds, kernels, loop, metrics, okf, params, scenarios, sensors, smc
+from sitl import kernels, loop, okf, params, scenarios, sensors, smc
+
+
+
+from sitl.campaign import batch, bounds, metrics
 
 
 def _params(**over):
@@ -147,7 +151,7 @@ def test_whole_run_nees_is_honest_from_the_switch_on(dt, runs):
     the covariance floor, R's restart shares and the restart of ln Q from OKF_AD_Q_WIDE it was
     2.91 (0.2 s) and 3.91 (0.01 s) over 200 runs: P stayed at what the noiseless phase gave while
     the first noisy measurements were fused with R at its floor, and at 0.01 s Q sat at its floor."""
-    p = batch.scenario_params(_params(dt=dt), scenarios.SCENARIOS["4.2"])
+    p = scenarios.scenario_params(_params(dt=dt), scenarios.SCENARIOS["4.2"])
     nees = metrics.compute(batch.run(p, scenarios.SCENARIOS["4.2"], list(range(runs))))["nees_mean"]
     assert 1.5 <= np.median(nees) <= 2.5
 

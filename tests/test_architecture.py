@@ -4,8 +4,10 @@ Every module of sitl/ outside sitl/mav/ is pure (no wire, clock, screen or event
 import of a module that is not pure) unless it is one of the known drivers below. A new module is
 therefore pure until it is added to DRIVERS; a renamed or deleted module in NUMERICS fails.
 
-Layers by folder: the pure modules of sitl/ below the wire (sitl/mav/) below the drivers; an
-import never goes up. No import circle among the modules of sitl/ and gcs/, counting the imports
+Layers by folder (FOLDER_LAYERS): the numerics (sitl/*.py) below the flight logic (sitl/flight/)
+below the wire (sitl/mav/) below the drivers (cli, fleetcli, realtime); the campaigns
+(sitl/campaign/) sit on the numerics beside the flight logic and the wire, and neither side
+imports the other. No import circle among the modules of sitl/ and gcs/, counting the imports
 under `if TYPE_CHECKING:` and inside functions (read from the AST, not from what Python loads).
 """
 
@@ -17,10 +19,12 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SITL = ROOT / "sitl"
-NUMERICS = ["params", "plant", "sensors", "okf", "smc", "loop", "scenarios", "batch", "metrics", "frames",
-            "battery", "flight/types", "flight/envelope", "flight/commander", "flight/failsafe", "flight/navigator",
+NUMERICS = ["params", "plant", "sensors", "okf", "smc", "loop", "scenarios", "frames",
+            "battery", "campaign/batch", "campaign/metrics", "campaign/bounds", "campaign/bound_sums",
+            "campaign/sweep", "campaign/jsonvalues", "flight/types", "flight/envelope", "flight/commander", "flight/failsafe", "flight/navigator",
             "flight/position", "flight/rows", "flight/vehicle"]
-DRIVERS = {"cli.py", "fleetcli.py", "realtime.py", "batch_cli.py", "figures.py", "campaign.py"}
+DRIVERS = {"cli.py", "fleetcli.py", "realtime.py", "campaign/cli.py", "campaign/figures.py", "campaign/chunks.py"}
+"""Paths below sitl/ of the modules that may touch the clock, the screen or a cluster."""
 PACKAGE_FILES = {"__init__.py", "__main__.py"}
 FORBIDDEN_IN_NUMERICS = {"pymavlink", "socket", "time", "rich", "asyncio", "select"}
 
@@ -51,7 +55,7 @@ def _pure_modules() -> list[Path]:
     """sitl/**.py outside sitl/mav/, minus the drivers and the package files."""
     return sorted(path for path in SITL.rglob("*.py")
                   if "mav" not in path.relative_to(SITL).parts[:-1]
-                  and path.name not in DRIVERS | PACKAGE_FILES)
+                  and str(path.relative_to(SITL)) not in DRIVERS and path.name not in PACKAGE_FILES)
 
 
 def _module_name(path: Path) -> str:
@@ -201,17 +205,22 @@ def test_the_circle_finder_counts_type_checking_and_function_level_imports(tmp_p
     assert import_circles(graph) == [["sitl.a", "sitl.b", "sitl.c"]]
 
 
-LAYERS = {"numerics": 0, "wire": 1, "driver": 2}
-"""sitl/*.py (pure) below sitl/mav/ below the drivers (DRIVERS): an import never goes up a layer."""
+FOLDER_LAYERS = {"numerics": {"numerics"}, "flight": {"numerics", "flight"}, "campaign": {"numerics", "campaign"},
+                 "wire": {"numerics", "flight", "wire"},
+                 "driver": {"numerics", "flight", "campaign", "wire", "driver"}}
+"""Each layer and the layers it may import: sitl/*.py below sitl/flight/ below sitl/mav/ below the
+drivers; sitl/campaign/ on the numerics only, and no flight or wire module imports it."""
 
 
 def _layer(module: str) -> str:
     parts = module.split(".")
     if parts[0] != "sitl" or len(parts) == 1:
         return "other"
-    if parts[1] == "mav":
-        return "wire"
-    return "driver" if f"{parts[1]}.py" in DRIVERS else "numerics"
+    if "/".join(parts[1:]) + ".py" in DRIVERS:
+        return "driver"
+    if parts[1] in ("mav", "flight", "campaign"):
+        return {"mav": "wire"}.get(parts[1], parts[1]) if len(parts) > 2 else "other"
+    return "numerics"
 
 
 def test_imports_never_go_up_a_layer():
@@ -221,8 +230,15 @@ def test_imports_never_go_up_a_layer():
         for target in edges:
             if _layer(target) == "other":
                 continue
-            assert LAYERS[_layer(target)] <= LAYERS[_layer(module)], f"{module} ({_layer(module)}) imports " \
-                                                                   f"{target} ({_layer(target)})"
+            assert _layer(target) in FOLDER_LAYERS[_layer(module)], \
+                f"{module} ({_layer(module)}) imports {target} ({_layer(target)})"
+
+
+def test_every_module_of_sitl_has_a_layer():
+    """A new folder needs a row in FOLDER_LAYERS."""
+    for module in _module_paths():
+        if module.startswith("sitl.") and module.count(".") > 1:
+            assert module.split(".")[1] in ("mav", "flight", "campaign"), module
 
 
 def test_the_message_dispatch_is_imported_only_by_the_servers():

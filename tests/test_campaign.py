@@ -13,7 +13,10 @@ import sys
 import numpy as np
 import pytest
 
-from sitl import batch, batch_cli, bound_sums, campaign, metrics, params, scenarios
+from sitl import params, scenarios
+
+
+from sitl.campaign import batch, cli as batch_cli, bound_sums, chunks as campaign, metrics
 
 distributed = pytest.importorskip("distributed", reason="needs the cluster extra (dask[distributed])")
 
@@ -22,7 +25,7 @@ SCENARIO = "4.2"
 
 def _params(**overrides) -> dict[str, float]:
     p = params.with_overrides(params.defaults(), {"dt": 0.2, **overrides})
-    return batch.scenario_params(p, scenarios.SCENARIOS[SCENARIO])
+    return scenarios.scenario_params(p, scenarios.SCENARIOS[SCENARIO])
 
 
 def _one_batch(p, seeds) -> dict[str, np.ndarray]:
@@ -213,7 +216,7 @@ def _assert_close_block(got, want, rel=1e-9):
 def test_chunked_bound_sums_give_the_bound_block_of_one_batch(size):
     """A process noise step (recovery bins) and the adaptive preset (Q, R vary per run)."""
     scenario = scenarios.SCENARIOS["qstep"]
-    p = batch.scenario_params(params.with_overrides(params.defaults(), {"dt": 0.2, "filter": "adaptive"}), scenario)
+    p = scenarios.scenario_params(params.with_overrides(params.defaults(), {"dt": 0.2, "filter": "adaptive"}), scenario)
     seeds = range(3, 10)
     (cell,) = campaign.run_cells([p], "qstep", seeds, size)
     got = bound_sums.summary(cell.bound, 0.2, scenario.noise, scenario.proc_from_s)

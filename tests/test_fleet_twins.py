@@ -12,7 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sitl import batch, scenarios
+from sitl import scenarios
+
 from sitl.flight.vehicle import fleet_of
 from sitl.flight.vehicle import Vehicle
 from tests import vehicle_script as vs
@@ -21,7 +22,7 @@ SEEDS = (3, 4, 5)
 
 
 def _paper_params(name: str) -> dict[str, float]:
-    return batch.scenario_params(vs.flight_params(), scenarios.SCENARIOS[name])
+    return scenarios.scenario_params(vs.flight_params(), scenarios.SCENARIOS[name])
 
 
 def _compare(k: int, twins: list[tuple[Vehicle, Vehicle]], messages: list[int]) -> None:

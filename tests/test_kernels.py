@@ -11,7 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sitl import batch, kernels, loop, okf, packing, params, plant, scenarios, sensors, smc
+from sitl import kernels, loop, okf, packing, params, plant, scenarios, sensors, smc
+
+
+from sitl.campaign import batch
 
 TOL = dict(rtol=1e-12, atol=1e-12)
 SEED = 20250101
@@ -230,7 +233,7 @@ def test_disarmed_rows_of_a_batch_get_no_thrust():
 
 
 def test_batch_rows_are_bit_identical_to_single_runs_and_batch_shapes_broadcast():
-    p = batch.scenario_params(_params(dt=0.05), scenarios.SCENARIOS["4.2"])
+    p = scenarios.scenario_params(_params(dt=0.05), scenarios.SCENARIOS["4.2"])
     sc = scenarios.SCENARIOS["4.2"]._replace(noise=scenarios.SCENARIOS["4.2"].noise._replace(start_s=0.0),
                                              duration_s=3.0)
     tr = batch.run(p, sc, [11, 12, 13])

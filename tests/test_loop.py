@@ -6,14 +6,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sitl import batch, loop, metrics, params, plant, scenarios, smc
+from sitl import loop, params, plant, scenarios, smc
+
+
+from sitl.campaign import batch, metrics
 
 GOLDEN = Path(__file__).parent / "golden" / "trace_4.2_seed7.json"
 
 
 def _summary(scenario, runs=20, **over):
     p = params.with_overrides(params.defaults(), over)
-    p = batch.scenario_params(p, scenarios.SCENARIOS[scenario])
+    p = scenarios.scenario_params(p, scenarios.SCENARIOS[scenario])
     return metrics.summarise(metrics.compute(batch.run(p, scenarios.SCENARIOS[scenario], range(runs))))
 
 
@@ -22,7 +25,7 @@ def _med(summary, key):
 
 
 def test_same_seed_same_run_bit_for_bit_and_another_seed_differs():
-    p = batch.scenario_params(params.defaults(), scenarios.SCENARIOS["4.2"])
+    p = scenarios.scenario_params(params.defaults(), scenarios.SCENARIOS["4.2"])
     a = batch.run(p, scenarios.SCENARIOS["4.2"], [3, 4])
     b = batch.run(p, scenarios.SCENARIOS["4.2"], [3, 4])
     single = batch.run(p, scenarios.SCENARIOS["4.2"], [4])
@@ -139,7 +142,7 @@ def test_paper_filter_does_not_track_4_2():
 
 def golden_trace() -> dict:
     """A short fixed-seed run of scenario 4.2 (first 80 periods at T = 0.2 s), rounded to 1e-9."""
-    p = batch.scenario_params(params.defaults(), scenarios.SCENARIOS["4.2"])
+    p = scenarios.scenario_params(params.defaults(), scenarios.SCENARIOS["4.2"])
     p["dt"] = 0.2
     sc = scenarios.SCENARIOS["4.2"]._replace(duration_s=16.0)
     tr = batch.run(p, sc, [7])

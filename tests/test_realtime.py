@@ -4,7 +4,9 @@ import io
 
 import numpy as np
 
-from sitl import batch, frames, params, realtime, scenarios
+from sitl import frames, params, realtime, scenarios
+
+from sitl.campaign import batch
 from sitl.mav.context import Identity
 from sitl.mav.link import Endpoint, Link
 from sitl.mav.mavlink import mavlink
@@ -66,7 +68,7 @@ class Recorder:
 
 def _server(scenario="4.1", seed=5, dt=0.2, paper=True):
     p = params.with_overrides(params.defaults(), {"dt": dt, "ground": 1})
-    p = batch.scenario_params(p, scenarios.SCENARIOS[scenario])
+    p = scenarios.scenario_params(p, scenarios.SCENARIOS[scenario])
     ep = RecordingEndpoint()
     vehicle = Vehicle(p, np.random.default_rng(seed), paper=scenario if paper else None)
     ident = Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, frames.Home(47.0, 8.0, 500.0))

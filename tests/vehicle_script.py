@@ -16,7 +16,8 @@ from typing import Callable, Iterator
 
 import numpy as np
 
-from sitl import batch, mission, params, scenarios
+from sitl import mission, params, scenarios
+
 from sitl.flight.vehicle import Vehicle
 
 from sitl.flight.types import Mode, Refused, Setpoint
@@ -305,7 +306,7 @@ class Recorder:
 
 def fly_paper(name: str, seed: int, seconds: float) -> Recorder:
     """A paper scenario (`sitl-quad --paper NAME`: PAPER mode, its noise and filter) for `seconds`."""
-    p = batch.scenario_params(flight_params(), scenarios.SCENARIOS[name])
+    p = scenarios.scenario_params(flight_params(), scenarios.SCENARIOS[name])
     v = Vehicle(p, np.random.default_rng(seed), paper=name)
     rec = Recorder(v)
     for _ in range(int(round(seconds / p["dt"]))):

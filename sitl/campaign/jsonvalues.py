@@ -1,4 +1,4 @@
-"""JSON-safe numbers for the summaries the numerics write (sitl.metrics, sitl.bound_sums)."""
+"""JSON-safe numbers for the summaries the numerics write (sitl.campaign.metrics, sitl.campaign.bound_sums)."""
 
 from __future__ import annotations
 

@@ -10,8 +10,10 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from sitl import bound_sums, jsonvalues, okf
-from sitl.batch import Trace
+from sitl import okf
+
+from sitl.campaign import bound_sums, jsonvalues
+from sitl.campaign.batch import Trace
 
 SETTLE_BAND_M = 0.04
 DIVERGED_POS_M = 10.0
@@ -112,5 +114,5 @@ def quantiles(per_run: Mapping[str, Sequence], levels: Sequence[float] = (0.05, 
 
 def bound_summary(tr: Trace, T: float, noise, proc_from_s: float | None = None) -> dict[str, object]:
     """The filter against its bound, per DOF (m, rad), over the steady window: see
-    sitl.bound_sums.summary (a campaign in chunks adds the chunks' sums to the same block)."""
+    sitl.campaign.bound_sums.summary (a campaign in chunks adds the chunks' sums to the same block)."""
     return bound_sums.summary(bound_sums.of_trace(tr, T, noise, proc_from_s), T, noise, proc_from_s)

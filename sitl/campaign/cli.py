@@ -9,7 +9,7 @@
 
 metrics.json of a paper, compare or montecarlo run carries, beside the figures of merit, "bound": per DOF the
 achieved estimate RMS, the RMS the filter's own steady-state Riccati solution predicts, the matched
-bound (true noise), NEES and NIS with their chi-square 95 % bands (sitl.metrics.bound_summary);
+bound (true noise), NEES and NIS with their chi-square 95 % bands (sitl.campaign.metrics.bound_summary);
 bound.png draws them.
 
 montecarlo and sweep run their seeds in chunks (--chunk runs each), in this process, on a local
@@ -31,9 +31,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from rich.console import Console  # noqa: E402
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn  # noqa: E402
 
-from sitl import batch, campaign, metrics, okf, params, scenarios, sweep  # noqa: E402
+from sitl import okf, params, scenarios  # noqa: E402
 
-log = logging.getLogger("sitl.batch")
+from sitl.campaign import batch, chunks as campaign, metrics, sweep  # noqa: E402
+
+log = logging.getLogger("sitl.campaign.batch")
 
 
 def _ranged(name: str, symbol: str, kind=float):
@@ -134,7 +136,7 @@ def _base_params(args) -> dict[str, float]:
 
 
 def _params(args) -> dict[str, float]:
-    return batch.scenario_params(_base_params(args), scenarios.SCENARIOS[args.scenario])
+    return scenarios.scenario_params(_base_params(args), scenarios.SCENARIOS[args.scenario])
 
 
 def _run_with_progress(p, scenario, seeds, label: str) -> batch.Trace:
@@ -174,11 +176,11 @@ def _run_campaign(args, cells: list[dict[str, float]], seeds: range, spread: boo
 def _montecarlo(args, scenario, seeds: range, title: str) -> None:
     (cell,) = _run_campaign(args, [_params(args)], seeds, spread=True)
     result = metrics.summarise(cell.per_run)
-    from sitl import figures
+    from sitl.campaign import figures
 
     figures.write_spread_figure(cell.spread, args.out, title, runs=len(seeds))
     if cell.bound is not None:
-        from sitl import bound_sums
+        from sitl.campaign import bound_sums
 
         result["bound"] = bound_sums.summary(cell.bound, args.dt, scenario.noise, scenario.proc_from_s)
     result["config"] = _config(args, scenario, seeds)
@@ -189,14 +191,14 @@ def _montecarlo(args, scenario, seeds: range, title: str) -> None:
 def _sweep(args, scenario, seeds: range, title: str) -> None:
     base = _base_params(args)
     grid = sweep.cells(args.param)
-    cells = [batch.scenario_params(params.with_overrides(base, cell), scenario) for cell in grid]
+    cells = [scenarios.scenario_params(params.with_overrides(base, cell), scenario) for cell in grid]
     results = _run_campaign(args, cells, seeds, spread=False)
     rows = sweep.summary_rows(args.param, grid, [r.per_run for r in results])
     config = _config(args, scenario, seeds)
     written = [sweep.write_csv(args.out / "table.csv", args.param, rows),
                sweep.write_json(args.out / "table.json", args.param, rows, config)]
     (args.out / "table.md").write_text(sweep.markdown(args.param, rows))
-    from sitl import figures
+    from sitl.campaign import figures
 
     written += figures.write_sweep_figures(args.param, rows, args.out, title, sweep.TABLE_METRICS)
     log.info("wrote %s", ", ".join(str(p) for p in written + [args.out / "table.md"]))
@@ -205,7 +207,7 @@ def _sweep(args, scenario, seeds: range, title: str) -> None:
 def _compare(args, scenario) -> int:
     """Every filter preset on seeds seed..seed+runs-1, in this process: metrics.json
     {preset: summary with its bound} and bound.png."""
-    from sitl import figures
+    from sitl.campaign import figures
 
     seeds = list(range(args.seed, args.seed + args.runs))
     result, bound = {}, {}
@@ -243,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "paper":
         seeds = range(args.seed, args.seed + 1)
         trace = _run_with_progress(p, scenario, list(seeds), f"paper {scenario.name}")
-        from sitl import figures
+        from sitl.campaign import figures
 
         result = {k: v[0] for k, v in metrics.compute(trace).items()}
         figures.write_run_figures(trace, args.out, title)

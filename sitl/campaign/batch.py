@@ -10,7 +10,7 @@ from typing import Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from sitl import loop, okf, scenarios, smc
+from sitl import loop, scenarios, smc
 from sitl.sensors import DrawnAhead, SeededBatch
 
 
@@ -41,15 +41,6 @@ SAMPLE_SHAPES = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": 
 """The per-period, per-run fields `run` records, and their shapes."""
 TRACE_BYTES_PER_PERIOD_RUN = 8 * sum(int(np.prod(shape)) for shape in SAMPLE_SHAPES.values())
 """Bytes of trace one run holds per period (float64)."""
-
-
-def scenario_params(base: Mapping[str, float], scenario: scenarios.Scenario) -> dict[str, float]:
-    """The parameters for a scenario: the tuned filter takes Q and R from the scenario's noise
-    (and Q's floor from OKF_Q_FLOOR); the paper's and the adaptive preset know nothing of it."""
-    p = dict(base)
-    if int(p["filter"]) == okf.Preset.TUNED:
-        p.update(scenarios.tuned_filter(scenario.noise, p["q_floor"]))
-    return p
 
 
 def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[int],

@@ -11,8 +11,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sitl.batch import Trace
-from sitl.metrics import DIVERGED_POS_M
+from sitl.campaign.batch import Trace
+from sitl.campaign.metrics import DIVERGED_POS_M
 
 POS_LABELS = ("x (m)", "y (m)", "z (m)")
 ANG_LABELS = ("phi (rad)", "theta (rad)", "psi (rad)")

@@ -13,7 +13,10 @@ import json
 from pathlib import Path
 from typing import Mapping, NamedTuple, Sequence
 
-from sitl import metrics, params
+from sitl import params
+
+
+from sitl.campaign import metrics
 
 DERIVED_BY_TUNED = ("q_pos", "q_ang", "r_pos", "r_ang")
 """Set from the scenario's noise by the tuned preset (batch.scenario_params): sweeping them

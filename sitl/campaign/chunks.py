@@ -23,9 +23,12 @@ from typing import Callable, Iterator, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
-from sitl import batch, bound_sums, metrics, scenarios
+from sitl import scenarios
 
-log = logging.getLogger("sitl.campaign")
+
+from sitl.campaign import batch, bound_sums, metrics
+
+log = logging.getLogger("sitl.campaign.chunks")
 
 PERIOD_OVERHEAD_S = 1.0e-4
 """Measured (benchmarks/bench_campaign.py, 'batch cost'): one period of a batch beyond its
@@ -127,7 +130,7 @@ def run_chunk(p: Mapping[str, float], scenario_name: str, chunk: Chunk, spread: 
     sums = bound_sums.of_trace(trace, p["dt"], scenario.noise, scenario.proc_from_s)
     shown = None
     if spread:
-        from sitl import figures
+        from sitl.campaign import figures
 
         shown = figures.spread(trace, SPREAD_RUNS)
     return ChunkResult(chunk, per_run, shown, sums)

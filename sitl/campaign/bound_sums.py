@@ -1,5 +1,5 @@
 """The filter against its bound from per-run pieces, so that a campaign in chunks gets the same
-"bound" block as one batch, to the bit (sitl.metrics.bound_summary is `summary(of_trace(...))`).
+"bound" block as one batch, to the bit (sitl.campaign.metrics.bound_summary is `summary(of_trace(...))`).
 
 A chunk reduces its trace to `BoundSums`: per run, over the steady window, the sums of the
 squared estimate errors per DOF, of NEES and of NIS per DOF, and per 1-s bin after a process
@@ -17,8 +17,10 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
-from sitl import bounds, jsonvalues, okf
-from sitl.batch import Trace
+from sitl import okf
+
+from sitl.campaign import bounds, jsonvalues
+from sitl.campaign.batch import Trace
 from sitl.sensors import NoiseModel
 
 DOF_NAMES = ("x", "y", "z", "phi", "theta", "psi")
