@@ -100,10 +100,15 @@ class DrawnAhead:
 
     BLOCK_DOUBLES = 1 << 14
 
-    def __init__(self, seed: int):
-        self.generator = np.random.default_rng(int(seed))
+    def __init__(self, seed: int, generator: np.random.Generator | None = None):
+        self.generator = np.random.default_rng(int(seed)) if generator is None else generator
         self._ahead = np.empty(0)
         self._used = 0
+
+    @classmethod
+    def of_generator(cls, generator: np.random.Generator) -> "DrawnAhead":
+        """Over a generator that already exists (a fleet of one's vehicle's own)."""
+        return cls(0, generator)
 
     def random(self, size: tuple[int, ...]) -> np.ndarray:
         m = math.prod(size)

@@ -26,7 +26,7 @@ from typing import Protocol
 import numpy as np
 
 from sitl import battery, kernels, loop, packing, sensors
-from sitl.flight.envelope import outside_envelope
+from sitl.flight.envelope import breach_code, outside_envelope
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +102,8 @@ class Fleet:
         self.vehicles: list[Stepped] = []
         self._uniforms: sensors.SeededBatch | None = None
         """Each vehicle's generator drawn ahead in blocks, served in order (built at the first step)."""
+        self._one: _OneRow | None = None
+        """A fleet of one's row views for its scalar kernels (built at the first step)."""
 
     def attach(self, vehicle: Stepped) -> int:
         """Register the next vehicle; returns its row."""
@@ -147,6 +149,9 @@ class Fleet:
         if self._stale:
             self._refresh(self._stale)
             self._stale.clear()
+        if self.n == 1:
+            self._step_one(vehicles[0])
+            return
         self._draw()
         t = self.k * self.dt
         on = (t >= self.noise_start_s).astype(np.float64)
@@ -161,6 +166,36 @@ class Fleet:
         self._discharge()
         for i in np.flatnonzero(outside_envelope(nxt.x)).tolist():
             vehicles[i].check_envelope()
+
+    def _step_one(self, v: Stepped) -> None:
+        """The period of a fleet of one on its row's views, with the scalar forms of the same
+        compiled steps (kernels.step_one, battery.discharged_by_rotors, envelope.breach_code):
+        bit-identical to a row of a larger fleet (tests/test_fleet_twins.py), at a single
+        vehicle's cost (no per-row arrays to build each period)."""
+        if self._one is None:
+            self._one = _OneRow(self, v)
+        one, parity = self._one, self._parity
+        cur, nxt = one.state[parity], one.state[1 - parity]
+        amp = self.amp
+        on = 1.0 if self.k * self.dt >= self.noise_start_s[0] else 0.0
+        bad = kernels.step_one(*cur, one.ref_pos, one.ref_vel, one.ref_acc, bool(v.armed), one.draws.random((12,)),
+                               on, amp[0, 0], amp[1, 0], amp[2, 0], one.c, *nxt, *one.record, cur[0])
+        if bad:
+            self.fault[0] = True
+        self._parity = 1 - parity
+        self.k += 1
+        self._noise_at = self.k  # step_one wrote the held Q, R
+        state, voltage, current = battery.discharged_by_rotors(
+            battery.BatteryState(float(self.bat_charge_c[0]), float(self.bat_energy_j[0]), self.bat_levels[0]),
+            nxt[4], self.dt, self.bat_params)
+        if state.warning is not self.bat_levels[0]:
+            self.bat_levels[0] = state.warning
+            self.bat_warning[0] = int(state.warning)
+        self.bat_charge_c[0], self.bat_energy_j[0] = state.charge_c, state.energy_j
+        self.bat_load[0, 0], self.bat_load[1, 0] = voltage, current
+        self.bat_loaded[0] = True
+        if breach_code(nxt[0]) != 0:
+            v.check_envelope()
 
     def held_noise(self) -> tuple[np.ndarray, np.ndarray]:
         """(Q, R) (n, 6) every estimator holds after the last step (kernels.noise_of, once per
@@ -207,6 +242,25 @@ class Fleet:
         self._stale.add(i)
 
 
+class _OneRow:
+    """The views a fleet of one steps on: its state rows in both buffers, its reference, packed
+    parameters and record rows, and its generator drawn ahead (sensors.DrawnAhead: the same
+    numbers as SeededBatch's row)."""
+
+    def __init__(self, fleet: Fleet, v: Stepped):
+        self.state = fleet.views(0)
+        self.ref_pos, self.ref_vel, self.ref_acc = fleet.ref_pos[0], fleet.ref_vel[0], fleet.ref_acc[0]
+        self.c = fleet.c[0]
+        rec = fleet.record
+        self.record = (rec["y"][0], rec["est"][0], rec["nu"][0], rec["S"][0], rec["u"][0], rec["s"][0],
+                       rec["truth_acc"][0], fleet._q[0], fleet._r[0])
+        self.draws = sensors.DrawnAhead.of_generator(v.rng)
+        y, est, nu, S, u, s, truth_acc, q, r = self.record
+        self.sample_rows = tuple((self.state[1 - parity][0], y, est, self.state[parity][2], nu, S, u, s, truth_acc,
+                                  q, r) for parity in (0, 1))
+        """loop.Sample's fields after t, by the parity of the current buffer (Row.last_sample)."""
+
+
 class Row:
     """Vehicle `index`'s row of `fleet` as the loop's named types: `state` (a loop.VehicleState of
     views, built once per period; writing it, at a reboot or a crash, copies into the row),
@@ -248,7 +302,10 @@ class Row:
         f = self.fleet
         if self._no_sample_at == f.k:
             return None
-        if self._sample_at != f.k:
+        if self._sample_at != f.k and f._one is not None:
+            self._sample = loop.Sample((f.k - 1) * f.dt, *f._one.sample_rows[f._parity])
+            self._sample_at = f.k
+        elif self._sample_at != f.k:
             i, rec = self.index, f.record
             q, r = f.held_noise()
             self._sample = loop.Sample((f.k - 1) * f.dt, f.previous.x[i], rec["y"][i], rec["est"][i],
