@@ -14,6 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import pytest  # noqa: E402
 
+import interop_helpers  # noqa: E402
 import vehicle_client  # noqa: E402
 
 
@@ -43,3 +44,18 @@ def start_vehicle(request):
 def vehicle(start_vehicle):
     """A lock-step vehicle with default options."""
     return start_vehicle()
+
+
+@pytest.fixture
+def link():
+    """A real-time sitl-quad sending to a RawGcs bound on a free loopback port; both closed after."""
+    port = interop_helpers.free_port()
+    gcs = interop_helpers.RawGcs(port)
+    sitl = None
+    try:
+        sitl = interop_helpers.Sitl(udp=[port])
+        yield sitl, gcs
+    finally:
+        if sitl is not None:
+            sitl.stop()
+        gcs.close()

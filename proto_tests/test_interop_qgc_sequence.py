@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 
-import pytest
 
 import interop_helpers as ih
 from interop_helpers import mavlink2 as M
@@ -43,21 +42,6 @@ MSG_PROTOCOL_VERSION = 300
 MSG_COMPONENT_INFORMATION = 395
 MSG_COMPONENT_METADATA = 397
 MSG_AVAILABLE_MODES = 435
-
-
-@pytest.fixture
-def link():
-    """A real-time sitl-quad sending to a RawGcs bound on a free loopback port; both closed after."""
-    port = ih.free_port()
-    gcs = ih.RawGcs(port)
-    sitl = None
-    try:
-        sitl = ih.Sitl(udp=[port])
-        yield sitl, gcs
-    finally:
-        if sitl is not None:
-            sitl.stop()
-        gcs.close()
 
 
 def first_heartbeat(gcs: ih.RawGcs):

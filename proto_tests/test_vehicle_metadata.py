@@ -18,7 +18,6 @@ import struct
 import zlib
 
 import numpy as np
-import pytest
 
 import ftp_client as fc
 import interop_helpers as ih
@@ -40,20 +39,6 @@ START = sitl_params.vehicle_defaults()
 def crc32(data: bytes) -> int:
     """MAVLink's CRC32 (initial 0, no final xor): zlib's CRC-32 without its two inversions."""
     return zlib.crc32(data, 0xFFFFFFFF) ^ 0xFFFFFFFF
-
-
-@pytest.fixture
-def link():
-    port = ih.free_port()
-    gcs = ih.RawGcs(port)
-    sitl = None
-    try:
-        sitl = ih.Sitl(udp=[port])
-        yield sitl, gcs
-    finally:
-        if sitl is not None:
-            sitl.stop()
-        gcs.close()
 
 
 def request_message(gcs: ih.RawGcs, msg_id: int, layout):
