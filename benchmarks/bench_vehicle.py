@@ -4,7 +4,8 @@ Each round runs a fresh process per tree (the baseline checked out with `git wor
 temporary folder, its numba cache warmed once first), which times PERIODS periods of
   - `advance`: Vehicle.advance() alone (the flight logic and the step, no wire), and
   - `sitl period`: the lock-step SITL period with every default stream encoded for two null
-    endpoints (Server.period), as benchmarks/bench_core.py measures it,
+    endpoints (Server.period), as benchmarks/bench_core.py measures it, and
+  - `fleet vehicle`: one vehicle-period of a fleet of FLEET flying vehicles (Fleet.step / FLEET),
 after WARMUP periods; the rounds alternate between the trees. Printed: each tree's median per
 period with its spread [min..max], and this tree / baseline (below 1: faster now).
 
@@ -25,6 +26,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 PERIODS = 3000
 WARMUP = 200
+FLEET = 200
+"""Vehicles of the fleet case (all armed, climbing to 2 m), stepped PERIODS / 20 times."""
 
 WORKER = r"""
 import json, sys, time
@@ -33,9 +36,10 @@ from pathlib import Path
 import sitl
 from sitl import frames, params
 if (Path(sitl.__file__).parent / "flight").is_dir():
-    from sitl.flight.vehicle import Vehicle
+    from sitl.flight.vehicle import Vehicle, fleet_of
 else:  # a tree from before sitl/flight/ (asked by path: an editable install would find this tree's)
     from sitl.vehicle import Vehicle
+    from sitl.fleet import Fleet as fleet_of
 from sitl.mav.link import Endpoint, Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.server import Identity, Server
@@ -48,7 +52,7 @@ class Null(Endpoint):  # packs and discards, as benchmarks/bench_core.py's NullE
     def receive(self): return []
     def fileno_list(self): return []
 
-periods, warmup = int(sys.argv[1]), int(sys.argv[2])
+periods, warmup, FLEET = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 def make():
     p = params.with_overrides(params.defaults(), {"dt": 0.02, "ground": 1})
     return Vehicle(p, np.random.default_rng(2), paper="4.2")
@@ -67,13 +71,24 @@ t0 = time.perf_counter()
 for _ in range(periods):
     server.period()
 out["sitl period"] = (time.perf_counter() - t0) / periods
+p = params.with_overrides(params.defaults(), {"dt": 0.02, "ground": 1})
+fleet = fleet_of([dict(p) for _ in range(FLEET)], [np.random.default_rng(i) for i in range(FLEET)])
+for fv in fleet.vehicles:
+    fv.arm()
+    fv.takeoff(2.0)
+for _ in range(warmup):
+    fleet.step()
+t0 = time.perf_counter()
+for _ in range(max(1, periods // 20)):
+    fleet.step()
+out["fleet vehicle"] = (time.perf_counter() - t0) / max(1, periods // 20) / FLEET
 print(json.dumps(out))
 """
 
 
 def _run(tree: Path, periods: int, warmup: int) -> dict[str, float]:
     env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1")
-    done = subprocess.run([sys.executable, "-c", WORKER, str(periods), str(warmup)], cwd=tree, env=env,
+    done = subprocess.run([sys.executable, "-c", WORKER, str(periods), str(warmup), str(FLEET)], cwd=tree, env=env,
                           capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f"the measurement in {tree} failed:\n{done.stderr[-3000:]}")
@@ -107,7 +122,7 @@ def main() -> None:
         finally:
             subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], check=False)
     print(f"{'case':14s} {'this tree':>28s} {'baseline ' + args.baseline:>32s} {'ratio':>7s}")
-    for case in ("advance", "sitl period"):
+    for case in ("advance", "sitl period", "fleet vehicle"):
         now = [r[case] for r in results["this tree"]]
         then = [r[case] for r in results["baseline"]]
         ratios = [a / b for a, b in zip(now, then)]

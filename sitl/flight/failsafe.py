@@ -1,6 +1,7 @@
 """The failsafes (PX4's failsafe framework, reduced): detectors and the action table.
 
-A detector is one function of the vehicle (sitl.flight.vehicle.Vehicle) that returns a `Trigger`
+A detector is one function of the vehicle (sitl.flight.vehicle.Vehicle), its mode and its arming
+state (read from the commander just before the call) that returns a `Trigger`
 when its condition begins (keeping what it needs to fire once in the vehicle's `FailsafeState`);
 `DETECTORS` is the table the vehicle runs every period, in order. A new failsafe is one
 function and one row. The action a trigger names is carried out by the vehicle
@@ -52,8 +53,6 @@ class Watched(Protocol):
 
     p: Mapping[str, float]
     failsafe: "FailsafeState"
-    armed: bool
-    mode: Mode
     t: float
     estimate: np.ndarray
     battery_warning: battery.BatteryWarning
@@ -76,27 +75,28 @@ class FailsafeState:
         """The estimate is outside the geofence (the action fired when it went out)."""
 
 
-def offboard_loss(v: Watched) -> Trigger | None:
+def offboard_loss(v: Watched, mode: Mode, armed: bool) -> Trigger | None:
     """OFFBOARD without a setpoint within COM_OF_LOSS_T: COM_OBL_RC_ACT."""
     fs = v.failsafe
-    if v.mode == Mode.OFFBOARD and not fs.offboard_lost and not v.setpoint_fresh():
+    if not fs.offboard_lost and mode is Mode.OFFBOARD and not v.setpoint_fresh():
         fs.offboard_lost = True
         return Trigger(4, "Failsafe: offboard setpoints lost", OFFBOARD_LOSS_ACTIONS.get(int(v.p["obl_act"]), A.HOLD))
     return None
 
 
-def link_loss(v: Watched) -> Trigger | None:
+def link_loss(v: Watched, mode: Mode, armed: bool) -> Trigger | None:
     """Armed, and no ground-station HEARTBEAT for COM_DL_LOSS_T after the first: NAV_DLL_ACT."""
     fs = v.failsafe
-    if v.armed and not fs.gcs_lost and fs.gcs_heartbeat_t is not None and v.t - fs.gcs_heartbeat_t > v.p["dl_loss_t"]:
-        action = LINK_LOSS_ACTIONS.get(int(v.p["dll_act"]), A.NONE)
-        if action is not A.NONE:
-            fs.gcs_lost = True
-            return Trigger(4, "Failsafe: data link lost", action)
-    return None
+    if fs.gcs_heartbeat_t is None or fs.gcs_lost or not armed or v.t - fs.gcs_heartbeat_t <= v.p["dl_loss_t"]:
+        return None
+    action = LINK_LOSS_ACTIONS.get(int(v.p["dll_act"]), A.NONE)
+    if action is A.NONE:
+        return None
+    fs.gcs_lost = True
+    return Trigger(4, "Failsafe: data link lost", action)
 
 
-def battery_level(v: Watched) -> Trigger | None:
+def battery_level(v: Watched, mode: Mode, armed: bool) -> Trigger | None:
     """PX4's battery failsafe: LOW warns; CRITICAL and EMERGENCY act on COM_LOW_BAT_ACT (never
     turning a landing back into a return, nor repeating the mode the vehicle is already in)."""
     fs, level = v.failsafe, v.battery_warning
@@ -108,20 +108,20 @@ def battery_level(v: Watched) -> Trigger | None:
         return Trigger(4, f"Low battery: {pct:.0f}% left, return advised", None)
     action = BATTERY_ACTIONS.get((int(v.p["bat_act"]), level), A.NONE)
     what = f"Battery {level.name.lower()}: {pct:.0f}% left"  # + the action: <= 50 chars
-    if action is A.NONE or not v.armed:
-        return Trigger(2, f"{what}, {'land now' if v.armed else 'disarmed'}", None)
-    if v.mode == Mode.LAND or (action is A.RETURN and v.mode == Mode.RETURN):
-        return Trigger(2, f"{what}, already {'landing' if v.mode == Mode.LAND else 'returning'}", None)
+    if action is A.NONE or not armed:
+        return Trigger(2, f"{what}, {'land now' if armed else 'disarmed'}", None)
+    if mode is Mode.LAND or (action is A.RETURN and mode is Mode.RETURN):
+        return Trigger(2, f"{what}, already {'landing' if mode is Mode.LAND else 'returning'}", None)
     return Trigger(2, what, action)
 
 
-def geofence(v: Watched) -> Trigger | None:
+def geofence(v: Watched, mode: Mode, armed: bool) -> Trigger | None:
     """PX4's geofence around home: the estimate farther than GF_MAX_HOR_DIST horizontally or
     higher than GF_MAX_VER_DIST above home (0: that limit off), armed: GF_ACTION once per breach;
     back inside re-arms it."""
     fs, p = v.failsafe, v.p
     hor_m, ver_m = p["gf_max_hor"], p["gf_max_ver"]
-    if not (v.armed and (hor_m > 0.0 or ver_m > 0.0)):
+    if (hor_m <= 0.0 and ver_m <= 0.0) or not armed:
         fs.fence_breached = False
         return None
     est = v.estimate
@@ -142,5 +142,5 @@ def geofence(v: Watched) -> Trigger | None:
     return Trigger(4 if action is A.WARN else 2, what, None if action is A.WARN else action)
 
 
-DETECTORS: tuple[Callable[[Watched], Trigger | None], ...] = (offboard_loss, link_loss, battery_level, geofence)
+DETECTORS: tuple[Callable[[Watched, Mode, bool], Trigger | None], ...] = (offboard_loss, link_loss, battery_level, geofence)
 """Every failsafe, in the order they are checked each period (not in PAPER)."""

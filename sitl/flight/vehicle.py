@@ -212,16 +212,18 @@ class Vehicle(Row):
 
     def prepare(self) -> None:
         """The mode logic before a period's step: failsafes, navigation, this period's reference
-        (self.ref) and noise (self.period_noise)."""
-        if self.mode != Mode.PAPER:
+        (self.ref) and noise (self.period_noise). Run for every vehicle of a fleet every period:
+        the commander's state is read once per step here, not through the properties."""
+        commander = self.commander
+        if commander.mode is not Mode.PAPER:
             for detect in failsafe.DETECTORS:
-                trigger = detect(self)
+                trigger = detect(self, commander.mode, commander.armed)
                 if trigger is not None:
-                    done = "" if trigger.action is None else f", {self.commander.act(trigger.action)}"
+                    done = "" if trigger.action is None else f", {commander.act(trigger.action)}"
                     self.say(trigger.severity, trigger.text + done)
-            if self.mode in _FLYING:
-                self.commander.navigate()
-            self._position()
+            if commander.mode in _FLYING:
+                commander.navigate()
+            self._position(commander.mode, commander.armed)
         self.period_noise = self.noise()
 
     def check_envelope(self) -> None:
@@ -245,16 +247,16 @@ class Vehicle(Row):
         self.say(2, f"Crash: {cause}; motors off. Reboot to restart")
 
     # ----- the modes' parts -----------------------------------------------------------------------
-    def _position(self) -> None:
+    def _position(self, mode: Mode, armed: bool) -> None:
         """This period's reference from the target (sitl.flight.position)."""
-        if not self.armed:
+        if not armed:
             self.position.idle(self.state.xh)
-        elif self.mode == Mode.OFFBOARD and self.last_setpoint is not None:
+        elif mode is Mode.OFFBOARD and self.last_setpoint is not None:
             self.nav.target = self.position.follow(self.last_setpoint, self.p)
         else:
-            self.position.update(self.target, self.mode, self.mode == Mode.MISSION,
-                                 self.mode == Mode.LAND or self.nav.mission_landing(self.mode), self.p)
-
+            mission = mode is Mode.MISSION
+            self.position.update(self.nav.target, mode, mission,
+                                 mode is Mode.LAND or (mission and self.nav.mission_landing(mode)), self.p)
 
 
 def fleet_of(ps: Sequence[dict], rngs: Sequence[np.random.Generator],
