@@ -11,6 +11,7 @@ import time
 import pytest
 
 from sitl import params
+from sitl.mav import protocol
 from vehicle_client import (MODE_HOLD, MODE_LAND, Vehicle, free_port, mavlink, run_cli)
 
 ERROR_PREFIX = "sitl-quad: error: "
@@ -180,3 +181,36 @@ def test_realtime_rates_scale_with_speed(start_vehicle):
     att = [r for r in v.log[n0:] if r.type == "ATTITUDE"]
     assert 0.5 * 4 * span <= len(hb) <= 1.5 * 4 * span + 1, f"{len(hb)} heartbeats in {span:.2f} s at --speed 4"
     assert 0.5 * 100 * span <= len(att) <= 1.5 * 100 * span, f"{len(att)} ATTITUDE in {span:.2f} s at --speed 4"
+
+
+def test_first_start_on_a_cold_numba_cache_flies_at_once_says_it_compiles_then_switches(
+        start_vehicle, tmp_path, monkeypatch):
+    """The README's first command on a fresh install (an empty numba cache), the paper's 4.1 live:
+    HEARTBEAT and sane telemetry while the kernels compile in the background (stderr and a
+    STATUSTEXT say so), then the vehicle says the compiled kernels are in use and flies on, its
+    clock unbroken."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba-cache"))
+    v = start_vehicle("--paper", "4.1", lockstep=False, start_timeout=120.0)
+    v.wait_for(lambda m: m.get_type() == "STATUSTEXT" and m.text == protocol.COMPILING_TEXT, 60.0,
+               "the vehicle saying it compiles")
+    done = v.wait_for(lambda m: m.get_type() == "STATUSTEXT" and m.text == protocol.COMPILED_TEXT, 600.0,
+                      "the vehicle saying its compiled kernels are in use")
+    v.wait_for(lambda m: m.get_type() == "HEARTBEAT", 3.0, "a HEARTBEAT after the switch")
+    before = [r for r in v.log if r.wall < done.wall]
+    after = [r for r in v.log if r.wall > done.wall]
+    assert any(r.type == "HEARTBEAT" for r in before)
+    att_before = [r.msg for r in before if r.type == "ATTITUDE"]
+    assert len(att_before) > 10, "hardly any ATTITUDE while compiling"
+    for m in att_before:  # the paper's hover toward (0.8, 0.8, 0.8) m: level, finite
+        assert all(math.isfinite(x) for x in (m.roll, m.pitch, m.yaw)) and abs(m.roll) < 0.5 and abs(m.pitch) < 0.5
+    ned = [r.msg for r in before if r.type == "LOCAL_POSITION_NED"]
+    assert ned and all(math.isfinite(m.z) and -3.0 < m.z < 0.5 for m in ned)
+    boot = [r.msg.time_boot_ms for r in v.log if r.type == "ATTITUDE"]
+    assert boot[0] < 1000 and all(b > a for a, b in zip(boot, boot[1:])), "ATTITUDE's clock broke"
+    assert any(r.type == "ATTITUDE" for r in after)
+    assert abs(v.last["LOCAL_POSITION_NED"].z + 0.8) < 0.3  # flying the experiment, compiled now
+    err = "\n".join(v.stderr_all)
+    said = [i for i, line in enumerate(v.stderr_all) if "compiling the numba kernels" in line]
+    switched = [i for i, line in enumerate(v.stderr_all) if "compiled kernels in use" in line]
+    assert said and switched and said[0] < switched[0], err
+    assert "Traceback" not in err and "refused a value" not in err, err

@@ -228,6 +228,9 @@ def main(argv: list[str] | None = None) -> int:
         signing = _signing(args)
     except ValueError as exc:
         parser.error(str(exc))  # usage and the message, exit 2, as for any other bad flag
+    from sitl.mav import coldstart
+
+    coldstart.announce_compiles()
     if args.count > 1:
         if args.signing_key is not None or args.signing_store:
             parser.error("argument --signing-key: not with --count > 1 (a fleet's vehicles do not sign; docs/fleet.md)")
@@ -255,8 +258,12 @@ def _signing(args):
 
 def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int]], tcp: list[int],
            signing) -> int:
+    """One vehicle. Paced, it starts on the interpreted kernels while they compile in the background
+    (sitl.mav.coldstart); lock-step runs compiled code from its first period."""
     import numpy as np
 
+    from sitl import jit
+    from sitl.mav import coldstart
     from sitl.mav.handlers import Identity
     from sitl.mav.link import LinkError, open_link
     from sitl.mav.mavlink import mavlink
@@ -270,15 +277,23 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
         print(f"sitl-quad: error: {exc}", file=sys.stderr)
         return 2
     autopilot = mavlink.MAV_AUTOPILOT_PX4 if args.autopilot == "px4" else mavlink.MAV_AUTOPILOT_GENERIC
+    build = None
+    if not args.lockstep:
+        build = coldstart.Build(coldstart.Setup(p, args.paper, sysid, tuple(home)), args.log_level.upper())
+        jit.use_interpreted()
     vehicle = Vehicle(p, np.random.default_rng(args.seed), paper=args.paper)
     server = Server(vehicle, link, Identity(sysid, protocol.VEHICLE_COMPID, autopilot, home),
                     StreamScheduler(protocol.STREAM_PROFILES[args.streams]))
+    if build is not None:
+        server = coldstart.Switch(server, build)
     log.info("system %d, component %d, %s, T = %g s, home %.7f,%.7f,%g", sysid, protocol.VEHICLE_COMPID,
              args.autopilot, p["dt"], home.lat0_deg, home.lon0_deg, home.alt0_m)
     if signing.enabled:
         print("signing on")
 
     def close() -> None:
+        if build is not None:
+            build.close()
         signing.save()
         link.close()
 

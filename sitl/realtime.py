@@ -88,17 +88,22 @@ class Periodic(Protocol):
 
 def run_paced(server: Periodic, clock: Clock, period_s: float, speed: float, sockets: Callable[[], list],
               periods: int | None = None) -> int:
-    """Run `periods` control periods (None: until interrupted), the k-th due at t0 + k T / speed.
+    """Run `periods` control periods (None: until interrupted), the k-th due at t0 + k T / speed,
+    where t0 is when the first period is done: the clock starts when the loop is ready (whatever
+    the first period cost, the vehicle's simulated time then tracks the wall clock from its first
+    HEARTBEAT, with no burst of periods to catch up).
 
     Between deadlines, messages are handled as they arrive. Returns the number of periods run.
     """
     wall_period = period_s / speed
-    start = clock.now()
+    start = 0.0
     k = 0
     warned_behind = False
     while periods is None or k < periods:
         server.period()
         k += 1
+        if k == 1:
+            start = clock.now()
         deadline = start + k * wall_period
         late = clock.now() - deadline
         if late > BEHIND_RESYNC_S:

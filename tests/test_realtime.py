@@ -63,10 +63,10 @@ class Recorder:
         return self.server.handle_incoming()
 
 
-def _server(scenario="4.1", seed=5, dt=0.2, paper=True):
+def _server(scenario="4.1", seed=5, dt=0.2, paper=True, ep=None):
     p = params.with_overrides(params.defaults(), {"dt": dt, "ground": 1})
     p = batch.scenario_params(p, scenarios.SCENARIOS[scenario])
-    ep = RecordingEndpoint()
+    ep = RecordingEndpoint() if ep is None else ep
     vehicle = Vehicle(p, np.random.default_rng(seed), paper=scenario if paper else None)
     ident = Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, frames.Home(47.0, 8.0, 500.0))
     return Server(vehicle, Link([ep]), ident), ep, p
@@ -121,3 +121,39 @@ def test_paced_loop_falls_behind_then_resynchronises_instead_of_bursting():
     deadlines = [w for w in clock.waits if w is not None]
     gaps = np.diff(deadlines)
     assert np.all(gaps > 0) and gaps.max() > 4.0 and np.allclose(np.sort(gaps)[:-1], p["dt"])
+
+
+def test_the_clock_starts_when_the_first_period_is_out_so_time_boot_ms_tracks_the_wall_from_0():
+    """A first period that costs 0.3 s (loading kernels, say) delays the first HEARTBEAT, not the
+    vehicle's clock: ATTITUDE.time_boot_ms starts at 0 and keeps to the wall clock from there,
+    with no burst of periods to catch up (each period waits for its deadline)."""
+    clock = FakeClock()
+
+    class TimedEndpoint(RecordingEndpoint):
+        def write(self, buf):
+            self.frames.append((clock.t, bytes(buf)))
+
+    server, ep, p = _server("4.2", seed=3, dt=0.02, paper=False, ep=TimedEndpoint())
+
+    class SlowFirstPeriod:
+        def __init__(self):
+            self.n = 0
+
+        def period(self):
+            if self.n == 0:
+                clock.t += 0.3
+            self.n += 1
+            server.period()
+
+        def handle_incoming(self):
+            return server.handle_incoming()
+
+    realtime.run_paced(SlowFirstPeriod(), clock, p["dt"], 1.0, lambda: [], periods=100)
+    assert len(clock.waits) == 100 and np.all(np.array(clock.waits) > 100.3)  # a wait before every period
+    parser = mavlink.MAVLink(None)
+    attitude = [(wall, m.time_boot_ms) for wall, buf in ep.frames for m in parser.parse_buffer(buf) or []
+                if m.get_type() == "ATTITUDE"]
+    assert len(attitude) > 40 and attitude[0][1] == 0
+    first_wall = attitude[0][0]
+    for wall, boot_ms in attitude:
+        assert abs(boot_ms / 1000.0 - (wall - first_wall)) < 1e-3, (wall - first_wall, boot_ms)

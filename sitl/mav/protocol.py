@@ -108,6 +108,15 @@ other message off until SET_MESSAGE_INTERVAL asks for it."""
 STREAM_PROFILES = {"default": DEFAULT_STREAM_RATES_HZ, "fleet": FLEET_STREAM_RATES_HZ}
 """--streams NAME -> the rates at start."""
 
+# --- The vehicle's start on a cold numba cache (sitl.mav.coldstart) ---------------------------------------
+COMPILING_TEXT = "Compiling kernels: first run after install"
+"""STATUSTEXT (INFO) the vehicle repeats every COMPILING_REPEAT_S while its kernels compile in the
+background (it flies on their interpreted form meanwhile); a ground station shows it."""
+COMPILED_TEXT = "Kernels compiled: full speed"
+"""STATUSTEXT (INFO) once the compiled kernels are in use (after COMPILING_TEXT only)."""
+COMPILING_REPEAT_S = 2.0
+"""While the kernels compile, COMPILING_TEXT goes out again after this long (simulated s)."""
+
 HEARTBEAT_TIMEOUT_S = 3.5
 """A link is lost after this long without a heartbeat (QGroundControl's value)."""
 

@@ -11,7 +11,7 @@ import logging
 
 import numpy as np
 
-from sitl import frames
+from sitl import frames, jit
 from sitl.mav import framing, modes, snapshot, streams, wirespec
 from sitl.mav.handlers import Context, Handlers, Identity
 from sitl.mav.mavlink import mavlink
@@ -169,7 +169,7 @@ class Server:
             snap.needs(parts)
             if estimate is not None:
                 snap.preset_estimate(*estimate)
-            framed = self._framed if framing.can_take_frames(self.link.endpoints) else {}
+            framed = self._framed if framing.can_take_frames(self.link.endpoints) and not jit.interpreting() else {}
             compiled, msgs = [], []
             for name in due:  # in the schedule's order: runs of compiled frames between the others
                 if name in framed:
