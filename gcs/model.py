@@ -29,7 +29,7 @@ from gcs.mav import mavlink
 from gcs.names import enum_name, mode_name
 from gcs.sanitize import wire_text
 from gcs.truth import truth_samples
-from sitl.mav.protocol import GCS_SYSID
+from sitl.mav.protocol import COMPILED_TEXT, COMPILING_REPEAT_S, COMPILING_TEXT, GCS_SYSID
 
 
 NAN = math.nan
@@ -40,6 +40,10 @@ POSE_COVARIANCE_DIAGONAL = (0, 6, 11, 15, 18, 20)
 """Indices of x, y, z, roll, pitch, yaw variances in ODOMETRY.pose_covariance (upper triangle, 6x6)."""
 POSITION_COVARIANCE_DIAGONAL = (0, 9, 17)
 """Indices of x, y, z variances in LOCAL_POSITION_NED_COV.covariance (upper triangle, 9x9)."""
+COMPILING_SHOWN_S = 2.5 * COMPILING_REPEAT_S
+"""The vehicle counts as compiling its kernels for this long (s) after its last COMPILING_TEXT
+(it repeats it every COMPILING_REPEAT_S while it compiles; a lost COMPILED_TEXT cannot leave
+the notice up)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -138,6 +142,14 @@ class GcsState:
     battery: Battery | None = None
     signing: bool = False
     """True when this monitor signs the link (--signing-key)."""
+    compiling_said_s: float | None = None
+    """When the vehicle last said it compiles its kernels (protocol.COMPILING_TEXT); None before,
+    and again once it said they are compiled."""
+
+    def vehicle_compiling(self, now_s: float) -> bool:
+        """The vehicle is compiling its kernels (its first run after install): it said so within
+        COMPILING_SHOWN_S and has not said it is done."""
+        return self.compiling_said_s is not None and now_s - self.compiling_said_s <= COMPILING_SHOWN_S
 
     @property
     def params_complete(self) -> bool:
@@ -276,8 +288,13 @@ def _extended_sys_state(state, msg, now_s):
 
 
 def _statustext(state, msg, now_s):
-    state.statustext.append(StatusText(now_s, msg.severity, wire_text(msg, "text")))
+    text = wire_text(msg, "text")
+    state.statustext.append(StatusText(now_s, msg.severity, text))
     state.statustext_total += 1
+    if text == COMPILING_TEXT:
+        state.compiling_said_s = now_s
+    elif text == COMPILED_TEXT:
+        state.compiling_said_s = None
 
 
 def _command_ack(state, msg, now_s):

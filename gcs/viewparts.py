@@ -16,6 +16,8 @@ from sitl.mav.protocol import HEARTBEAT_TIMEOUT_S
 
 SPARK_LEVELS = "▁▂▃▄▅▆▇█"
 TOP_RATES = 8
+COMPILING_NOTICE = "vehicle compiling its kernels, first run after install"
+"""Under the vehicle line while the vehicle says it compiles (GcsState.vehicle_compiling)."""
 
 
 def fmt(value: float, digits: int, signed: bool = False) -> str:
@@ -98,7 +100,8 @@ def battery_line(state: GcsState) -> Text | None:
 
 
 def status_lines(state: GcsState, now_s: float, title: str) -> list[Text]:
-    """Title, then the vehicle line, or what the monitor is waiting for."""
+    """Title, then the vehicle line, or what the monitor is waiting for; then, while the vehicle
+    compiles its kernels, COMPILING_NOTICE."""
     lines = [_line(title, style="bold")]
     if state.vehicle is None:
         heard = state.link.other_messages + state.link.bad_frames
@@ -108,6 +111,8 @@ def status_lines(state: GcsState, now_s: float, title: str) -> list[Text]:
         lines.append(_line(f"Waiting for a vehicle HEARTBEAT ({detail}). Ctrl-C or q quits.", style="bold yellow"))
     else:
         lines.append(_vehicle_line(state, now_s))
+    if state.vehicle_compiling(now_s):
+        lines.append(_line(COMPILING_NOTICE, style="yellow"))
     return lines
 
 

@@ -32,7 +32,7 @@ class Screen:
     def __init__(self, command: list[str], env: dict[str, str]):
         self.name = f"gcs-test-{uuid.uuid4().hex[:8]}"
         exports = " ".join(f"{k}={shlex.quote(v)}" for k, v in env.items()
-                           if k in ("MAVLINK20", "OPENBLAS_NUM_THREADS", "PYTHONPATH"))
+                           if k in ("MAVLINK20", "OPENBLAS_NUM_THREADS", "PYTHONPATH", "NUMBA_CACHE_DIR"))
         shell = f"cd {shlex.quote(str(REPO))} && env {exports} {shlex.join(command)}"
         started = _tmux("new-session", "-d", "-s", self.name, "-x", "120", "-y", "40", shell)
         assert started.returncode == 0, started.stderr
@@ -79,3 +79,22 @@ def test_a_keystroke_arms_the_vehicle(processes, tmp_path):
     armed = [m for m in messages if m.get_srcSystem() == 1 and m.get_type() == "HEARTBEAT" and m.base_mode & 128]
     assert armed, "the vehicle's own heartbeat says armed"
     assert not any(m.get_type() == "SET_POSITION_TARGET_LOCAL_NED" for m in messages)
+
+
+def test_the_first_start_after_install_shows_the_vehicle_compiling_its_kernels(tmp_path):
+    """The README's first command on an empty numba cache: the vehicle line comes at once, with
+    the notice that the vehicle compiles its kernels under it; once they are compiled the notice
+    goes (the vehicle said so) and the vehicle flies on."""
+    notice = "vehicle compiling its kernels, first run after install"
+    env = dict(monitor_env(), NUMBA_CACHE_DIR=str(tmp_path / "numba-cache"))
+    screen = Screen(monitor_command() + ["--sitl", "--paper", "4.1"], env)
+    try:
+        shown = screen.wait_for(notice, "system 1 component 1", "ARMED")
+        (tmp_path / "compiling-screen.txt").write_text(shown)
+        wait_until(lambda: (t := screen.text()) and "system 1 component 1" in t and notice not in t, 600,
+                   f"the compiled kernels in use; the screen shows:\n{screen.text()}")
+        screen.wait_for("ARMED", "heartbeat 0.")
+        screen.keys("q")
+        wait_until(lambda: not screen.alive(), TIMEOUT_S, "the monitor to quit on 'q'")
+    finally:
+        screen.kill()

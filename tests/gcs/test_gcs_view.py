@@ -123,3 +123,20 @@ def test_battery_and_signing_are_shown():
     assert "battery 15.48 V · 16.4 A · 62 % · 650 mAh used · 16.3 min left · LOW" in text
     assert "signing   on · 0 signed · vehicle dropped 3" in text
     assert "dropped   0 unsigned, 0 bad/replayed/stale" in text
+
+
+def test_a_vehicle_compiling_its_kernels_says_so_under_the_vehicle_line_until_it_is_done():
+    state, vehicle = flying_state()
+    notice = "vehicle compiling its kernels, first run after install"
+    assert notice not in screen(state, 2.0)
+    state = apply(state, vehicle("statustext", 6, protocol.COMPILING_TEXT.encode(), 0, 0), 2.0)
+    lines = screen(state, 2.5).splitlines()
+    at = next(i for i, line in enumerate(lines) if notice in line)
+    assert "OFFBOARD" in lines[at - 1]  # right under the vehicle line
+    assert notice in screen(state, 2.0 + model.COMPILING_SHOWN_S)  # still within the repeat's slack
+    assert notice not in screen(state, 2.1 + model.COMPILING_SHOWN_S)  # no repeat came: not compiling any more
+    state = apply(state, vehicle("statustext", 6, protocol.COMPILING_TEXT.encode(), 0, 0), 4.0)
+    assert notice in screen(state, 4.5)
+    state = apply(state, vehicle("statustext", 6, protocol.COMPILED_TEXT.encode(), 0, 0), 5.0)
+    text = screen(state, 5.1)
+    assert notice not in text and protocol.COMPILED_TEXT in text  # the vehicle messages keep both texts
