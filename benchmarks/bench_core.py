@@ -198,9 +198,10 @@ def main() -> None:
     one, plain = med["batch of one, 40 s, T=0.2 (ms)"][0], med["plain single run, 40 s, T=0.2 (ms)"][0]
     print(f"batch of one / plain single run (compiled): {one / plain:.2f}")
     if not args.no_start:
-        start = bench_start.measure(3)
-        print(f"first HEARTBEAT of sitl-quad: cold numba cache {start['cold_s']:.2f} s, warm median "
-              f"{statistics.median(start['warm_s']):.2f} s [{min(start['warm_s']):.2f}..{max(start['warm_s']):.2f}]")
+        start = bench_start.measure(1, 2.0)
+        print(f"first HEARTBEAT of sitl-quad: cold numba cache {start['cold'][0]['heartbeat_s']:.2f} s (compiled "
+              f"kernels in use after {start['cold'][0]['compiled_s']:.1f} s), warm {start['warm'][0]['heartbeat_s']:.2f} s "
+              f"(benchmarks/bench_start.py: rounds and the clock)")
 
 
 if __name__ == "__main__":
