@@ -1,8 +1,8 @@
 """sitl-quad's start: the live vehicle serves at once, its kernels compile in the background.
 
 On a cold numba cache (the first run after install, or after editing a compiled module) numba
-compiles sitl's kernels for about 13 s on the first call of each. The live vehicle (sitl-quad
-paced, one vehicle) does not wait for that:
+compiles sitl's kernels on the first call of each: 15 s on a quiet host of this 2-core machine,
+25-45 s on a loaded one. The live vehicle (sitl-quad paced, one vehicle) does not wait for that:
 
 1. it starts on the interpreted kernels (sitl.jit.use_interpreted: the same functions, run by
    CPython; a period costs about 0.6 ms instead of 0.1 ms, still far above real time at T =
@@ -15,10 +15,12 @@ paced, one vehicle) does not wait for that:
    loads that machine code from the cache (`jit.load`);
 3. at the next period boundary, `Switch` puts the compiled kernels back (jit.use_compiled).
 
-While the child compiles, sitl-quad says so on stderr and the vehicle sends the STATUSTEXT
-protocol.COMPILING_TEXT every protocol.COMPILING_REPEAT_S (a ground station that connects later learns it
+While the child compiles, sitl-quad says so on stderr (the child's own lines name each kernel
+and its compile time) and the vehicle sends the STATUSTEXT protocol.COMPILING_TEXT every
+protocol.COMPILING_REPEAT_S of simulated time (a ground station that connects later learns it
 too), then protocol.COMPILED_TEXT once. Should the child fail, the vehicle switches anyway: the
 kernels then compile in its own process on their first call, as they did before this existed.
+The child ends with sitl-quad however sitl-quad ends (PR_SET_PDEATHSIG on Linux, else `close`).
 
 Lock-step, fleets and sitl-batch do not come here: they run compiled code from their first
 period (a lock-step or batch run is bit-identical for a seed); `announce_compiles` makes any
