@@ -10,8 +10,11 @@ Needs the 'interop' extra (MAVProxy); skipped when MAVProxy is not installed.
 
 from __future__ import annotations
 
+import json
+import lzma
 import re
 import socket
+import time
 
 import pytest
 
@@ -67,6 +70,24 @@ def wait_mode(mp: ih.MavProxy, name: str, custom_mode: int, since: int, timeout:
     gives it: its prompt, which it re-prints as "NAME> " in front of the first line after a change."""
     mp.wait_for(rf"< HEARTBEAT \{{type : 2, autopilot : 12, .*custom_mode : {custom_mode},", timeout, since=since)
     assert mp.prompt_at(mp.last_index) == name, mp.tail(8)
+
+
+def test_mavproxy_ftp_gets_the_component_metadata_and_is_refused_the_rest(session, tmp_path):
+    """MAVProxy's own FTP client (its session ids, its burst reads) downloads the parameter
+    metadata QGroundControl reads; a listing is refused (UnknownCommand) and MAVProxy says so."""
+    sitl, mp = session
+    wait_connected(mp)
+    mp.wait_for(r"Received (\d+) parameters", 20.0)  # after its @PARAM/param.pck try was refused
+    dest = tmp_path / "parameters.json.xz"
+    _, m = mp.command(f"ftp get /etc/extras/parameters.json.xz {dest}", r"Wrote (\d+) bytes to", 20.0)
+    size = int(m.group(1))
+    deadline = time.monotonic() + STEP_TIMEOUT_S  # MAVProxy prints "Wrote" before it closes the file
+    while not (dest.exists() and dest.stat().st_size == size) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    doc = json.loads(lzma.decompress(dest.read_bytes()))
+    assert [e["name"] for e in doc["parameters"]] == [p.mav_name for p in sitl_params.PARAMS]
+    mp.command("ftp list /", r"LIST: OP .*opcode:129 req_opcode:3 size:1 .*\[7\]", STEP_TIMEOUT_S)
+    assert sitl.proc.poll() is None
 
 
 def test_mavproxy_sees_vehicle_and_fetches_every_parameter(session):
@@ -266,14 +287,19 @@ SIGNING_PASSPHRASE = "interop-signing-passphrase"
 
 @pytest.fixture
 def signing_session(tmp_path):
-    """Factory: (sitl, mavproxy) with the given sitl-quad arguments; both stopped by PID afterwards."""
+    """Factory: (sitl, mavproxy over UDP, or over the TCP link when secure) with the given sitl-quad
+    arguments; both stopped by PID afterwards."""
     started: list[ih.Proc] = []
 
-    def start(*sitl_args: str):
-        port = ih.free_port()
-        sitl = ih.Sitl(*sitl_args, udp=[port])
+    def start(*sitl_args: str, secure: bool = False):
+        if secure:  # the key is set over the secure link (TCP) only
+            port = ih.free_port(socket.SOCK_STREAM)
+            sitl, master = ih.Sitl(*sitl_args, tcp=[port]), f"tcp:127.0.0.1:{port}"
+        else:
+            port = ih.free_port()
+            sitl, master = ih.Sitl(*sitl_args, udp=[port]), f"udpin:127.0.0.1:{port}"
         started.append(sitl)
-        mp = ih.MavProxy(f"udpin:127.0.0.1:{port}", tmp_path / f"mavproxy{len(started)}")
+        mp = ih.MavProxy(master, tmp_path / f"mavproxy{len(started)}")
         started.append(mp)
         return sitl, mp
 
@@ -289,7 +315,7 @@ def test_mavproxy_signing_setup_keys_and_flies_the_vehicle(signing_session, tmp_
     import json
 
     store = tmp_path / "signing.json"
-    sitl, mp = signing_session("--signing-store", str(store))
+    sitl, mp = signing_session("--signing-store", str(store), secure=True)
     wait_connected(mp)
     mark = mp.send(f"signing setup {SIGNING_PASSPHRASE}")
     mp.wait_for(r"Setup signing key", STEP_TIMEOUT_S, since=mark)
@@ -305,6 +331,19 @@ def test_mavproxy_signing_setup_keys_and_flies_the_vehicle(signing_session, tmp_
     mp.wait_for(r"COMMAND_ACK: NAV_LAND: ACCEPTED", STEP_TIMEOUT_S, since=mark)
     mp.wait_for(r"^(?:\S+> )*DISARMED$", 30.0, since=mark)
     assert not mp.matching(r"Dropped unsigned"), "MAVProxy sent unsigned frames after signing setup"
+
+
+def test_mavproxy_signing_setup_over_udp_is_refused(signing_session):
+    """Over UDP (anyone on the network) the unsigned SETUP_SIGNING is refused and said so; the
+    vehicle stays unsigned and obeys the unsigned MAVProxy."""
+    sitl, mp = signing_session()
+    wait_connected(mp)
+    mark = mp.send(f"signing setup {SIGNING_PASSPHRASE}")
+    mp.wait_for(r"AP: Signing setup refused: unsigned, not on a secure link \(TCP\)", STEP_TIMEOUT_S, since=mark)
+    mp.command("signing remove", r"Removed signing")
+    mark = mp.send("arm throttle")
+    mp.wait_for(r"COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED", STEP_TIMEOUT_S, since=mark)
+    assert not mp.matching(r"Signing enabled", since=mark)
 
 
 def test_unsigned_mavproxy_cannot_arm_a_signing_vehicle(signing_session):

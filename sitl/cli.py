@@ -120,6 +120,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--signing-key", metavar="KEY",
                         help="sign the link (MAVLink 2 signing): 64 hex digits, or a passphrase hashed "
                              "with SHA-256 as MAVProxy's 'signing setup PASSPHRASE' does")
+    parser.add_argument("--signing-setup", choices=("secure", "any"), default="secure",
+                        help="where an unsigned SETUP_SIGNING may set the key: 'secure' (default) only on "
+                             "the --tcp link (the wired port), 'any' on every link; a SETUP_SIGNING signed "
+                             "with the current key is accepted on any link")
     parser.add_argument("--signing-store", metavar="FILE",
                         help="keep the signing key and timestamps in FILE across restarts (created if "
                              "missing; a key from SETUP_SIGNING is written there too)")
@@ -129,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _parameters(args) -> dict[str, float]:
     """The parameters at start; ValueError names the flag (and the parameter and its range)."""
-    p = params.with_overrides(params.defaults(), {"dt": args.dt, "ground": 1})
+    p = params.with_overrides(params.vehicle_defaults(), {"dt": args.dt})
     if args.config:
         try:
             p = params.with_overrides(p, params.load_overrides(args.config))
@@ -141,9 +145,7 @@ def _parameters(args) -> dict[str, float]:
         except ValueError as exc:
             raise ValueError(f"--param: {exc}") from None
     if args.paper:
-        from sitl import batch
-
-        p = batch.scenario_params(p, scenarios.SCENARIOS[args.paper])
+        p = scenarios.scenario_params(p, scenarios.SCENARIOS[args.paper])
     return p
 
 
@@ -242,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _signing(args):
     """The vehicle's signing from --signing-key / --signing-store; ValueError names the flag."""
-    from sitl.mav.signing import Signing, Store, key_from_text
+    from sitl.mav.signing import SetupPolicy, Signing, Store, key_from_text
 
     key = None
     if args.signing_key is not None:
@@ -251,7 +253,8 @@ def _signing(args):
         except ValueError as exc:
             raise ValueError(f"argument --signing-key: {exc}") from None
     try:
-        return Signing(key, Store(args.signing_store) if args.signing_store else None)
+        return Signing(key, Store(args.signing_store) if args.signing_store else None,
+                       setup=SetupPolicy(args.signing_setup))
     except ValueError as exc:
         raise ValueError(f"argument --signing-store: {exc}") from None
 
@@ -262,14 +265,14 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
     (sitl.mav.coldstart); lock-step runs compiled code from its first period."""
     import numpy as np
 
-    from sitl import jit
+    from sitl import jit, realtime
     from sitl.mav import coldstart
-    from sitl.mav.handlers import Identity
+    from sitl.mav.context import Identity
     from sitl.mav.link import LinkError, open_link
     from sitl.mav.mavlink import mavlink
     from sitl.mav.scheduler import StreamScheduler
     from sitl.mav.server import Server
-    from sitl.vehicle import Vehicle
+    from sitl.flight.vehicle import Vehicle
 
     try:
         link = open_link(udp, args.target_host, tcp, sysid, protocol.VEHICLE_COMPID, signing=signing)
@@ -297,27 +300,7 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
         signing.save()
         link.close()
 
-    return run(server, args, p["dt"], link.sockets, close)
-
-
-def run(server, args, dt: float, sockets, close) -> int:
-    """Print the links and `ready`, then drive server (a realtime.Periodic) paced or lock-step
-    until the end of input or Ctrl-C; close() at the end. Returns the exit status (0)."""
-    from sitl import realtime
-
-    for line in server.describe():
-        print(line)
-    print("ready", flush=True)
-    try:
-        if args.lockstep:
-            realtime.run_lockstep(server, sys.stdin, sys.stdout, dt)
-        else:
-            realtime.run_paced(server, realtime.WallClock(), dt, args.speed, sockets)
-    except KeyboardInterrupt:
-        log.info("interrupted")
-    finally:
-        close()
-    return 0
+    return realtime.run(server, args, p["dt"], link.sockets, close)
 
 
 if __name__ == "__main__":

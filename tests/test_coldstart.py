@@ -161,9 +161,9 @@ def test_build_close_ends_a_child_that_still_runs():
 def test_exercise_calls_every_per_period_kernel():
     """The throwaway vehicle reaches every kernel the live one calls each period (here loaded from
     the cache or compiled in this process: the child does the same)."""
-    p = params.with_overrides(params.defaults(), {"dt": 0.02, "ground": 1})
+    p = params.with_overrides(params.vehicle_defaults(), {"dt": 0.02})
     coldstart.exercise(coldstart.Setup(p, None, 1, (47.39, 8.54, 488.0)), seconds=1.0)
     compiled = {name for name, d in jit.dispatchers().items() if d.signatures}
-    assert {"sitl.kernels.step_one", "sitl.battery._discharged_by_rotors", "sitl.vehicle.breach_code",
+    assert {"sitl.kernels.step_fleet", "sitl.battery._discharged_rows", "sitl.flight.envelope.breach_rows",
             "sitl.mav.snapshot._wire_parts", "sitl.mav.snapshot._wire_kinematics",
             "sitl.mav.wirespec.frames_into", "sitl.mav.fields.clamped"} <= compiled

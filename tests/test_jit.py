@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sitl import battery, frames, jit, kernels, loop, params, scenarios, sensors, smc, vehicle
+from sitl import battery, frames, jit, kernels, loop, params, scenarios, smc
+from sitl.flight import envelope
 from sitl.mav import snapshot, wirespec
 
 from tests.test_realtime import _server
@@ -47,7 +48,7 @@ def _compiled_names():
 def test_use_interpreted_rebinds_every_compiled_name_and_use_compiled_puts_back_the_same_objects():
     before = _compiled_names()
     assert ("sitl.kernels", "step_one") in before and ("sitl.mav.snapshot", "_wire_parts") in before
-    assert ("sitl.vehicle", "breach_code") in before and ("sitl.battery", "_discharged_by_rotors") in before
+    assert ("sitl.flight.envelope", "breach_code") in before and ("sitl.battery", "_discharged_by_rotors") in before
     assert not jit.interpreting()
     jit.use_interpreted()
     try:
@@ -157,15 +158,15 @@ def test_wire_battery_and_envelope_kernels_interpreted_equal_compiled_with_nan_a
         omega = np.abs(rng.normal(scale=600.0, size=4))
         charge = float(rng.uniform(0.0, 6000.0))
         got_b = battery._discharged_by_rotors(charge, 10.0, 1, omega, 0.02, row)
-        got_e = vehicle.breach_code(truth)
+        got_e = envelope.breach_code(truth)
         jit.use_compiled()
         assert got_b == battery._discharged_by_rotors(charge, 10.0, 1, omega, 0.02, row)
-        assert got_e == vehicle.breach_code(truth)
+        assert got_e == envelope.breach_code(truth)
         jit.use_interpreted()
     x = np.zeros(12)
     for value, code in ((math.inf, 1), (math.nan, 1), (2e4, 2)):
         x[0] = value
-        assert vehicle.breach_code(x) == code
+        assert envelope.breach_code(x) == code
 
 
 def test_a_value_the_interpreter_refuses_runs_compiled_with_one_warning(interpreted, caplog):
@@ -200,11 +201,11 @@ COMPILES_NOTHING = textwrap.dedent("""
     import numpy as np
     from sitl import frames, params
     from sitl.mav import streams
-    from sitl.mav.handlers import Identity
+    from sitl.mav.context import Identity
     from sitl.mav.link import Link
     from sitl.mav.mavlink import mavlink
     from sitl.mav.server import Server
-    from sitl.vehicle import Vehicle
+    from sitl.flight.vehicle import Vehicle
 
     class Count(event.Listener):
         n = 0
@@ -215,7 +216,7 @@ COMPILES_NOTHING = textwrap.dedent("""
 
     event.register("numba:compile", Count())
     jit.use_interpreted()
-    p = params.with_overrides(params.defaults(), {"dt": 0.02, "ground": 1})
+    p = params.with_overrides(params.vehicle_defaults(), {"dt": 0.02})
     v = Vehicle(p, np.random.default_rng(1), paper=sys.argv[1] or None)
     server = Server(v, Link([_Discard(1, 1), _Discard(1, 1)]),
                     Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, frames.Home(47.39, 8.54, 488.0)))

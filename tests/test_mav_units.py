@@ -11,7 +11,8 @@ from sitl.mav.link import Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
 from sitl.mav.server import Identity, Server
-from sitl.vehicle import Mode, Vehicle
+from sitl.flight.vehicle import Vehicle
+from sitl.flight.types import Mode
 from tests.test_realtime import RecordingEndpoint
 
 M = mavlink
@@ -79,8 +80,16 @@ def test_scheduler_rates_in_simulated_time():
         for name in s.due(k * 0.02):
             counts[name] += 1
     assert counts == {"A": 250, "B": 10, "C": 0}
-    s.request_data_stream(0, 2, True)
-    assert s.rates_hz == {"A": 2.0, "B": 2.0, "C": 2.0}
+
+
+def test_request_data_stream_changes_no_rate():
+    """Ignored, as PX4 ignores it (DroneKit sends ALL at 4 Hz on connect): no link slows down."""
+    w = Wire()
+    before = dict(w.server.schedule.rates_hz)
+    w.deliver(w.gcs.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_ALL, 4, 1))
+    w.deliver(w.gcs.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_POSITION, 0, 0))
+    assert w.server.schedule.rates_hz == before
+    assert w.sent("STATUSTEXT") == []
 
 
 def test_unknown_command_is_unsupported_and_every_command_gets_one_ack():
@@ -106,7 +115,7 @@ def test_offboard_needs_a_setpoint_stream_first():
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e30])
 def test_non_finite_or_huge_setpoint_is_rejected_and_the_target_kept(bad):
     w = Wire()
-    w.v.mode = Mode.OFFBOARD
+    w.v.commander.enter(Mode.OFFBOARD)
     w.deliver(w.gcs.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0x0DF8,
                                                           1, 2, -3, 0, 0, 0, 0, 0, 0, 0, 0))
     before = w.v.last_setpoint

@@ -4,12 +4,14 @@ import io
 
 import numpy as np
 
-from sitl import batch, frames, params, realtime, scenarios
-from sitl.mav.handlers import Identity
+from sitl import frames, params, realtime, scenarios
+
+from sitl.campaign import batch
+from sitl.mav.context import Identity
 from sitl.mav.link import Endpoint, Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.server import Server
-from sitl.vehicle import Vehicle
+from sitl.flight.vehicle import Vehicle
 
 
 class FakeClock:
@@ -57,7 +59,8 @@ class Recorder:
 
     def period(self):
         self.server.period()
-        self.samples.append(self.server.v.last_sample)
+        s = self.server.v.last_sample  # valid until the next period: keep a copy
+        self.samples.append(s._replace(**{f: np.copy(a) for f, a in s._asdict().items() if isinstance(a, np.ndarray)}))
 
     def handle_incoming(self):
         return self.server.handle_incoming()
@@ -65,7 +68,7 @@ class Recorder:
 
 def _server(scenario="4.1", seed=5, dt=0.2, paper=True, ep=None):
     p = params.with_overrides(params.defaults(), {"dt": dt, "ground": 1})
-    p = batch.scenario_params(p, scenarios.SCENARIOS[scenario])
+    p = scenarios.scenario_params(p, scenarios.SCENARIOS[scenario])
     ep = RecordingEndpoint() if ep is None else ep
     vehicle = Vehicle(p, np.random.default_rng(seed), paper=scenario if paper else None)
     ident = Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, frames.Home(47.0, 8.0, 500.0))

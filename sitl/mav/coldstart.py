@@ -46,13 +46,14 @@ import numpy as np
 from numba.core import event
 
 from sitl import frames, jit
+from sitl.flight.types import Refused
+from sitl.flight.vehicle import Vehicle
 from sitl.mav import protocol, streams
-from sitl.mav.handlers import Identity
+from sitl.mav.context import Identity
 from sitl.mav.link import Endpoint, Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
 from sitl.mav.server import Server
-from sitl.vehicle import Refused, Vehicle
 
 log = logging.getLogger(__name__)
 

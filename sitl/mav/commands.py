@@ -11,17 +11,16 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import TYPE_CHECKING, Callable, NamedTuple
+from typing import Callable
 
 from sitl import frames
+from sitl.mav import compinfo, metadata
 from sitl.mav import mission as mission_wire
 from sitl.mav import modes
+from sitl.mav.context import BadValue, Command, Context, Unsupported
 from sitl.mav.mavlink import mavlink
 from sitl.mav.wireframes import GLOBAL_AMSL_FRAMES, GLOBAL_RELATIVE_FRAMES, LOCAL_SCALE, SETPOINT_LIMIT_M
-from sitl.vehicle import Refused
-
-if TYPE_CHECKING:
-    from sitl.mav.handlers import Context
+from sitl.flight.types import Refused
 
 log = logging.getLogger(__name__)
 M = mavlink
@@ -33,32 +32,12 @@ INT32_UNSET = 0x7FFFFFFF
 LOCAL_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED)
 POSITION_FRAMES = GLOBAL_AMSL_FRAMES + GLOBAL_RELATIVE_FRAMES + LOCAL_FRAMES
 
-CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
 FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 255
 """Reported as PX4 1.14.0 (official), so that tools pick their PX4 behaviour."""
-
-
-class Command(NamedTuple):
-    """A COMMAND_LONG or COMMAND_INT reduced to one form.
-
-    params: p1..p7 as floats; for COMMAND_INT p5, p6 are x, y scaled by the frame (degrees for a
-    global frame, metres for a local one; NaN when INT32_MAX) and p7 is z. frame: None for
-    COMMAND_LONG (positions global, altitude AMSL).
-    """
-
-    command: int
-    params: tuple[float, ...]
-    frame: int | None
-
-
-class BadValue(Exception):
-    """A value in a command or setpoint that is not finite or not in range."""
-
-
-class Unsupported(Exception):
-    """A command form this vehicle does not support (MAV_RESULT_UNSUPPORTED)."""
 
 
 def check_position(n: float, e: float, d: float) -> None:
@@ -275,6 +254,10 @@ def cmd_request_message(ctx: "Context", endpoint, cmd: Command) -> int:
     msg_id = int(msg_id)
     if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
         ctx.reply(endpoint, autopilot_version(ctx))
+        return M.MAV_RESULT_ACCEPTED
+    if msg_id in compinfo.BUILDERS:
+        time_boot_ms = int(round(ctx.v.last_sample_t * 1e6)) // 1000
+        ctx.reply(endpoint, compinfo.BUILDERS[msg_id](time_boot_ms, metadata.build().general_crc, metadata.GENERAL_URI))
         return M.MAV_RESULT_ACCEPTED
     name = _message_name(msg_id)
     if name in ctx.schedule.rates_hz:

@@ -1,5 +1,9 @@
-"""The small services: ground-station heartbeats, FTP, PING, TIMESYNC, ArduPilot's
-REQUEST_DATA_STREAM and SETUP_SIGNING (the mission protocol is sitl/mav/mission.py)."""
+"""The small services: ground-station heartbeats, PING, TIMESYNC and SETUP_SIGNING (the mission
+protocol is sitl/mav/mission.py, FTP sitl/mav/ftp.py).
+
+REQUEST_DATA_STREAM (deprecated; DroneKit and MAVProxy send it on connect) is ignored, as PX4
+ignores it: it has no handler. One client's request would otherwise change the rates every link
+sends at (the stream schedule is the vehicle's); SET_MESSAGE_INTERVAL is the way to ask for a rate."""
 
 from __future__ import annotations
 
@@ -8,11 +12,9 @@ from typing import TYPE_CHECKING
 from sitl.mav.mavlink import mavlink
 
 if TYPE_CHECKING:
-    from sitl.mav.handlers import Context
+    from sitl.mav.context import Context
 
 M = mavlink
-FTP_NAK = 129
-FTP_ERR_UNKNOWN_COMMAND = 7
 MAX_SIGNING_TIMESTAMP = 2 ** 48 - 1
 """A signature block carries 48 bits of timestamp."""
 
@@ -21,22 +23,6 @@ def on_heartbeat(ctx: "Context", endpoint, msg) -> None:
     """A ground station's heartbeat keeps the data link alive (NAV_DLL_ACT, COM_DL_LOSS_T)."""
     if msg.type == M.MAV_TYPE_GCS:
         ctx.v.gcs_heartbeat()
-
-
-def on_file_transfer_protocol(ctx: "Context", endpoint, msg) -> None:
-    """NAK every request (UnknownCommand), so that clients fall back to the parameter protocol."""
-    payload = bytearray(msg.payload)
-    seq = payload[0] | (payload[1] << 8)
-    opcode = payload[3]
-    nak = bytearray(251)
-    nak[0:2] = ((seq + 1) & 0xFFFF).to_bytes(2, "little")
-    nak[2] = payload[2]
-    nak[3] = FTP_NAK
-    nak[4] = 1
-    nak[5] = opcode
-    nak[12] = FTP_ERR_UNKNOWN_COMMAND
-    ctx.reply(endpoint, ctx.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
-                                                              list(nak)))
 
 
 def on_ping(ctx: "Context", endpoint, msg) -> None:
@@ -52,13 +38,13 @@ def on_timesync(ctx: "Context", endpoint, msg) -> None:
         ctx.reply(endpoint, ctx.mav.timesync_encode(now_ns, msg.ts1, *extra))
 
 
-def on_request_data_stream(ctx: "Context", endpoint, msg) -> None:
-    ctx.schedule.request_data_stream(msg.req_stream_id, msg.req_message_rate, bool(msg.start_stop))
-
-
 def on_setup_signing(ctx: "Context", endpoint, msg) -> None:
     """A new signing key for every link, refused while armed (as ArduPilot); all-zero key and
-    timestamp turn signing off. While signing, only a frame signed with the current key gets here."""
+    timestamp turn signing off. While signing, only a frame signed with the current key gets here;
+    an unsigned one sets the key only from a secure link (signing.SetupPolicy)."""
+    if not ctx.signing.may_set_key(msg.get_signed(), getattr(endpoint, "secure", False)):
+        ctx.v.notice("signing setup insecure", 4, "Signing setup refused: unsigned, not on a secure link (TCP)")
+        return
     if ctx.v.armed:
         ctx.v.say(4, "Won't setup signing when armed")
         return
@@ -71,10 +57,8 @@ def on_setup_signing(ctx: "Context", endpoint, msg) -> None:
 
 HANDLERS = {
     "HEARTBEAT": on_heartbeat,
-    "FILE_TRANSFER_PROTOCOL": on_file_transfer_protocol,
     "PING": on_ping,
     "TIMESYNC": on_timesync,
-    "REQUEST_DATA_STREAM": on_request_data_stream,
     "SETUP_SIGNING": on_setup_signing,
 }
 """Message type -> handler(ctx, endpoint, msg)."""

@@ -18,7 +18,7 @@ from numba import njit
 
 from sitl import battery, frames
 from sitl.mav import fields
-from sitl.vehicle import Vehicle
+from sitl.flight.vehicle import Vehicle
 
 class cached_property:  # noqa: N801 - used as functools.cached_property is
     """functools.cached_property without its per-instance lock (Python 3.11 takes an RLock on
@@ -383,7 +383,7 @@ class Snapshot:
     @cached_property
     def _target(self) -> tuple[list[float], list[float], float]:
         """The reference in NED (converted again only when the vehicle has a new reference object:
-        an unchanged reference is the same object, sitl.vehicle)."""
+        an unchanged reference is the same object, sitl.flight.position)."""
         k = _kinematics(np.concatenate([self._ref.pos, self._ref.vel]), _ZEROS6, self.home)
         return k.pos_ned_m, k.vel_ned_m_s, k.euler_rad[2]
 
