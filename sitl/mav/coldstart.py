@@ -1,8 +1,8 @@
 """sitl-quad's start: the live vehicle serves at once, its kernels compile in the background.
 
 On a cold numba cache (the first run after install, or after editing a compiled module) numba
-compiles sitl's kernels on the first call of each: 15 s on a quiet host of this 2-core machine,
-25-45 s on a loaded one. The live vehicle (sitl-quad paced, one vehicle) does not wait for that:
+compiles sitl's kernels on the first call of each: about 20 s on a quiet host of this 2-core
+machine, up to 45 s on a loaded one. The live vehicle (sitl-quad paced, one vehicle) does not wait for that:
 
 1. it starts on the interpreted kernels (sitl.jit.use_interpreted: the same functions, run by
    CPython; a period costs about 0.6 ms instead of 0.1 ms, still far above real time at T =
@@ -152,6 +152,7 @@ def exercise(setup: Setup, seconds: float = EXERCISE_S) -> None:
 def main() -> int:
     """The child: read a Setup (JSON) on stdin, exercise it, say `compiling` at the first
     compilation and `done BASE64` (the pickled jit.signatures) at the end, on stdout."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is sitl-quad's to handle: it ends this child
     raw = json.load(sys.stdin)
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
                         format="%(asctime)s sitl-quad kernel build %(levelname)s: %(message)s")
