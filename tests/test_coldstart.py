@@ -2,16 +2,23 @@
 process protocol (with stand-in children), and the throwaway vehicle that fills the cache."""
 
 import base64
+import json
 import logging
+import os
 import pickle
+import subprocess
 import sys
+import textwrap
 import threading
 from collections import deque
+from pathlib import Path
 
 import pytest
 
 from sitl import jit, params
 from sitl.mav import coldstart, protocol
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 class FakeBuild:
@@ -158,12 +165,49 @@ def test_build_close_ends_a_child_that_still_runs():
     assert build.ready.wait(10) and "before it was done" in build.failed
 
 
-def test_exercise_calls_every_per_period_kernel():
-    """The throwaway vehicle reaches every kernel the live one calls each period (here loaded from
-    the cache or compiled in this process: the child does the same)."""
+EXERCISE_COVERS = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    from sitl import frames, jit, params
+    from sitl.flight.vehicle import Vehicle
+    from sitl.mav import coldstart, streams
+    from sitl.mav.context import Identity
+    from sitl.mav.link import Link
+    from sitl.mav.mavlink import mavlink
+    from sitl.mav.server import Server
+
+    def compiled():
+        return {f"{n} {s}" for n, d in jit.dispatchers().items() for s in d.signatures}
+
     p = params.with_overrides(params.vehicle_defaults(), {"dt": 0.02})
-    coldstart.exercise(coldstart.Setup(p, None, 1, (47.39, 8.54, 488.0)), seconds=1.0)
-    compiled = {name for name, d in jit.dispatchers().items() if d.signatures}
-    assert {"sitl.kernels.step_fleet", "sitl.battery._discharged_rows", "sitl.flight.envelope.breach_rows",
-            "sitl.mav.snapshot._wire_parts", "sitl.mav.snapshot._wire_kinematics",
-            "sitl.mav.wirespec.frames_into", "sitl.mav.fields.clamped"} <= compiled
+    coldstart.exercise(coldstart.Setup(dict(p), sys.argv[1] or None, 1, (47.39, 8.54, 488.0)))
+    exercised = compiled()
+    v = Vehicle(p, np.random.default_rng(7), paper=sys.argv[1] or None)
+    server = Server(v, Link([coldstart._Discard(1, 1), coldstart._Discard(1, 1)]),
+                    Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, frames.Home(47.39, 8.54, 488.0)))
+    for k in range(400):
+        if k == 50 and not sys.argv[1]:
+            v.arm()
+            v.takeoff(3.0)
+        server.period()
+    for name in streams.STREAMS:
+        server.send_stream(None, name)
+    print(json.dumps({"exercised": sorted(exercised), "more": sorted(compiled() - exercised),
+                      "z": float(v.estimate[2])}))
+""")
+
+
+@pytest.mark.parametrize("paper", ["", "4.1"])
+def test_the_throwaway_vehicle_reaches_every_kernel_the_live_one_calls(paper):
+    """In a fresh process: after `exercise`, a vehicle flying (or the paper's experiment) with
+    every stream needs no signature that exercise did not already compile or load."""
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", EXERCISE_COVERS, paper], capture_output=True, text=True,
+                         env=env, cwd=ROOT, timeout=600)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout.splitlines()[-1])
+    assert result["more"] == [], "the live vehicle called kernels exercise did not reach"
+    names = {line.split(" ")[0] for line in result["exercised"]}
+    assert {"sitl.mav.snapshot._wire_parts", "sitl.mav.wirespec.frames_into", "sitl.mav.fields.clamped"} <= names
+    assert any(n.startswith("sitl.kernels.step_") for n in names)
+    assert result["z"] > 1.0 if not paper else result["z"] > 0.3
