@@ -24,7 +24,9 @@ One difference in semantics: Python's math raises where machine code gives inf o
 (math.sin(inf), math.sqrt(-1.0), a Python float divided by zero under numpy's error model). An
 interpreted call that raises ArithmeticError or ValueError is run compiled instead, loading the
 machine code from the cache or compiling it in this process (then, and only then, the caller
-waits for the compiler). Arrays follow numpy's rules in both forms; the interpreted call runs
+waits for the compiler). That call starts again from the same arguments: the compiled functions
+write their output arguments only, never an input they read (step_one's `truth` may be `x`
+itself, copied onto itself). Arrays follow numpy's rules in both forms; the interpreted call runs
 under np.errstate(all="ignore"), as the compiled code raises no floating-point warnings.
 """
 
