@@ -2,7 +2,7 @@
 machine code is ready.
 
 Every per-period numeric of sitl is one Python function compiled with `@njit(cache=True)`
-(sitl.kernels, frames, battery, vehicle, mav.fields, mav.snapshot, mav.wirespec). On a cold
+(sitl.kernels, frames, battery, flight.envelope, mav.fields, mav.snapshot, mav.wirespec). On a cold
 numba cache, compiling them takes about 13 s; sitl-quad's live vehicle does not wait for that
 (sitl.mav.coldstart): it runs each of them *interpreted* meanwhile, then switches to the machine code.
 
