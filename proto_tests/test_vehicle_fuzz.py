@@ -84,4 +84,6 @@ def test_random_well_formed_frames_from_a_hostile_peer_leave_the_operator_in_com
     v.step(5)
     assert v.arm() == mavlink.MAV_RESULT_ACCEPTED, "the operator cannot arm after the campaign"
     assert v.arm(False) == mavlink.MAV_RESULT_ACCEPTED
-    assert not v.log[-1].msg.get_signed(), "the vehicle signs with a key its operator does not have"
+    v.step(5)
+    header = v.log[-1].msg.get_header()
+    assert not header.incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED, "the vehicle signs with a key nobody has"

@@ -134,6 +134,7 @@ def test_reboot_parameter_is_stored_echoed_and_applied_at_reboot(vehicle):
     echoed = v.wait_param("BAT1_N_CELLS", 0.2)
     assert param_number(echoed) == 3, f"PARAM_SET BAT1_N_CELLS=3 echoed {param_number(echoed)}"
     v.param_set("BAT1_N_CELLS", 3)  # QGC retries: no second notice
+    assert param_number(v.wait_param("BAT1_N_CELLS", 0.2)) == 3  # the retry's echo
     v.param_read("BAT1_N_CELLS")
     assert param_number(v.wait_param("BAT1_N_CELLS", 0.2)) == 3
     v.step(10)

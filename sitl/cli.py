@@ -236,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.count > 1:
         if args.signing_key is not None or args.signing_store:
             parser.error("argument --signing-key: not with --count > 1 (a fleet's vehicles do not sign; docs/fleet.md)")
+        if args.signing_setup != "secure":
+            parser.error("argument --signing-setup: not with --count > 1 (a fleet's vehicles do not sign; docs/fleet.md)")
         from sitl import fleetcli
 
         return fleetcli.serve(args, p, home, sysid, *ports, homes=homes)

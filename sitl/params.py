@@ -154,8 +154,8 @@ OKF = (
        "tuned: angle measurement variance"),
     _p("p0", "OKF_P0", 1.0, "m^2 | rad^2", 1e-9, 1e6, "Sec. 4.1", "initial covariance P_i(0) = p0 I"),
     _p("q_floor", "OKF_Q_FLOOR", 3e-3, "(m/s^2)^2 | (rad/s^2)^2", 1e-9, 1e3, "docs/paper.md",
-       "tuned preset in sitl-batch and --paper: Q = process noise variance + this floor",
-       applies=Applies.REBOOT),
+       "tuned preset in sitl-batch and --paper: Q = process noise variance + this floor (sitl-quad derives "
+       "Q from it when --paper starts)", applies=Applies.START),
 )
 
 ADAPTIVE = (

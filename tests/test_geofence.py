@@ -86,6 +86,32 @@ def test_a_fleet_vehicle_breaches_as_a_vehicle_on_its_own():
                 if k == 150:
                     v.offboard()
         fl.step()
-    assert fenced.mode is Mode.RETURN and free.mode is Mode.OFFBOARD
-    assert any(t.startswith("Geofence:") for _, t in fenced.messages)
+    assert fenced.mode in (Mode.RETURN, Mode.LAND) and free.mode is Mode.OFFBOARD
+    assert any(t.startswith("Geofence:") and t.endswith("returning") for _, t in fenced.messages)
     assert not any(t.startswith("Geofence:") for _, t in free.messages)
+
+
+def test_holding_at_the_fence_fires_once_and_the_hold_point_is_inside():
+    """Noise at the boundary must not fire the action again and again (it re-arms only well inside)."""
+    v = Vehicle(_params(gf_max_hor=3.0, gf_action=2, noise_pos=0.05), np.random.default_rng(8))
+    texts, _ = _fly_out(v, (6.0, 0.0, 1.0), seconds=40.0)
+    assert len([t for t in texts if t.startswith("Geofence:")]) == 1, texts
+    assert v.mode is Mode.HOLD and np.hypot(*v.target.pos_m[0:2]) <= 3.0 - 0.75 + 1e-9
+    assert np.hypot(*v.estimate[0:2]) < 3.0
+
+
+def test_a_return_climbs_no_higher_than_the_fence_and_the_fence_re_arms_inside():
+    v = Vehicle(_params(gf_max_ver=2.0, gf_action=3, rtl_alt=5.0), np.random.default_rng(9))
+    texts, at_breach = _fly_out(v, (0.0, 0.0, 3.0), seconds=20.0)
+    assert at_breach is Mode.RETURN and len([t for t in texts if t.startswith("Geofence:")]) == 1, texts
+    assert v.failsafe.fence_breached is False, "back inside by the margin: the fence is armed again"
+
+
+def test_a_disarmed_vehicle_never_fires_and_arming_outside_is_refused():
+    v = Vehicle(_params(gf_max_hor=3.0), np.random.default_rng(10))
+    v.state = v.state._replace(x=np.array([5.0] + [0.0] * 11), xh=np.array([[5.0, 0.0]] + [[0.0, 0.0]] * 5))
+    for _ in range(100):
+        v.advance()
+    assert not [t for _, t in v.messages if t.startswith("Geofence")]
+    with pytest.raises(Refused, match="Arming denied: outside the geofence"):
+        v.arm()

@@ -476,3 +476,39 @@ def test_wallclock_waits_on_descriptors_past_select_limit_and_survives_a_closed_
     finally:
         clock.close()
         resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+
+
+def test_only_a_tcp_client_on_this_machine_is_the_secure_link():
+    """An unsigned SETUP_SIGNING sets the key only from the secure link: a loopback TCP client's
+    frames are marked so, another host's (here a socketpair posing as 192.0.2.7) and UDP never."""
+    import socket as socket_mod
+
+    from sitl.mav import link as link_mod
+    from sitl.mav.mavlink import mavlink as M
+
+    ep = TcpServer("127.0.0.1", 0, 1, 1)
+    try:
+        port = ep.listener.getsockname()[1]
+        local = socket_mod.create_connection(("127.0.0.1", port), timeout=5)
+        ours, theirs = socket_mod.socketpair()
+        ours.setblocking(False)
+        deadline = time.monotonic() + 5.0
+        while not ep.clients and time.monotonic() < deadline:
+            ep.receive()
+        assert ep.clients, "the loopback client was not accepted within 5 s"
+        ep.clients[ours] = link_mod._Client(ours, ("192.0.2.7", 40000), ep.new_parser())
+        enc = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        frame = enc.setup_signing_encode(1, 1, [7] * 32, 1).pack(enc)
+        local.sendall(frame)
+        theirs.sendall(frame)
+        got, deadline = [], time.monotonic() + 5.0
+        while len(got) < 2 and time.monotonic() < deadline:
+            got += [m for m in ep.receive() if m.get_type() == "SETUP_SIGNING"]
+        assert sorted(ep.secure_source(m) for m in got) == [False, True]
+        udp = UdpEndpoint(("127.0.0.1", 9), 0, 1, 1, bind_host="127.0.0.1")
+        assert not udp.secure_source(got[0])
+        udp.close()
+        local.close()
+        theirs.close()
+    finally:
+        ep.close()

@@ -19,7 +19,7 @@ from sitl import params
 from sitl.campaign import metrics
 
 DERIVED_BY_TUNED = ("q_pos", "q_ang", "r_pos", "r_ang")
-"""Set from the scenario's noise by the tuned preset (batch.scenario_params): sweeping them
+"""Set from the scenario's noise by the tuned preset (scenarios.scenario_params): sweeping them
 there would change nothing; OKF_Q_FLOOR is the tuned filter's own knob."""
 
 TABLE_METRICS = ("settle_time_s", "track_rms_m", "rms_est_pos_m", "rms_meas_pos_m", "rms_est_ang_rad",

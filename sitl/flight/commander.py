@@ -15,7 +15,7 @@ from typing import Mapping, Protocol
 import numpy as np
 
 from sitl import battery, mission
-from sitl.flight.failsafe import FailsafeState
+from sitl.flight.failsafe import FailsafeState, fence_ceiling_m, outside_fence
 from sitl.flight.navigator import Event, Navigator
 from sitl.flight.types import GROUND_REF_M, LANDED_ALT_M, FailsafeAction, Mode, Refused
 
@@ -94,6 +94,9 @@ class Commander:
             return
         self.check_arm(self.v.controller_fault, self.v.battery.warning, self.v.battery_reading.remaining,
                        self.v.setpoint_fresh())
+        outside = outside_fence(self.v.p, self.v.estimate)
+        if outside is not None:
+            raise Refused(f"Arming denied: outside the geofence ({outside.removeprefix('Geofence: ')})")
         self.armed = True
         if self.mode == Mode.READY:
             self.v.nav.hold_here(self.v.estimate)
@@ -240,7 +243,7 @@ class Commander:
         self.v.say(6, "Landing")
 
     def _return(self) -> None:
-        self.v.nav.return_home(self.v.estimate, self.v.p["rtl_alt"])
+        self.v.nav.return_home(self.v.estimate, self.v.p["rtl_alt"], fence_ceiling_m(self.v.p))
         self.enter(Mode.RETURN)
         self.v.say(6, "Returning to launch")
 

@@ -5,7 +5,7 @@ state (read from the commander just before the call) that returns a `Trigger`
 when its condition begins (keeping what it needs to fire once in the vehicle's `FailsafeState`);
 `DETECTORS` is the table the vehicle runs every period, in order. A new failsafe is one
 function and one row. The action a trigger names is carried out by the vehicle
-(`Vehicle.act`) whatever its arming state; the STATUSTEXT is the trigger's text and what was done.
+(`Commander.act`) whatever its arming state; the STATUSTEXT is the trigger's text and what was done.
 
 Paper frame, simulated time (s); parameters by their symbols (sitl.params).
 """
@@ -46,6 +46,9 @@ class Trigger(NamedTuple):
     severity: int
     text: str
     action: FailsafeAction | None
+    inside: tuple[float, float] | None = None
+    """(largest distance from home, highest altitude) in m that the action's target is kept
+    within (0: no limit), or None."""
 
 
 class Watched(Protocol):
@@ -115,23 +118,50 @@ def battery_level(v: Watched, mode: Mode, armed: bool) -> Trigger | None:
     return Trigger(2, what, action)
 
 
+FENCE_MARGIN_M = 1.0
+"""How far inside a limit (m; at most a quarter of the limit) the geofence holds the vehicle, caps
+a return's altitude and re-arms: without it the estimate's noise at the boundary would fire the
+action again and again."""
+
+
+def fence_margin_m(limit_m: float) -> float:
+    return min(FENCE_MARGIN_M, 0.25 * limit_m)
+
+
+def fence_ceiling_m(p: Mapping[str, float]) -> float | None:
+    """The highest altitude (m above home) a return may climb to under GF_MAX_VER_DIST (None: no limit),
+    as PX4 caps RTL_RETURN_ALT at the fence."""
+    ver_m = p["gf_max_ver"]
+    return None if ver_m <= 0.0 else ver_m - fence_margin_m(ver_m)
+
+
+def outside_fence(p: Mapping[str, float], est: np.ndarray) -> str | None:
+    """Why the estimate (12,) is outside the geofence around home, or None (limits of 0 are off)."""
+    hor_m, ver_m = p["gf_max_hor"], p["gf_max_ver"]
+    dist_m = math.hypot(est[0], est[1])
+    if hor_m > 0.0 and dist_m > hor_m:
+        return f"Geofence: {dist_m:.1f} m from home, max {hor_m:g} m"
+    if ver_m > 0.0 and est[2] > ver_m:
+        return f"Geofence: {est[2]:.1f} m high, max {ver_m:g} m"
+    return None
+
+
 def geofence(v: Watched, mode: Mode, armed: bool) -> Trigger | None:
     """PX4's geofence around home: the estimate farther than GF_MAX_HOR_DIST horizontally or
-    higher than GF_MAX_VER_DIST above home (0: that limit off), armed: GF_ACTION once per breach;
-    back inside re-arms it."""
+    higher than GF_MAX_VER_DIST above home (0: that limit off), armed: GF_ACTION once per breach.
+    The action's hold point and return altitude are kept inside the fence (Trigger.inside); it
+    re-arms once the estimate is back inside by fence_margin_m."""
     fs, p = v.failsafe, v.p
     hor_m, ver_m = p["gf_max_hor"], p["gf_max_ver"]
     if (hor_m <= 0.0 and ver_m <= 0.0) or not armed:
         fs.fence_breached = False
         return None
     est = v.estimate
-    dist_m = math.hypot(est[0], est[1])
-    if hor_m > 0.0 and dist_m > hor_m:
-        what = f"Geofence: {dist_m:.1f} m from home, max {hor_m:g} m"
-    elif ver_m > 0.0 and est[2] > ver_m:
-        what = f"Geofence: {est[2]:.1f} m high, max {ver_m:g} m"
-    else:
-        fs.fence_breached = False
+    what = outside_fence(p, est)
+    if what is None:
+        if fs.fence_breached and (hor_m <= 0.0 or math.hypot(est[0], est[1]) < hor_m - fence_margin_m(hor_m)) \
+                and (ver_m <= 0.0 or est[2] < ver_m - fence_margin_m(ver_m)):
+            fs.fence_breached = False
         return None
     if fs.fence_breached:
         return None
@@ -139,7 +169,8 @@ def geofence(v: Watched, mode: Mode, armed: bool) -> Trigger | None:
     action = GEOFENCE_ACTIONS.get(int(p["gf_action"]), A.NONE)
     if action is A.NONE:
         return None
-    return Trigger(4 if action is A.WARN else 2, what, None if action is A.WARN else action)
+    inside = (hor_m - fence_margin_m(hor_m) if hor_m > 0.0 else 0.0, fence_ceiling_m(p) or 0.0)
+    return Trigger(4 if action is A.WARN else 2, what, None if action is A.WARN else action, inside)
 
 
 DETECTORS: tuple[Callable[[Watched, Mode, bool], Trigger | None], ...] = (offboard_loss, link_loss, battery_level, geofence)

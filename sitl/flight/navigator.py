@@ -37,8 +37,8 @@ class Navigator:
     """The target of one vehicle and the progress of its modes; `mission` is the loaded mission
     (kept across mode changes and reboots, as PX4 keeps it in storage)."""
 
-    def __init__(self, plan: mission.Executor | None = None):
-        self.mission = mission.Executor() if plan is None else plan
+    def __init__(self):
+        self.mission = mission.Executor()
         self.reset()
 
     def reset(self) -> None:
@@ -66,11 +66,24 @@ class Navigator:
         self.target = Target(np.array([est[0], est[1], -0.2]), float(est[5]))
         self.touchdown_s = 0.0
 
-    def return_home(self, est: np.ndarray, rtl_alt_m: float) -> None:
-        """Climb to RTL_RETURN_ALT (or stay higher) where the vehicle is, then home."""
+    def return_home(self, est: np.ndarray, rtl_alt_m: float, ceiling_m: float | None = None) -> None:
+        """Climb to RTL_RETURN_ALT (or stay higher, but never above ceiling_m) where the vehicle
+        is, then home."""
         self.return_leg = ReturnLeg.CLIMB
         alt = max(rtl_alt_m, est[2])
+        if ceiling_m is not None:
+            alt = min(alt, ceiling_m)
         self.target = Target(np.array([est[0], est[1], alt]), self.target.psi_rad)
+
+    def keep_inside(self, max_dist_m: float, max_alt_m: float) -> None:
+        """Pull the target within max_dist_m of home horizontally and below max_alt_m (0: no limit)."""
+        pos = np.array(self.target.pos_m, dtype=float)
+        dist_m = math.hypot(pos[0], pos[1])
+        if max_dist_m > 0.0 and dist_m > max_dist_m:
+            pos[0:2] *= max_dist_m / dist_m
+        if max_alt_m > 0.0:
+            pos[2] = min(pos[2], max_alt_m)
+        self.target = self.target._replace(pos_m=pos)
 
     def reposition(self, pos_m: np.ndarray, psi_rad: float | None) -> None:
         self.target = Target(np.array(pos_m[0:3], dtype=float), self.target.psi_rad if psi_rad is None else psi_rad)

@@ -74,8 +74,8 @@ def offboard(prev: smc.Reference, sp: Setpoint, p: Mapping[str, float]) -> tuple
 class PositionControl:
     """The reference of one vehicle (`ref`), moved once per period by `update`."""
 
-    def __init__(self, ref: smc.Reference | None = None):
-        self.ref = smc.hold(np.zeros(6)) if ref is None else ref
+    def __init__(self):
+        self.ref = smc.hold(np.zeros(6))
         self._built: tuple[list[float], list[float], smc.Reference] | None = None
         """(pos, vel, the reference) that _from built last."""
         self._settled: tuple[Target, smc.Reference, object] | None = None

@@ -83,6 +83,7 @@ class Vehicle(Row):
     armed = property(lambda self: self.commander.armed)
     mode = property(lambda self: self.commander.mode)
     crashed = property(lambda self: self.commander.crashed, doc="Why the vehicle crashed, None while it has not.")
+    terminated = property(lambda self: self.commander.terminated, doc="Why the flight was terminated, or None.")
     mission = property(lambda self: self.nav.mission, doc="The loaded mission (sitl.mission.Executor).")
     target = property(lambda self: self.nav.target, doc="Where the current mode wants the vehicle.")
     ref = property(lambda self: self.position.ref, doc="This period's controller reference (smc.Reference).")
@@ -213,13 +214,16 @@ class Vehicle(Row):
     def prepare(self) -> None:
         """The mode logic before a period's step: failsafes, navigation, this period's reference
         (self.ref) and noise (self.period_noise). Run for every vehicle of a fleet every period:
-        the commander's state is read once per step here, not through the properties."""
+        the commander's state is read from it directly (before each detector, after the last
+        action), not through the properties."""
         commander = self.commander
         if commander.mode is not Mode.PAPER:
             for detect in failsafe.DETECTORS:
                 trigger = detect(self, commander.mode, commander.armed)
                 if trigger is not None:
                     done = "" if trigger.action is None else f", {commander.act(trigger.action)}"
+                    if trigger.inside is not None:
+                        self.nav.keep_inside(*trigger.inside)
                     self.say(trigger.severity, trigger.text + done)
             if commander.mode in _FLYING:
                 commander.navigate()

@@ -58,7 +58,8 @@ class Handlers:
 
     @property
     def dropped_frames(self) -> int:
-        """Frames dropped before any handler saw them (bad CRC, truncated, unsigned, badly signed)."""
+        """Frames dropped: before any handler saw them (bad CRC, truncated, unsigned, badly signed), and
+        unsigned SETUP_SIGNINGs refused for their source (signing.Drop.INSECURE_SETUP)."""
         return self.bad_frames + self.ctx.signing.dropped
 
     def handle(self, endpoint, msg) -> None:

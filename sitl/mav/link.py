@@ -21,6 +21,7 @@ socket reports after sending to a port nobody listens on are expected and ignore
 from __future__ import annotations
 
 import errno
+import ipaddress
 import logging
 import select
 import socket
@@ -114,9 +115,12 @@ class Endpoint:
     """Someone has sent to this endpoint within the last PEER_TIMEOUT_S (UDP) or is connected."""
     signing: Signing | None = None
     """The vehicle's signing, set by Link: parsers check against it and `mav` signs with it."""
-    secure = False
-    """A link the operator holds (the wired port: sitl-quad's TCP server, as ArduPilot SITL's
-    serial0): an unsigned SETUP_SIGNING is accepted only on such a link (signing.SetupPolicy)."""
+
+    def secure_source(self, msg) -> bool:
+        """msg came over a link the operator holds (sitl-quad's TCP server from a client on this
+        machine: the SITL's wired port, as ArduPilot SITL's serial0): an unsigned SETUP_SIGNING is
+        accepted only from such a source (signing.SetupPolicy). UDP never is."""
+        return False
 
     def __init__(self, sysid: int, compid: int):
         self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
@@ -309,11 +313,11 @@ class _Client:
         self.addr = addr
         self.parser = parser if parser is not None else _parser()
         self.backlog = bytearray()
+        self.local = ipaddress.ip_address(addr[0]).is_loopback
+        """The client is on this machine (loopback): its frames count as from the secure link."""
 
 
 class TcpServer(Endpoint):
-    secure = True
-
     def __init__(self, host: str, port: int, sysid: int, compid: int, max_backlog: int = MAX_BACKLOG_BYTES,
                  max_clients: int = MAX_TCP_CLIENTS):
         super().__init__(sysid, compid)
@@ -412,8 +416,15 @@ class TcpServer(Endpoint):
                 if not data:
                     self._drop(client, "left")
                     break
-                out.extend(client.parser.parse_buffer(data) or [])
+                msgs = client.parser.parse_buffer(data) or []
+                if client.local:
+                    for msg in msgs:
+                        msg._secure_source = True  # read by secure_source()
+                out.extend(msgs)
         return out
+
+    def secure_source(self, msg) -> bool:
+        return getattr(msg, "_secure_source", False)
 
     def _drop(self, client: _Client, why: str, level: int = logging.INFO) -> None:
         if self.clients.pop(client.sock, None) is None:

@@ -74,6 +74,8 @@ class Server:
             system_status = M.MAV_STATE_CRITICAL
         if crashed:
             system_status = M.MAV_STATE_EMERGENCY
+        elif v.terminated:
+            system_status = M.MAV_STATE_FLIGHT_TERMINATION  # as PX4 after a geofence termination
         return streams.Status(base, custom, system_status, M.MAV_TYPE_QUADROTOR, self.ident.autopilot,
                               self.landed_state(), self.snapshot().time_usec // 1000, crashed, fault,
                               self.handlers.dropped_frames)

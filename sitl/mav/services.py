@@ -42,7 +42,7 @@ def on_setup_signing(ctx: "Context", endpoint, msg) -> None:
     """A new signing key for every link, refused while armed (as ArduPilot); all-zero key and
     timestamp turn signing off. While signing, only a frame signed with the current key gets here;
     an unsigned one sets the key only from a secure link (signing.SetupPolicy)."""
-    if not ctx.signing.may_set_key(msg.get_signed(), getattr(endpoint, "secure", False)):
+    if not ctx.signing.may_set_key(msg.get_signed(), endpoint is not None and endpoint.secure_source(msg)):
         ctx.v.notice("signing setup insecure", 4, "Signing setup refused: unsigned, not on a secure link (TCP)")
         return
     if ctx.v.armed:

@@ -87,7 +87,7 @@ class SetupPolicy(enum.Enum):
     """Where an unsigned SETUP_SIGNING may set the key (`--signing-setup`)."""
 
     SECURE = "secure"
-    """Only on a secure link (link.Endpoint.secure: the TCP server)."""
+    """Only from a secure source (link.Endpoint.secure_source: a TCP client on this machine)."""
     ANY = "any"
     """On any link (a closed test network, as the operator decides)."""
 
@@ -202,9 +202,11 @@ class Signing:
 
     def set_key(self, key: bytes, initial_timestamp: int) -> None:
         """SETUP_SIGNING: a new key (all zero with timestamp 0: signing off), our timestamp at least
-        initial_timestamp; the stream table starts again (it belonged to the old key). Saved at once."""
+        initial_timestamp; the stream table starts again when the key changed (it belonged to the
+        old key). Saved at once."""
         off = not any(key) and initial_timestamp == 0
-        self.state.stream_timestamps.clear()
+        if (None if off else bytes(key)) != self.state.secret_key:
+            self.state.stream_timestamps.clear()  # a replay of the same key's frames stays a replay
         self.state.timestamp = max(self.state.timestamp, ticks_from_unix(self.clock()), int(initial_timestamp))
         self._set(None if off else bytes(key))
         self.save()

@@ -68,7 +68,7 @@ def heartbeat(s: Snapshot, st: Status, mav) -> object:
 
 def sys_status(s: Snapshot, st: Status, mav) -> object:
     load = 100
-    health = SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE  # no fence, healthy: as ArduPilot, so MAVProxy sees no breach
+    health = SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE  # no fence mission, healthy: as ArduPilot, so MAVProxy sees no breach
     if st.controller_fault or st.crashed:
         health &= ~CONTROL_HEALTH
     if st.crashed:
