@@ -127,6 +127,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--signing-store", metavar="FILE",
                         help="keep the signing key and timestamps in FILE across restarts (created if "
                              "missing; a key from SETUP_SIGNING is written there too)")
+    parser.add_argument("--log-dir", default="none", metavar="DIR",
+                        help="write one ULog flight log per armed period (arming to disarming, PX4's "
+                             "SDLOG_MODE 0) as DIR/YYYY-MM-DD/HH_MM_SS.ulg; 'none' (default here; PX4's "
+                             "would be ./log/) writes nothing")
     parser.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default="info")
     return parser
 
@@ -234,6 +238,8 @@ def main(argv: list[str] | None = None) -> int:
 
     coldstart.announce_compiles()
     if args.count > 1:
+        if args.log_dir != "none":
+            parser.error("argument --log-dir: not with --count > 1 (flight logs are per vehicle; one vehicle for now)")
         if args.signing_key is not None or args.signing_store:
             parser.error("argument --signing-key: not with --count > 1 (a fleet's vehicles do not sign; docs/fleet.md)")
         from sitl import fleetcli
@@ -287,6 +293,14 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
     vehicle = Vehicle(p, np.random.default_rng(args.seed), paper=args.paper)
     server = Server(vehicle, link, Identity(sysid, protocol.VEHICLE_COMPID, autopilot, home),
                     StreamScheduler(protocol.STREAM_PROFILES[args.streams]))
+    flight_log = None
+    if args.log_dir != "none":
+        from pathlib import Path
+
+        from sitl.mav.flightlog import FlightLog
+
+        flight_log = FlightLog(Path(args.log_dir), sysid, protocol.VEHICLE_COMPID, mavlink.MAV_TYPE_QUADROTOR)
+        server.flight_log = flight_log
     if build is not None:
         server = coldstart.Switch(server, build)
     log.info("system %d, component %d, %s, T = %g s, home %.7f,%.7f,%g", sysid, protocol.VEHICLE_COMPID,
@@ -295,6 +309,8 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
         print("signing on")
 
     def close() -> None:
+        if flight_log is not None:
+            flight_log.close()
         if build is not None:
             build.close()
         signing.save()

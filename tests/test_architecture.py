@@ -22,7 +22,7 @@ SITL = ROOT / "sitl"
 NUMERICS = ["params", "plant", "sensors", "okf", "smc", "loop", "scenarios", "frames",
             "battery", "campaign/batch", "campaign/metrics", "campaign/bounds", "campaign/bound_sums",
             "campaign/sweep", "campaign/jsonvalues", "flight/types", "flight/envelope", "flight/commander", "flight/failsafe", "flight/navigator",
-            "flight/position", "flight/rows", "flight/vehicle"]
+            "flight/position", "flight/rows", "flight/vehicle", "ulog/writer", "ulog/topics"]
 DRIVERS = {"cli.py", "fleetcli.py", "realtime.py", "campaign/cli.py", "campaign/figures.py", "campaign/chunks.py"}
 """Paths below sitl/ of the modules that may touch the clock, the screen or a cluster."""
 PACKAGE_FILES = {"__init__.py", "__main__.py"}
@@ -206,10 +206,12 @@ def test_the_circle_finder_counts_type_checking_and_function_level_imports(tmp_p
 
 
 FOLDER_LAYERS = {"numerics": {"numerics"}, "flight": {"numerics", "flight"}, "campaign": {"numerics", "campaign"},
-                 "wire": {"numerics", "flight", "wire"},
-                 "driver": {"numerics", "flight", "campaign", "wire", "driver"}}
+                 "ulog": {"numerics", "flight", "ulog"},
+                 "wire": {"numerics", "flight", "ulog", "wire"},
+                 "driver": {"numerics", "flight", "campaign", "ulog", "wire", "driver"}}
 """Each layer and the layers it may import: sitl/*.py below sitl/flight/ below sitl/mav/ below the
-drivers; sitl/campaign/ on the numerics only, and no flight or wire module imports it."""
+drivers; sitl/campaign/ on the numerics only, and no flight or wire module imports it; sitl/ulog/
+(the flight log's format and topics) on the numerics and the flight types, below the wire."""
 
 
 def _layer(module: str) -> str:
@@ -218,7 +220,7 @@ def _layer(module: str) -> str:
         return "other"
     if "/".join(parts[1:]) + ".py" in DRIVERS:
         return "driver"
-    if parts[1] in ("mav", "flight", "campaign"):
+    if parts[1] in ("mav", "flight", "campaign", "ulog"):
         return {"mav": "wire"}.get(parts[1], parts[1]) if len(parts) > 2 else "other"
     return "numerics"
 
@@ -238,7 +240,7 @@ def test_every_module_of_sitl_has_a_layer():
     """A new folder needs a row in FOLDER_LAYERS."""
     for module in _module_paths():
         if module.startswith("sitl.") and module.count(".") > 1:
-            assert module.split(".")[1] in ("mav", "flight", "campaign"), module
+            assert module.split(".")[1] in ("mav", "flight", "campaign", "ulog"), module
 
 
 def test_the_message_dispatch_is_imported_only_by_the_servers():

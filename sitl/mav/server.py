@@ -49,11 +49,15 @@ class Server:
         self._stream_errors: set[tuple[str, str]] = set()
         self._framed: dict[str, int] = dict(wirespec.INDEX)
         """The streams framed in compiled code (sitl.mav.wirespec), by name."""
+        self.flight_log = None
+        """A sitl.mav.flightlog.FlightLog (sitl-quad --log-dir), or None: no flight logs."""
 
     def params_changed(self) -> None:
         """A parameter changed (PARAM_SET) or the vehicle rebooted: what was derived from them is stale."""
         self._snap = None
         self.v.params_changed()
+        if self.flight_log is not None:
+            self.flight_log.params_changed(self.v.p)
 
     # ----- sending ---------------------------------------------------------------------------------
     def reply(self, endpoint, msg) -> None:
@@ -118,8 +122,13 @@ class Server:
     def flush_statustext(self) -> None:
         """Send the queued texts; a text longer than 50 bytes goes out in MAVLink 2 chunks
         (the same `id`, `chunk_seq` 0, 1, ...; a chunk shorter than 50 bytes ends it)."""
+        flight_log = self.flight_log
+        if flight_log is not None:
+            flight_log.sync(self.v.armed, int(round(self.v.t * 1e6)), self.v.p)
         while self.v.messages:
             severity, text = self.v.messages.popleft()
+            if flight_log is not None:
+                flight_log.text(severity, text, int(round(self.v.t * 1e6)))
             raw = text.encode("ascii", "replace")
             if len(raw) <= STATUSTEXT_BYTES:
                 self.link.send(self.mav.statustext_encode(severity, raw, 0, 0))
@@ -164,9 +173,14 @@ class Server:
         this period's estimate already converted: an entry of snapshot.kinematics_rows)."""
         self._snap = None
         due = self.schedule.due(self.v.last_sample_t)
+        flight_log = self.flight_log
+        if flight_log is not None:
+            flight_log.sync(self.v.armed, int(round(self.v.last_sample_t * 1e6)), self.v.p)
+            if not flight_log.active:
+                flight_log = None
         if due:
             snap, st = self.snapshot(), self.status()
-            parts = 0
+            parts = snapshot.ALL_PARTS if flight_log is not None else 0
             for name in due:
                 parts |= streams.NEEDS[name]
             snap.needs(parts)
@@ -191,6 +205,11 @@ class Server:
                 self._send_compiled(compiled, snap, st)
             if msgs:
                 self.link.send_all(msgs)
+        if flight_log is not None:
+            snap = self.snapshot()
+            if not due:
+                snap.needs(snapshot.ALL_PARTS)
+            flight_log.record(snap, self.v.armed, self.v.mode)
         self.tick_missions()
         if self.v.messages:
             self.flush_statustext()
