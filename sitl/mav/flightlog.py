@@ -17,6 +17,7 @@ from typing import Callable
 
 from sitl import params
 from sitl.mav import snapshot
+from sitl.mav.snapshot import _F_COV, _F_TRUTH
 from sitl.ulog import topics as T
 from sitl.ulog.writer import Writer, parameter_entry
 
@@ -25,6 +26,9 @@ log = logging.getLogger(__name__)
 _LP, _LP_GT = T.MSG_ID["vehicle_local_position"], T.MSG_ID["vehicle_local_position_groundtruth"]
 _ATT, _ATT_GT = T.MSG_ID["vehicle_attitude"], T.MSG_ID["vehicle_attitude_groundtruth"]
 _STATUS, _BATTERY = T.MSG_ID["vehicle_status"], T.MSG_ID["battery_status"]
+_INTERVAL = [T.INTERVAL_US[t.name] for t in T.TOPICS]
+_ZERO_SIGMAS = (0.0, 0.0, 0.0, 0.0)
+"""The truth's eph, epv, evh, evv."""
 
 
 def _utc_now() -> datetime.datetime:
@@ -125,37 +129,37 @@ class FlightLog:
             self._status, self._status_us = status, t
             w.data(_STATUS, t, self._armed_us, status.arming_state, self._nav_since_us, status.nav_state,
                    self.mav_type, self.sysid, self.compid)
-        if t >= nxt[_LP] or t >= nxt[_ATT]:
-            est = snap.estimate
-            if t >= nxt[_LP]:
-                pv, vv = snap.pose_var_ned, snap.vel_var_ned
-                self._local_position(w, _LP, t, est, (_sqrt(pv[0] + pv[1]), _sqrt(pv[2]),
-                                                      _sqrt(vv[0] + vv[1]), _sqrt(vv[2])), snap.home)
-            if t >= nxt[_ATT]:
-                w.data(_ATT, t, t, *est.quat)
-                nxt[_ATT] = t + T.INTERVAL_US["vehicle_attitude"]
-        if t >= nxt[_LP_GT] or t >= nxt[_ATT_GT]:
-            truth = snap.truth
-            if t >= nxt[_LP_GT]:
-                self._local_position(w, _LP_GT, t, truth, (0.0, 0.0, 0.0, 0.0), snap.home)
-            if t >= nxt[_ATT_GT]:
-                w.data(_ATT_GT, t, t, *truth.quat)
-                nxt[_ATT_GT] = t + T.INTERVAL_US["vehicle_attitude_groundtruth"]
+        f = snap.wire_lists()[0]
+        home = snap.home
+        if t >= nxt[_LP]:
+            c = _F_COV
+            sigmas = (_sqrt(f[c] + f[c + 1]), _sqrt(f[c + 2]), _sqrt(f[c + 6] + f[c + 7]), _sqrt(f[c + 8]))
+            self._local_position(w, _LP, t, f, 0, sigmas, home)
+        if t >= nxt[_ATT]:
+            w.data(_ATT, t, t, f[15], f[16], f[17], f[18])
+            nxt[_ATT] = t + _INTERVAL[_ATT]
+        if t >= nxt[_LP_GT]:
+            self._local_position(w, _LP_GT, t, f, _F_TRUTH, _ZERO_SIGMAS, home)
+        if t >= nxt[_ATT_GT]:
+            o = _F_TRUTH + 15
+            w.data(_ATT_GT, t, t, f[o], f[o + 1], f[o + 2], f[o + 3])
+            nxt[_ATT_GT] = t + _INTERVAL[_ATT_GT]
         if t >= nxt[_BATTERY]:
             b = snap.battery
             w.data(_BATTERY, t, True, b.voltage_v, b.current_a, b.consumed_mah, b.remaining, b.time_left_s,
                    b.n_cells, int(b.warning))
-            nxt[_BATTERY] = t + T.INTERVAL_US["battery_status"]
+            nxt[_BATTERY] = t + _INTERVAL[_BATTERY]
         if not armed:
             self.close()
         else:
             w.tick(t)
 
-    def _local_position(self, w: Writer, msg_id: int, t: int, k: snapshot.Kinematics, sigmas, home) -> None:
-        pos, vel, acc = k.pos_ned_m, k.vel_ned_m_s, k.acc_ned_m_s2
-        w.data(msg_id, t, t, True, True, True, True, pos[0], pos[1], pos[2], vel[0], vel[1], vel[2],
-               acc[0], acc[1], acc[2], k.euler_rad[2], True, True, home[0], home[1], home[2], *sigmas)
-        self._next_us[msg_id] = t + T.INTERVAL_US[T.TOPICS[msg_id].name]
+    def _local_position(self, w: Writer, msg_id: int, t: int, f: list[float], o: int, sigmas, home) -> None:
+        """One VehicleLocalPosition from the wire floats f of one state at offset o (the snapshot's
+        layout: position, velocity, acceleration NED at o + 0, 3, 6; Euler angles at o + 9)."""
+        w.data(msg_id, t, t, True, True, True, True, f[o], f[o + 1], f[o + 2], f[o + 3], f[o + 4], f[o + 5],
+               f[o + 6], f[o + 7], f[o + 8], f[o + 11], True, True, home[0], home[1], home[2], *sigmas)
+        self._next_us[msg_id] = t + _INTERVAL[msg_id]
 
     def close(self) -> None:
         """Flush and close the open file, if any."""

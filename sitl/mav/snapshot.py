@@ -316,6 +316,10 @@ class Snapshot:
         (_COV_LAYOUT) in the floats."""
         return self._wire_arrays
 
+    def wire_lists(self) -> tuple[list[float], list[int]]:
+        """wire_arrays() as Python lists, made once (the flight log reads them: sitl.mav.flightlog)."""
+        return self._wire
+
     @cached_property
     def estimate(self) -> Kinematics:
         """The filter's estimate x(k|k), with the accelerations the command implies."""

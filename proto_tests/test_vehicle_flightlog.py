@@ -1,0 +1,49 @@
+"""Flight logs: a lock-step sitl-quad with --log-dir flown (arm, takeoff, land, disarm) leaves one
+ULog that pyulog reads, with the estimate near the truth."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import numpy as np
+import pytest
+
+from vehicle_client import MODE_LAND, mavlink
+
+pyulog = pytest.importorskip("pyulog")
+
+
+def test_a_flight_leaves_one_ulog_with_the_estimate_near_the_truth(start_vehicle, tmp_path):
+    v = start_vehicle("--log-dir", str(tmp_path), "--seed", "2")
+    v.step(5)
+    assert not list(tmp_path.rglob("*")), "a log before arming"
+    v.takeoff_to(1.0)
+    nan = math.nan
+    assert v.ack(mavlink.MAV_CMD_NAV_LAND, 0, 0, 0, nan, nan, nan, nan) == mavlink.MAV_RESULT_ACCEPTED
+    v.wait_mode(MODE_LAND, 1.5)
+    v.wait_armed(False, 15.0)
+    v.advance(1.0)
+    files = list(tmp_path.rglob("*.ulg"))
+    assert len(files) == 1, files
+    rel = files[0].relative_to(tmp_path).as_posix()
+    assert re.fullmatch(r"\d{4}-\d\d-\d\d/\d\d_\d\d_\d\d\.ulg", rel), rel
+    ulog = pyulog.ULog(str(files[0]))
+    names = {d.name for d in ulog.data_list}
+    assert {"vehicle_local_position", "vehicle_local_position_groundtruth", "vehicle_attitude",
+            "vehicle_attitude_groundtruth", "vehicle_status", "battery_status"} <= names
+    est = ulog.get_dataset("vehicle_local_position").data
+    truth = ulog.get_dataset("vehicle_local_position_groundtruth").data
+    assert len(est["timestamp"]) == len(truth["timestamp"]) > 100
+    assert np.array_equal(est["timestamp"], truth["timestamp"])
+    err = np.hypot(np.hypot(est["x"] - truth["x"], est["y"] - truth["y"]), est["z"] - truth["z"])
+    assert float(np.max(err)) < 0.5 and float(np.sqrt(np.mean(err ** 2))) < 0.2, (np.max(err), np.mean(err))
+    assert float(np.min(truth["z"])) == pytest.approx(-1.0, abs=0.15)  # NED: 1 m up is z = -1
+    status = ulog.get_dataset("vehicle_status").data
+    assert status["arming_state"][0] == 2 and status["arming_state"][-1] == 1
+    assert 17 in set(status["nav_state"]) and 18 in set(status["nav_state"])  # AUTO_TAKEOFF, AUTO_LAND
+    assert ulog.initial_parameters["SIM_DT"] == pytest.approx(0.02)
+    assert ulog.logged_messages, "no STATUSTEXT logged"
+    q = ulog.get_dataset("vehicle_attitude").data
+    norm = np.sqrt(sum(q[f"q[{i}]"] ** 2 for i in range(4)))
+    np.testing.assert_allclose(norm, 1.0, atol=1e-4)
