@@ -154,3 +154,16 @@ def test_flight_log_writes_one_file_per_armed_period_from_the_snapshot(tmp_path)
     assert [m.message for m in ulog.logged_messages] == ["Armed"]
     assert ulog.initial_parameters["SIM_DT"] == pytest.approx(p["dt"])
     assert math.isclose(ulog.start_timestamp, snaps[0][0])
+
+
+def test_a_log_dir_that_cannot_be_written_leaves_the_flight_unlogged(tmp_path, caplog):
+    blocker = tmp_path / "not-a-dir"
+    blocker.write_text("a file where the log folder should be")
+    v = Vehicle(params.vehicle_defaults(), np.random.default_rng(1))
+    fl = FlightLog(blocker, 1, 1, 2)
+    v.advance()
+    snap = snapshot.take(v, frames.Home(47.0, 8.0, 500.0))
+    fl.sync(True, snap.time_usec, v.p)
+    fl.record(snap, True, Mode.HOLD)
+    assert not fl.active and fl.paths == []
+    assert "this flight is not logged" in caplog.text
