@@ -167,3 +167,33 @@ def test_a_log_dir_that_cannot_be_written_leaves_the_flight_unlogged(tmp_path, c
     fl.record(snap, True, Mode.HOLD)
     assert not fl.active and fl.paths == []
     assert "this flight is not logged" in caplog.text
+
+
+class _FullDisk:
+    def write(self, data):
+        raise OSError(28, "No space left on device")
+
+    def flush(self):
+        pass
+
+    def close(self):
+        pass
+
+
+def test_a_failed_write_stops_the_log_and_never_the_vehicle(tmp_path, caplog):
+    v = Vehicle(params.vehicle_defaults(), np.random.default_rng(1))
+    home = frames.Home(47.0, 8.0, 500.0)
+    fl = FlightLog(tmp_path, 1, 1, 2)
+    v.advance()
+    snap = snapshot.take(v, home)
+    fl.sync(True, snap.time_usec, v.p)
+    assert fl.active
+    fl.writer.sink.close()
+    fl.writer.sink = _FullDisk()
+    for _ in range(80):  # past the first flush (1 s of 20 ms periods)
+        v.advance()
+        fl.record(snapshot.take(v, home), True, Mode.HOLD)
+    assert not fl.active
+    assert "No space left on device" in caplog.text
+    fl.close()
+    assert pyulog.ULog(str(fl.paths[0])).initial_parameters, "what was flushed before the failure stays readable"

@@ -81,16 +81,19 @@ class FlightLog:
 
     def _open(self, t_us: int, p: dict[str, float]) -> None:
         path = log_path(self.log_dir, self.now())
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            sink = open(path, "wb")  # noqa: SIM115 - the Writer owns and closes it
-        except OSError as exc:
-            log.error("cannot write the flight log %s: %s; this flight is not logged", path, exc)
-            return
         entries = [parameter_entry(d.mav_name, d.integer, p[d.symbol]) for d in params.PARAMS]
         info = [("char[]", "sys_name", "sitl-quad"), ("char[]", "ver_hw", "SITL"),
                 ("char[]", "sys_os_name", "Python"), ("int32_t", "time_ref_utc", 0)]
-        self.writer = Writer(sink, t_us, T.TOPICS, info, entries)
+        sink = None
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            sink = open(path, "wb")  # noqa: SIM115 - the Writer owns and closes it
+            self.writer = Writer(sink, t_us, T.TOPICS, info, entries)
+        except OSError as exc:
+            log.error("cannot write the flight log %s: %s; this flight is not logged", path, exc)
+            if sink is not None:
+                sink.close()
+            return
         self._logged_params = {d.symbol: p[d.symbol] for d in params.PARAMS}
         self.path = path
         self.paths.append(path)
@@ -149,10 +152,13 @@ class FlightLog:
             w.data(_BATTERY, t, True, b.voltage_v, b.current_a, b.consumed_mah, b.remaining, b.time_left_s,
                    b.n_cells, int(b.warning))
             nxt[_BATTERY] = t + _INTERVAL[_BATTERY]
-        if not armed:
-            self.close()
-        else:
-            w.tick(t)
+        try:
+            if not armed:
+                self.close()
+            else:
+                w.tick(t)
+        except OSError as exc:
+            self._abandon(exc)
 
     def _local_position(self, w: Writer, msg_id: int, t: int, f: list[float], o: int, sigmas, home) -> None:
         """One VehicleLocalPosition from the wire floats f of one state at offset o (the snapshot's
@@ -161,9 +167,27 @@ class FlightLog:
                f[o + 6], f[o + 7], f[o + 8], f[o + 11], True, True, home[0], home[1], home[2], *sigmas)
         self._next_us[msg_id] = t + _INTERVAL[msg_id]
 
+    def _abandon(self, exc: OSError) -> None:
+        """A write failed (disk full, file gone): log it once and stop logging this flight; the
+        vehicle flies on, and the file keeps what was flushed."""
+        log.error("flight log %s: %s; the rest of this flight is not logged", self.path, exc)
+        w, self.writer = self.writer, None
+        if w is not None:
+            try:
+                w.sink.close()
+            except OSError:
+                log.debug("flight log %s: closing after the failed write failed too", self.path)
+
     def close(self) -> None:
-        """Flush and close the open file, if any."""
-        if self.writer is not None:
-            self.writer.close()
-            log.info("flight log %s closed", self.path)
-            self.writer = None
+        """Flush and close the open file, if any (a failed write is logged, never raised)."""
+        w = self.writer
+        if w is None:
+            return
+        self.writer = None
+        try:
+            w.close()
+        except OSError as exc:
+            self.writer = w
+            self._abandon(exc)
+            return
+        log.info("flight log %s closed", self.path)
