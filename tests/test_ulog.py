@@ -163,10 +163,11 @@ def test_a_log_dir_that_cannot_be_written_leaves_the_flight_unlogged(tmp_path, c
     fl = FlightLog(blocker, 1, 1, 2)
     v.advance()
     snap = snapshot.take(v, frames.Home(47.0, 8.0, 500.0))
-    fl.sync(True, snap.time_usec, v.p)
-    fl.record(snap, True, Mode.HOLD)
+    for _ in range(3):
+        fl.sync(True, snap.time_usec, v.p)
+        fl.record(snap, True, Mode.HOLD)
     assert not fl.active and fl.paths == []
-    assert "this flight is not logged" in caplog.text
+    assert caplog.text.count("this flight is not logged") == 1, "tried again in the same armed period"
 
 
 class _FullDisk:
@@ -192,8 +193,10 @@ def test_a_failed_write_stops_the_log_and_never_the_vehicle(tmp_path, caplog):
     fl.writer.sink = _FullDisk()
     for _ in range(80):  # past the first flush (1 s of 20 ms periods)
         v.advance()
-        fl.record(snapshot.take(v, home), True, Mode.HOLD)
-    assert not fl.active
+        snap = snapshot.take(v, home)
+        fl.sync(True, snap.time_usec, v.p)
+        fl.record(snap, True, Mode.HOLD)
+    assert not fl.active and len(fl.paths) == 1, "no new file in the same armed period"
     assert "No space left on device" in caplog.text
     fl.close()
     assert pyulog.ULog(str(fl.paths[0])).initial_parameters, "what was flushed before the failure stays readable"

@@ -69,6 +69,8 @@ class FlightLog:
         self._nav_since_us = 0
         self._armed_us = 0
         self._logged_params: dict[str, float] = {}
+        self._given_up = False
+        """This armed period's log could not be opened or written: no other file until disarming."""
 
     @property
     def active(self) -> bool:
@@ -76,7 +78,9 @@ class FlightLog:
 
     def sync(self, armed: bool, t_us: int, p: dict[str, float]) -> None:
         """Open a file at arming; the file is closed by record() of the first disarmed period."""
-        if armed and self.writer is None:
+        if not armed:
+            self._given_up = False
+        elif self.writer is None and not self._given_up:
             self._open(t_us, p)
 
     def _open(self, t_us: int, p: dict[str, float]) -> None:
@@ -91,6 +95,7 @@ class FlightLog:
             self.writer = Writer(sink, t_us, T.TOPICS, info, entries)
         except OSError as exc:
             log.error("cannot write the flight log %s: %s; this flight is not logged", path, exc)
+            self._given_up = True
             if sink is not None:
                 sink.close()
             return
@@ -171,6 +176,7 @@ class FlightLog:
         """A write failed (disk full, file gone): log it once and stop logging this flight; the
         vehicle flies on, and the file keeps what was flushed."""
         log.error("flight log %s: %s; the rest of this flight is not logged", self.path, exc)
+        self._given_up = True
         w, self.writer = self.writer, None
         if w is not None:
             try:
