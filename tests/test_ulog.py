@@ -59,6 +59,13 @@ def test_a_short_log_reads_back_with_pyulog():
     names = {d.name for d in ulog.data_list}
     assert names == {"vehicle_local_position", "vehicle_local_position_groundtruth", "vehicle_attitude"}
     assert set(ulog.message_formats) == {t.name for t in T.TOPICS}
+    fields = {name: {(f[0], f[1], f[2]) for f in fmt.fields} for name, fmt in ulog.message_formats.items()}
+    for topic in ("vehicle_local_position", "vehicle_local_position_groundtruth"):
+        assert {("uint64_t", 0, "timestamp")} | {("float", 0, a) for a in ("x", "y", "z", "vx", "vy", "vz")} \
+            <= fields[topic]
+    assert ("float", 4, "q") in fields["vehicle_attitude"] and ("float", 4, "q") in fields["vehicle_attitude_groundtruth"]
+    assert {("uint8_t", 0, "arming_state"), ("uint8_t", 0, "nav_state")} <= fields["vehicle_status"]
+    assert {("float", 0, f) for f in ("voltage_v", "current_a", "remaining")} <= fields["battery_status"]
     est = ulog.get_dataset("vehicle_local_position").data
     truth = ulog.get_dataset("vehicle_local_position_groundtruth").data
     assert len(est["timestamp"]) == len(truth["timestamp"]) == N
