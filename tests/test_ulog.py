@@ -207,3 +207,21 @@ def test_a_failed_write_stops_the_log_and_never_the_vehicle(tmp_path, caplog):
     assert "No space left on device" in caplog.text
     fl.close()
     assert pyulog.ULog(str(fl.paths[0])).initial_parameters, "what was flushed before the failure stays readable"
+
+
+def test_a_parameter_changed_in_flight_is_logged_again(tmp_path):
+    v = Vehicle(params.vehicle_defaults(), np.random.default_rng(1))
+    home = frames.Home(47.0, 8.0, 500.0)
+    fl = FlightLog(tmp_path, 1, 1, 2)
+    v.advance()
+    snap = snapshot.take(v, home)
+    fl.sync(True, snap.time_usec, v.p)
+    fl.record(snap, True, Mode.HOLD)
+    p = dict(v.p, takeoff_alt=v.p["takeoff_alt"] + 1.5)
+    fl.params_changed(p)
+    fl.params_changed(p)  # nothing new the second time
+    fl.close()
+    ulog = pyulog.ULog(str(fl.paths[0]))
+    changed = [(name, value) for _, name, value in ulog.changed_parameters]
+    assert changed == [("MIS_TAKEOFF_ALT", pytest.approx(p["takeoff_alt"]))]
+    assert ulog.initial_parameters["MIS_TAKEOFF_ALT"] == pytest.approx(v.p["takeoff_alt"])
