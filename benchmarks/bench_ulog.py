@@ -22,34 +22,18 @@ import numpy as np
 from sitl import frames, params
 from sitl.flight.vehicle import Vehicle
 from sitl.mav.flightlog import FlightLog
-from sitl.mav.link import Endpoint, Link
+from sitl.mav.link import Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.server import Identity, Server
+
+from bench_core import NullEndpoint
 
 WARMUP = 200
 
 
-class Null(Endpoint):
-    """Packs and discards, as benchmarks/bench_core.py's NullEndpoint."""
-
-    description = "null"
-
-    def __init__(self):
-        super().__init__(1, 1)
-
-    def write(self, buf):
-        pass
-
-    def receive(self):
-        return []
-
-    def fileno_list(self):
-        return []
-
-
 def _server(log_dir: Path | None) -> Server:
     p = params.with_overrides(params.defaults(), {"dt": 0.02, "ground": 1})
-    server = Server(Vehicle(p, np.random.default_rng(2), paper="4.2"), Link([Null(), Null()]),
+    server = Server(Vehicle(p, np.random.default_rng(2), paper="4.2"), Link([NullEndpoint(), NullEndpoint()]),
                     Identity(1, 1, mavlink.MAV_AUTOPILOT_PX4, frames.Home(47, 8, 500)))
     if log_dir is not None:
         server.flight_log = FlightLog(log_dir, 1, 1, mavlink.MAV_TYPE_QUADROTOR)
