@@ -303,6 +303,7 @@ def _serve(args, p: dict[str, float], home, sysid: int, udp: list[tuple[int, int
 
         flight_log = FlightLog(Path(args.log_dir), sysid, protocol.VEHICLE_COMPID, mavlink.MAV_TYPE_QUADROTOR)
         server.flight_log = flight_log
+        server.handlers.ctx.logs.log_dir = Path(args.log_dir)
     if build is not None:
         server = coldstart.Switch(server, build)
     log.info("system %d, component %d, %s, T = %g s, home %.7f,%.7f,%g", sysid, protocol.VEHICLE_COMPID,

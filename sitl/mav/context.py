@@ -62,7 +62,7 @@ class Context:
                  broadcast: Callable[[object], None], schedule: StreamScheduler,
                  send_now: Callable[[object, str], None], mav: mavlink.MAVLink,
                  params_changed: Callable[[], None] = lambda: None, signing: Signing | None = None, *,
-                 missions: Any, param_server: Callable[[Context, object], Any], ftp: Any = None):
+                 missions: Any, param_server: Callable[[Context, object], Any], ftp: Any = None, logs: Any = None):
         self.v = vehicle
         self.ident = ident
         self.reply = reply
@@ -76,6 +76,8 @@ class Context:
         self._param_server = param_server
         self.ftp = ftp
         """The MAVLink FTP server of each link (sitl.mav.ftp.LinkServers)."""
+        self.logs = logs
+        """The log download of each link (sitl.mav.logproto.LinkLogs)."""
 
     def params(self, endpoint) -> Any:
         return self._param_server(self, endpoint)

@@ -4,8 +4,8 @@ Only the servers (server.py, and fleetserver.py through it) import this module; 
 share sitl.mav.context (Context, Identity, Command, BadValue, Unsupported) instead.
 
 One dispatch style everywhere: each job's module has a table `HANDLERS = {message type:
-handler(ctx, endpoint, msg)}` (commands.py, setpoints.py, paramproto.py, mission.py, services.py, ftp.py), and the
-commands have `COMMANDS = {MAV_CMD: handler(ctx, endpoint, cmd)}`. Messages addressed to another
+handler(ctx, endpoint, msg)}` (commands.py, setpoints.py, paramproto.py, mission.py, services.py, ftp.py,
+logproto.py), and the commands have `COMMANDS = {MAV_CMD: handler(ctx, endpoint, cmd)}`. Messages addressed to another
 system or component are not ours to act on or to acknowledge.
 """
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 from typing import Callable
 
-from sitl.mav import commands, ftp, metadata, mission, paramproto, services, setpoints
+from sitl.mav import commands, ftp, logproto, metadata, mission, paramproto, services, setpoints
 from sitl.mav.context import Context, Identity
 from sitl.mav.mavlink import mavlink
 from sitl.mav.paramproto import ParamServer
@@ -30,10 +30,11 @@ def new_context(vehicle: Vehicle, ident: Identity, reply: Callable[[object, obje
                 send_now: Callable[[object, str], None], mav: mavlink.MAVLink,
                 params_changed: Callable[[], None] = lambda: None, signing: Signing | None = None) -> Context:
     """The Context of one vehicle's handlers (sitl.mav.context), with a fresh mission protocol, the
-    parameter server of this package and an FTP server per link (the component metadata files)."""
+    parameter server of this package, an FTP server per link (the component metadata files) and
+    the log download per link (no logs until its log_dir is set: sitl-quad --log-dir)."""
     return Context(vehicle, ident, reply, broadcast, schedule, send_now, mav, params_changed, signing,
                    missions=mission.MissionProtocol(), param_server=param_server,
-                   ftp=ftp.LinkServers(lambda: metadata.build().files))
+                   ftp=ftp.LinkServers(lambda: metadata.build().files), logs=logproto.LinkLogs())
 
 
 def param_server(ctx: Context, endpoint) -> ParamServer:
@@ -43,7 +44,7 @@ def param_server(ctx: Context, endpoint) -> ParamServer:
 
 
 HANDLERS = {**commands.HANDLERS, **setpoints.HANDLERS, **paramproto.HANDLERS, **mission.HANDLERS,
-            **services.HANDLERS, **ftp.HANDLERS}
+            **services.HANDLERS, **ftp.HANDLERS, **logproto.HANDLERS}
 """Every handled message type; anything else is ignored."""
 
 

@@ -213,6 +213,9 @@ class Server:
                 snap.needs(snapshot.ALL_PARTS)
             flight_log.record(snap, self.v.armed, self.v.mode)
         self.tick_missions()
+        logs = self.handlers.ctx.logs
+        if logs.servers:
+            logs.tick(self.handlers.ctx)
         if self.v.messages:
             self.flush_statustext()
 
