@@ -188,13 +188,19 @@ class _FullDisk:
         pass
 
 
-def test_a_failed_write_stops_the_log_and_never_the_vehicle(tmp_path, caplog):
+def _armed_log(tmp_path):
+    """A vehicle one period on, its home, and a FlightLog in tmp_path that opened its file (armed)."""
     v = Vehicle(params.vehicle_defaults(), np.random.default_rng(1))
     home = frames.Home(47.0, 8.0, 500.0)
     fl = FlightLog(tmp_path, 1, 1, 2)
     v.advance()
     snap = snapshot.take(v, home)
     fl.sync(True, snap.time_usec, v.p)
+    return v, home, fl, snap
+
+
+def test_a_failed_write_stops_the_log_and_never_the_vehicle(tmp_path, caplog):
+    v, home, fl, snap = _armed_log(tmp_path)
     assert fl.active
     fl.writer.sink.close()
     fl.writer.sink = _FullDisk()
@@ -210,12 +216,7 @@ def test_a_failed_write_stops_the_log_and_never_the_vehicle(tmp_path, caplog):
 
 
 def test_a_parameter_changed_in_flight_is_logged_again(tmp_path):
-    v = Vehicle(params.vehicle_defaults(), np.random.default_rng(1))
-    home = frames.Home(47.0, 8.0, 500.0)
-    fl = FlightLog(tmp_path, 1, 1, 2)
-    v.advance()
-    snap = snapshot.take(v, home)
-    fl.sync(True, snap.time_usec, v.p)
+    v, home, fl, snap = _armed_log(tmp_path)
     fl.record(snap, True, Mode.HOLD)
     p = dict(v.p, takeoff_alt=v.p["takeoff_alt"] + 1.5)
     fl.params_changed(p)
