@@ -81,6 +81,9 @@ def _build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary-json", metavar="PATH", help="write error, link and command statistics (headless)")
     p.add_argument("--headless", action="store_true", help="no screen; log events to stderr")
     p.add_argument("--tlog", metavar="PATH", help="record every message to a telemetry log (.tlog)")
+    p.add_argument("--plot", metavar="FILE.png",
+                   help="on exit, draw the flight's position estimate against the truth, its error and NEES "
+                   "into FILE.png (as gcs-plot; needs the plots extra)")
     p.add_argument("--replay", metavar="PATH", help="play a .tlog into the view instead of connecting")
     p.add_argument("--replay-speed", type=_number(0.01, 100, "a factor 0.01-100"), default=1.0, metavar="X",
                    help="replay speed factor on the screen, 0.01-100 (default 1; headless replays run flat out)")
@@ -159,6 +162,13 @@ def parse_args(argv: list[str] | None = None):
                          + ", ".join(used))
         if not os.path.isfile(args.replay):
             parser.error(f"argument --replay: no such file {args.replay!r}")
+    if args.plot is not None:
+        if not args.plot.lower().endswith(".png"):
+            parser.error(f"argument --plot: must name a .png file, got {args.plot!r}")
+        from gcs.plot import missing_plot_modules
+        missing = missing_plot_modules()
+        if missing:
+            parser.error(f"argument --plot: {missing}")
     args.start_actions, args.schedule_entries = _actions(parser, args)
     args.fleet_goto_entries = _fleet_goto(parser, args)
     args.headless = args.headless or args.duration is not None or args.summary_json is not None
@@ -194,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
                                  duration_s=args.duration, summary_path=args.summary_json,
                                  refresh_hz=args.refresh_hz, target_system=args.target_system,
                                  actions=args.start_actions, schedule=args.schedule_entries,
-                                 replay=bool(args.replay), fleet_goto=args.fleet_goto_entries)
+                                 replay=bool(args.replay), fleet_goto=args.fleet_goto_entries,
+                                 plot_path=args.plot)
             monitor = Monitor(session.source, options, on_turn=session.on_turn)
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, monitor.stop)

@@ -10,6 +10,9 @@ Pairing: an estimate sample and a truth sample form one error sample when their 
 (seconds since vehicle boot) differ by at most PAIR_TOLERANCE_S; each sample is used at most once.
 A sample without a time (SIM_STATE carries none) pairs with the newest waiting counterpart.
 Error = estimate - truth; angle errors are wrapped into [-pi, pi).
+
+History: an ErrorTrack made with a PairHistory keeps every position pair (for gcs-plot and
+gcs-monitor --plot); without one (the default) nothing grows with the length of the flight.
 """
 
 from collections import deque
@@ -112,6 +115,23 @@ class GroupTrack:
     truths: list[Sample] = field(default_factory=list)
 
 
+@dataclass(slots=True)
+class PairHistory:
+    """Every position pair, in pairing order: the parallel lists a plot is drawn from.
+
+    time_s: when the pair was made (the caller's now_s: receive time, or the ULog timestamp, s);
+    estimate, truth, two_sigma: (north, east, down) in m (two_sigma NaN where unknown).
+    """
+
+    time_s: list[float] = field(default_factory=list)
+    estimate: list[tuple[float, float, float]] = field(default_factory=list)
+    truth: list[tuple[float, float, float]] = field(default_factory=list)
+    two_sigma: list[tuple[float, float, float]] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.time_s)
+
+
 def _six(value):
     return field(default_factory=lambda: [value] * 6)
 
@@ -126,6 +146,8 @@ class ErrorTrack:
     trend: list[deque] = field(default_factory=lambda: [deque() for _ in AXES])
     """Per axis, (receive time s, error) pairs of the last TREND_WINDOW_S, oldest first."""
     groups: tuple[GroupTrack, GroupTrack] = field(default_factory=lambda: (GroupTrack(), GroupTrack()))
+    history: PairHistory | None = None
+    """Every position pair when set (see PairHistory); None keeps none."""
 
 
 def _best_match(sample: Sample, waiting: list[Sample]) -> int | None:
@@ -145,6 +167,12 @@ def _best_match(sample: Sample, waiting: list[Sample]) -> int | None:
 def _record_pair(track: ErrorTrack, axes: tuple[int, ...], estimate: Sample, truth: Sample,
                  now_s: float) -> None:
     oldest_s = now_s - TREND_WINDOW_S
+    history = track.history
+    if history is not None and axes is POSITION_AXES:
+        history.time_s.append(now_s)
+        history.estimate.append(tuple(estimate.values))
+        history.truth.append(tuple(truth.values))
+        history.two_sigma.append(tuple(estimate.two_sigma))
     for k, axis in enumerate(axes):
         error = estimate.values[k] - truth.values[k]
         if axis in ATTITUDE_AXES:

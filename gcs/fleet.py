@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import math
 from typing import NamedTuple
 
-from gcs import linkstats, model
+from gcs import estimation, linkstats, model
 from gcs.model import GcsState
 
 CONFLICT_WINDOW_S = 5.0
@@ -44,6 +44,8 @@ class FleetView:
     """System id -> {source: when last heard (s)}."""
     conflicts: set[int] = field(default_factory=set)
     """System ids heard from two sources at once (sticky: shown until the monitor restarts)."""
+    history: bool = False
+    """Give each new vehicle's state an estimation.PairHistory (gcs-plot, gcs-monitor --plot)."""
 
 
 def apply(fleet: FleetView, msg, now_s: float, source=None, applied: GcsState | None = None) -> None:
@@ -62,6 +64,8 @@ def apply(fleet: FleetView, msg, now_s: float, source=None, applied: GcsState | 
             state = applied
         else:
             state = GcsState(started_s=fleet.started_s, target_system=system)
+            if fleet.history:
+                state.errors.history = estimation.PairHistory()
         fleet.states[system] = state
     if source is not None:
         _heard(fleet, system, source, now_s)

@@ -11,7 +11,7 @@ import math
 import select
 import sys
 
-from gcs import actions, commandlog, events, fleet, keys, model
+from gcs import actions, commandlog, estimation, events, fleet, keys, model
 from gcs.keys import UiState
 from gcs.pilot import Pilot
 from gcs.summary import build_summary, fleet_summary
@@ -40,6 +40,8 @@ class RunOptions:
     replay: bool = False
     fleet_goto: list = field(default_factory=list)
     """(system id, actions.Goto): each vehicle of a fleet flown to its own point (--fleet-goto)."""
+    plot_path: str | None = None
+    """--plot: keep every position pair and draw them into this PNG on exit (gcs.plot)."""
 
 
 def _stream_for_ui(stream) -> tuple | None:
@@ -63,7 +65,9 @@ class Monitor:
         started_s = source.clock()
         self.state = model.GcsState(started_s=started_s, target_system=options.target_system,
                                     signing=bool(getattr(source, "signing", False)))
-        self.fleet = fleet.FleetView(started_s)
+        self.fleet = fleet.FleetView(started_s, history=options.plot_path is not None)
+        if options.plot_path is not None:
+            self.state.errors.history = estimation.PairHistory()
         """Every vehicle on the link, by system id (the fleet table, the summary's sections)."""
         self.focused_in_fleet = False
         """self.state is one of self.fleet's states (focused from the fleet table)."""
@@ -205,6 +209,31 @@ def write_summary(monitor: Monitor, path: str) -> None:
     log.info("summary written to %s", path)
 
 
+def write_plot(monitor: Monitor, path: str) -> None:
+    """gcs-plot's figure of this run (every vehicle's pairs since the monitor started; the vehicle
+    of --target-system, else the only one, else the fleet's distribution). A failure is logged: the
+    flight's summary and exit status stand."""
+    from gcs import plot, plotdata
+
+    flight = plotdata.flight_from_fleet(monitor.fleet, monitor.state.started_s, f"gcs-monitor {monitor.options.connect}")
+    if not flight.tracks:
+        log.warning("--plot: no estimate was paired with a truth; %s not written", path)
+        return
+    try:
+        plot.write_png(plot.figure_for(flight, monitor.options.target_system or None), path)
+    except (plotdata.PlotDataError, OSError) as error:
+        log.warning("--plot: %s not written: %s", path, getattr(error, "strerror", None) or error)
+        return
+    log.info("plot written to %s", path)
+
+
+def _finish(monitor: Monitor) -> None:
+    if monitor.options.summary_path:
+        write_summary(monitor, monitor.options.summary_path)
+    if monitor.options.plot_path:
+        write_plot(monitor, monitor.options.plot_path)
+
+
 def run_headless(monitor: Monitor) -> int:
     """Run without a screen until the duration is over (or the replay ends, or a signal)."""
     next_report_s = monitor.source.clock()
@@ -219,8 +248,7 @@ def run_headless(monitor: Monitor) -> int:
         monitor.wait([])
     if monitor.stop_requested:
         log.info("stopped by a signal")
-    if monitor.options.summary_path:
-        write_summary(monitor, monitor.options.summary_path)
+    _finish(monitor)
     if monitor.state.vehicle is None:
         log.warning("no vehicle heartbeat in %.1f s on %s", monitor.elapsed_s(), monitor.options.connect)
     return monitor.exit_code()
@@ -265,6 +293,5 @@ def run_screen(monitor: Monitor) -> int:
                 live.update(draw(), refresh=True)
                 next_draw_s = now_s + period_s
             monitor.wait(stdin_fds)
-    if monitor.options.summary_path:
-        write_summary(monitor, monitor.options.summary_path)
+    _finish(monitor)
     return 0
