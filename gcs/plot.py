@@ -25,7 +25,8 @@ PLOTS_HINT = "pip install 'sitl-quad[plots]'"
 FIGSIZE_IN = (11.0, 10.0)
 DPI = 80
 """880 x 800 pixels: readable, and a PNG of a few tens of kB."""
-TRUTH_COLOUR, ESTIMATE_COLOUR, ERROR_COLOUR, SIGMA_COLOUR, BAND_COLOUR = "black", "tab:blue", "tab:red", "0.45", "tab:green"
+TRUTH_COLOUR, ESTIMATE_COLOUR, ERROR_COLOUR = "black", "tab:blue", "tab:red"
+SIGMA_COLOUR, BAND_COLOUR = "0.45", "tab:green"
 
 
 def missing_plot_modules(path: str | None = None) -> str | None:
@@ -139,8 +140,9 @@ def draw_fleet(distribution: plotdata.FleetDistribution, vehicles: int, title: s
         ax.legend(loc="upper right", fontsize=8)
         ax.grid(alpha=0.3)
     nees_ax = figure.add_subplot(grid[3, :])
-    _nees_panel(nees_ax, t, [("median NEES", distribution.median_nees, {"color": ESTIMATE_COLOUR, "linewidth": 0.9}),
-                             ("95th percentile NEES", distribution.p95_nees, {"color": ERROR_COLOUR, "linewidth": 0.9})],
+    _nees_panel(nees_ax, t, [
+        ("median NEES", distribution.median_nees, {"color": ESTIMATE_COLOUR, "linewidth": 0.9}),
+        ("95th percentile NEES", distribution.p95_nees, {"color": ERROR_COLOUR, "linewidth": 0.9})],
                 " across the fleet (median)")
     figure.suptitle(f"{title} · fleet of {vehicles} vehicles\n{sigma_note}", fontsize=11)
     return figure
@@ -220,7 +222,8 @@ class _Parser(argparse.ArgumentParser):
 def _build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="gcs-plot", description="Plot the position estimate against the truth, its error and NEES, "
                 "from a gcs-monitor .tlog or a sitl-quad .ulg, into one PNG. See docs/gcs.md, 'Logs and plots'.")
-    p.add_argument("file", metavar="FILE", help="a .tlog recorded by gcs-monitor --tlog, or a .ulg from sitl-quad --log-dir")
+    p.add_argument("file", metavar="FILE",
+                   help="a .tlog recorded by gcs-monitor --tlog, or a .ulg from sitl-quad --log-dir")
     p.add_argument("--out", metavar="FILE.png", help="the PNG to write (default: FILE with .png)")
     p.add_argument("--window", type=_window, metavar="A:B", help="only seconds A to B from the log's start")
     p.add_argument("--system", type=_system, metavar="N", help="one vehicle of a fleet tlog (default: the only one, "

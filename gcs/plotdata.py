@@ -221,7 +221,7 @@ def fleet_distribution(tracks: list[Track], bin_s: float = FLEET_BIN_S) -> Fleet
             finite_nees = nees_all[a:b][np.isfinite(nees_all[a:b])]
             rows.append(((bins[a] + 0.5) * bin_s,
                          np.nanmedian(abs_error[a:b], axis=0), np.nanpercentile(abs_error[a:b], 95, axis=0),
-                         np.nanmedian(two_sigma[a:b], axis=0) if np.isfinite(two_sigma[a:b]).any() else np.full(3, np.nan),
+                         np.nanmedian(two_sigma[a:b], axis=0),
                          np.median(finite_nees) if len(finite_nees) else np.nan,
                          np.percentile(finite_nees, 95) if len(finite_nees) else np.nan,
                          len(np.unique(owner[a:b]))))

@@ -215,7 +215,8 @@ def write_plot(monitor: Monitor, path: str) -> None:
     flight's summary and exit status stand."""
     from gcs import plot, plotdata
 
-    flight = plotdata.flight_from_fleet(monitor.fleet, monitor.state.started_s, f"gcs-monitor {monitor.options.connect}")
+    flight = plotdata.flight_from_fleet(monitor.fleet, monitor.state.started_s,
+                                        f"gcs-monitor {monitor.options.connect}")
     if not flight.tracks:
         log.warning("--plot: no estimate was paired with a truth; %s not written", path)
         return
