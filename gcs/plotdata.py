@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+import struct
 import warnings
 
 import numpy as np
@@ -163,8 +164,12 @@ def load_ulog(path: str) -> Flight:
     from pyulog import ULog
 
     try:
+        from pyulog.exceptions import ULogException
+    except ImportError:  # pyulog before 1.1 raised plain exceptions
+        ULogException = ValueError
+    try:
         ulog = ULog(path, list(ULOG_TOPICS))
-    except (OSError, ValueError, IndexError) as error:
+    except (OSError, ValueError, IndexError, struct.error, ULogException) as error:
         raise PlotDataError(f"cannot read {path} as a ULog: {getattr(error, 'strerror', None) or error}") from None
     estimate, truth = _dataset(ulog, ULOG_TOPICS[0]), _dataset(ulog, ULOG_TOPICS[1])
     missing = [name for name, data in zip(ULOG_TOPICS, (estimate, truth)) if data is None]
@@ -176,8 +181,9 @@ def load_ulog(path: str) -> Flight:
     track = estimation.ErrorTrack(history=history)
     half = math.sqrt(0.5)
     events = []
+    unknown = np.full(len(estimate["timestamp"]), np.nan)
     for t_us, x, y, z, eph, epv in zip(estimate["timestamp"], estimate["x"], estimate["y"], estimate["z"],
-                                        estimate["eph"], estimate["epv"]):
+                                        estimate.get("eph", unknown), estimate.get("epv", unknown)):
         two_sigma = (2.0 * half * float(eph), 2.0 * half * float(eph), 2.0 * float(epv))
         events.append((int(t_us), 1, estimation.Sample(t_us / 1e6, (float(x), float(y), float(z)), two_sigma)))
     for t_us, x, y, z in zip(truth["timestamp"], truth["x"], truth["y"], truth["z"]):

@@ -203,3 +203,13 @@ def test_a_replay_with_plot_draws_what_gcs_plot_draws(tmp_path):
     for system, track in recorded.tracks.items():
         for name in ("time_s", "estimate", "truth", "two_sigma"):
             np.testing.assert_array_equal(getattr(live.tracks[system], name), getattr(track, name))
+
+
+def test_a_file_that_is_not_a_ulog_is_one_line_and_exit_1(tmp_path, capsys):
+    pytest.importorskip("pyulog")
+    bad = tmp_path / "bad.ulg"
+    bad.write_bytes(b"not a ULog at all" * 20)
+    assert plot.main([str(bad)]) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"gcs-plot: error: cannot read {bad} as a ULog"), lines
+    assert not (tmp_path / "bad.png").exists()
