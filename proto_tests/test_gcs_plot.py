@@ -91,6 +91,12 @@ def tlog_pairs(path) -> dict[tuple, list]:
     return pairs
 
 
+def _middle_half(time_s: np.ndarray) -> tuple[float, float]:
+    """A window over the middle half of the pairs' span (where the pairs start depends on the load)."""
+    span = time_s[-1] - time_s[0]
+    return float(time_s[0] + span / 4), float(time_s[0] + 3 * span / 4)
+
+
 def test_the_flight_left_a_tlog_a_ulog_and_the_monitors_picture(flight):
     assert flight["code"] == 0, flight["output"][-3000:]
     assert "plot written to" in flight["output"]
@@ -117,15 +123,17 @@ def test_gcs_plot_of_the_tlog_draws_the_pairs_pymavlink_reads(flight, tmp_path):
     np.testing.assert_allclose(lines["error"], lines["estimate"] - lines["truth"], rtol=0, atol=1e-12)
     expected_nees = np.sum((lines["error"] / (lines["two_sigma"] / 2)) ** 2, axis=1)
     np.testing.assert_allclose(lines["nees"], expected_nees, rtol=1e-9)
-    cut = drawn(plot.figure_for(plotdata.load(str(flight["tlog"])), window=(2.0, 4.0)))
-    inside = (lines["time_s"] >= 2.0) & (lines["time_s"] <= 4.0)
+    start_s, end_s = _middle_half(lines["time_s"])
+    cut = drawn(plot.figure_for(plotdata.load(str(flight["tlog"])), window=(start_s, end_s)))
+    inside = (lines["time_s"] >= start_s) & (lines["time_s"] <= end_s)
+    assert 0 < inside.sum() < n
     np.testing.assert_array_equal(cut["time_s"], lines["time_s"][inside])
     np.testing.assert_array_equal(cut["estimate"], lines["estimate"][inside])
 
 
 def test_gcs_plot_of_the_ulog_draws_its_estimate_and_groundtruth(flight, tmp_path):
     path = flight["ulogs"][0]
-    done = subprocess.run([sys.executable, "-m", "gcs.plot", str(path), "--window", "5:15",
+    done = subprocess.run([sys.executable, "-m", "gcs.plot", str(path), "--window", "1:",
                            "--out", str(tmp_path / "u.png")],
                           capture_output=True, text=True, timeout=120, env=monitor_env())
     assert done.returncode == 0, done.stderr
@@ -143,7 +151,8 @@ def test_gcs_plot_of_the_ulog_draws_its_estimate_and_groundtruth(flight, tmp_pat
     horizontal = 2.0 * est["eph"].astype(float) / np.sqrt(2.0)
     np.testing.assert_allclose(lines["two_sigma"], np.column_stack([horizontal, horizontal, 2.0 * est["epv"]]),
                                rtol=1e-12)
-    cut = drawn(plot.figure_for(plotdata.load(str(path)), window=(5.0, 15.0)))
-    inside = (time_s >= 5.0) & (time_s <= 15.0)
+    start_s, end_s = _middle_half(time_s)
+    cut = drawn(plot.figure_for(plotdata.load(str(path)), window=(start_s, end_s)))
+    inside = (time_s >= start_s) & (time_s <= end_s)
     assert 0 < inside.sum() < len(time_s)
     np.testing.assert_allclose(cut["time_s"], time_s[inside], rtol=0, atol=1e-9)
