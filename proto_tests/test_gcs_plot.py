@@ -113,9 +113,12 @@ def test_gcs_plot_of_the_tlog_draws_the_pairs_pymavlink_reads(flight, tmp_path):
     pairs = tlog_pairs(flight["tlog"])
     independent = sum(len(v) for v in pairs.values())
     n = len(lines["time_s"])
-    assert independent > 100 and 0.95 * independent <= n <= independent, (n, independent)
+    assert independent > 100 and 0.95 * independent <= n <= independent + 5, (n, independent)
+    first_s = min(when_s for v in pairs.values() for when_s, _, _ in v)
     for row in range(n):
-        candidates = pairs[tuple(lines["estimate"][row])]
+        candidates = pairs.get(tuple(lines["estimate"][row]), [])
+        if lines["time_s"][row] < first_s:  # SIM_STATE pairs while no HIL_STATE_QUATERNION had come
+            continue
         assert any(abs(when_s - lines["time_s"][row]) < 1e-5  # s since the epoch as float64: 1e-6 s apart
                    and np.allclose(ned, lines["truth"][row], rtol=0, atol=1e-6)
                    and np.allclose(sigma, lines["two_sigma"][row], rtol=1e-9, atol=0)
