@@ -1,9 +1,10 @@
-"""A raw-pymavlink client of `sitl-quad --count N`: the shared ground-station socket (all vehicles'
-telemetry, each with its own system id) and one socket per vehicle on its API port.
+"""A raw-pymavlink client of `sitl-quad --count N`: each network's shared ground-station socket
+(its vehicles' telemetry, each with its own system id) and one socket per vehicle on its API port.
 
-`Fleet` is a vehicle_client.Vehicle (the process, lock-step stepping, the GCS socket) that also
-binds the API ports api_base + i before the vehicle starts and reads each vehicle's API address
-from its `vehicle SYSID udp LOCAL -> REMOTE` line.
+`Fleet` is a vehicle_client.Vehicle (the process, lock-step stepping, the GCS socket of network 0)
+that also binds one ground-station socket per further network (`--udp P0,P1,...`), binds the API
+ports api_base + i before the vehicle starts, starts it with --verbose and reads each vehicle's
+API address from its `vehicle SYSID network K udp LOCAL -> REMOTE` line.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ import time
 import vehicle_client
 from vehicle_client import GCS_COMPID, GCS_SYSID, Received, mavlink, mavutil
 
-VEHICLE_LINE_RE = re.compile(r"^vehicle (\d+) udp ([\d.]+):(\d+) -> ([\w.\-]+):(\d+)\s*$")
+VEHICLE_LINE_RE = re.compile(r"^vehicle (\d+) network (\d+) udp ([\d.]+):(\d+) -> ([\w.\-]+):(\d+)\s*$")
+NETWORK_LINE_RE = re.compile(r"^network (\d+) udp ([\d.]+):(\d+) -> ([\w.\-]+):(\d+) systems (\d+)\.\.(\d+) "
+                             r"vehicles (\d+)\s*$")
 
 
 def free_port_run(n: int, tries: int = 50) -> tuple[int, list[socket.socket]]:
@@ -82,14 +85,24 @@ class ApiClient:
 
 
 class Fleet(vehicle_client.Vehicle):
-    """sitl-quad --count n, lock-step by default, with an ApiClient per vehicle (`api[i]`)."""
+    """sitl-quad --count n, lock-step by default, with an ApiClient per vehicle (`api[i]`) and a
+    ground-station socket per network (`gcs(k)`; network 0's is the Vehicle's own `conn`)."""
 
     def __init__(self, n: int, args=(), **kw):
+        args = list(args)
         self.api_base, socks = free_port_run(n)
-        first = int(args[list(args).index("--sysid") + 1]) if "--sysid" in args else 1
-        self.api = [ApiClient(s, first + i) for i, s in enumerate(socks)]
+        self.first = int(args[args.index("--sysid") + 1]) if "--sysid" in args else 1
+        self.size = int(args[args.index("--network-size") + 1]) if "--network-size" in args else 254
+        self.network_count = -(-n // self.size)
+        self.api = [ApiClient(s, self.first + i % self.size) for i, s in enumerate(socks)]
+        self.net_log: list[list[Received]] = [[] for _ in range(self.network_count)]
+        """Network k's telemetry (network 0's is also `log`)."""
+        self.net_addr: dict[int, tuple[str, int]] = {}
+        self.network_lines: list[tuple[int, int, int, int]] = []
+        """(network, first system id, last system id, vehicles) of each `network` line."""
         try:
-            super().__init__(["--count", str(n), "--api-port-base", str(self.api_base), *args], **kw)
+            super().__init__(["--count", str(n), "--api-port-base", str(self.api_base), "--verbose", *args],
+                             extra_udp=self.network_count - 1, **kw)
         except BaseException:
             for s in socks:
                 s.close()
@@ -97,15 +110,42 @@ class Fleet(vehicle_client.Vehicle):
         for line in self.stdout_all:
             m = VEHICLE_LINE_RE.match(line.strip())
             if m:
-                sysid, port = int(m.group(1)), int(m.group(3))
-                self.api[sysid - first].addr = ("127.0.0.1", port)
+                sysid, network, port = int(m.group(1)), int(m.group(2)), int(m.group(4))
+                self.api[network * self.size + sysid - self.first].addr = ("127.0.0.1", port)
+            m = NETWORK_LINE_RE.match(line.strip())
+            if m:
+                k, remote = int(m.group(1)), int(m.group(5))
+                self.network_lines.append((k, int(m.group(6)), int(m.group(7)), int(m.group(8))))
+                assert remote == self.udp_ports[k], (line, self.udp_ports)
+                self.net_addr[k] = ("127.0.0.1", int(m.group(3)))
+        for k in range(1, self.network_count):  # pin each udpin socket to its network's vehicle socket
+            conn = self.extra_conns[k - 1]
+            conn.clients.add(self.net_addr[k])
+            conn.clients_last_alive[self.net_addr[k]] = time.time()
+
+    def gcs(self, k: int):
+        """Network k's ground-station connection (pymavlink udpin)."""
+        return self.conn if k == 0 else self.extra_conns[k - 1]
+
+    def send_on(self, k: int, msg) -> None:
+        """Encode with network k's GCS encoder and send to that network's socket."""
+        conn = self.gcs(k)
+        buf = msg.pack(conn.mav)
+        conn.mav.seq = (conn.mav.seq + 1) % 256
+        conn.port.sendto(buf, self.net_addr[k])
 
     def drain(self, conn=None):
         got = super().drain(conn)
         if conn is None:
+            self.net_log[0].extend(got)
+            for k in range(1, self.network_count):
+                self.net_log[k].extend(super().drain(self.gcs(k)))
             for api in self.api:
                 api.drain(self.k, self.t)
         return got
+
+    def on_network(self, k: int, sysid: int, mtype: str) -> list:
+        return [r.msg for r in self.net_log[k] if r.type == mtype and r.msg.get_srcSystem() == sysid]
 
     def from_system(self, sysid: int, mtype: str) -> list:
         return [r.msg for r in self.log if r.type == mtype and r.msg.get_srcSystem() == sysid]

@@ -1,5 +1,6 @@
 """sitl-quad --count N end to end: one process, N vehicles, one shared ground-station socket and
-an API port per vehicle (raw pymavlink over loopback, lock-step)."""
+an API port per vehicle (raw pymavlink over loopback, lock-step). Several networks:
+test_fleet_networks.py; signing: test_fleet_signing.py."""
 
 from __future__ import annotations
 
@@ -129,13 +130,13 @@ def test_fleet_vehicle_equals_the_single_vehicle_with_its_seed(start_fleet, star
 
 
 @pytest.mark.parametrize("args, flag", [
-    (["--count", "300"], "--count"),
+    (["--count", "10001"], "--count"),
     (["--count", "5", "--sysid", "251"], "--count"),
     (["--count", "20", "--api-port-base", "14540"], "--api-port-base"),
     (["--count", "3", "--tcp", "5760"], "--tcp"),
     (["--count", "0"], "--count"),
     (["--sysid", "255"], "--sysid"),
-    (["--count", "3", "--signing-key", "a passphrase"], "--signing-key"),
+    (["--count", "3", "--signing-key", ""], "--signing-key"),
 ])
 def test_a_fleet_that_cannot_be_numbered_is_a_cli_error_naming_the_flag(args, flag):
     r = run_cli(args)

@@ -5,6 +5,7 @@
     sitl-quad --paper 4.1          # Section 4.1 live: armed, reference (0.8, 0.8, 0.8) m z-up
     sitl-quad --lockstep --seed 3  # advance on 'step N' lines from stdin (deterministic)
     sitl-quad --count 100 --api-port-base 15000 --streams fleet   # a fleet (docs/fleet.md)
+    sitl-quad --count 1000 --streams fleet    # 4 networks of 254: ground-station ports 14550..14553
 """
 
 from __future__ import annotations
@@ -29,16 +30,23 @@ COUNT_RANGE = (1, 10_000)
 SYSID_RANGE = (1, 254)
 """MAVLink system ids of vehicles: 0 is broadcast, 255 the ground station's."""
 SPACING_RANGE = (0.0, 1000.0)
+NETWORK_SIZE_RANGE = (1, 254)
+"""Vehicles per MAVLink network of a fleet: one network is one id space (system ids 1-254)."""
 
 
-def _udp(text: str) -> tuple[int, int]:
-    try:
-        parts = [int(x) for x in text.split(":")]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"takes PORT or PORT:LOCAL_PORT, got {text!r}") from None
-    if len(parts) not in (1, 2) or not all(0 < x <= PORT_MAX for x in parts):
-        raise argparse.ArgumentTypeError(f"ports must be within [1, {PORT_MAX}], got {text!r}")
-    return parts[0], parts[1] if len(parts) == 2 else 0
+def _udp(text: str) -> list[tuple[int, int]]:
+    """PORT or PORT:LOCAL_PORT, or a comma-separated list of them (a fleet's networks, in order)."""
+    out = []
+    for item in text.split(","):
+        try:
+            parts = [int(x) for x in item.split(":")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"takes PORT or PORT:LOCAL_PORT (or a list: P1,P2,...), "
+                                             f"got {text!r}") from None
+        if len(parts) not in (1, 2) or not all(0 < x <= PORT_MAX for x in parts):
+            raise argparse.ArgumentTypeError(f"ports must be within [1, {PORT_MAX}], got {text!r}")
+        out.append((parts[0], parts[1] if len(parts) == 2 else 0))
+    return out
 
 
 def _port(text: str) -> int:
@@ -79,8 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
     dt = params.BY_SYMBOL["dt"]
     parser = argparse.ArgumentParser(prog="sitl-quad", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--udp", type=_udp, action="append", metavar="PORT[:LOCAL]",
-                        help="send to TARGET_HOST:PORT from LOCAL (default: any free port); repeatable")
+    parser.add_argument("--udp", type=_udp, action="append", metavar="PORT[:LOCAL][,...]",
+                        help="send to TARGET_HOST:PORT from LOCAL (default: any free port); repeatable, or a "
+                             "comma list; a fleet of several networks: network k on PORT + k, or the k-th of the list")
     parser.add_argument("--tcp", type=_port, action="append", metavar="PORT",
                         help="serve TCP clients on PORT (ArduPilot style, e.g. 5760); repeatable")
     parser.add_argument("--target-host", default="127.0.0.1", help="host of the --udp ports")
@@ -95,7 +104,15 @@ def build_parser() -> argparse.ArgumentParser:
                              "(instead of the --spacing grid)")
     parser.add_argument("--sysid", type=_ranged(*SYSID_RANGE, int), default=None,
                         help=f"system id of the first vehicle, in [{SYSID_RANGE[0]}, {SYSID_RANGE[1]}] "
-                             f"(default {protocol.VEHICLE_SYSID} + --instance); vehicle i has --sysid + i")
+                             f"(default {protocol.VEHICLE_SYSID} + --instance); vehicle i has --sysid + "
+                             "i mod --network-size")
+    parser.add_argument("--network-size", type=_ranged(*NETWORK_SIZE_RANGE, int), default=NETWORK_SIZE_RANGE[1],
+                        metavar="S",
+                        help=f"a fleet's vehicles per MAVLink network, S in [{NETWORK_SIZE_RANGE[0]}, "
+                             f"{NETWORK_SIZE_RANGE[1]}] (default {NETWORK_SIZE_RANGE[1]}): vehicle i is in network "
+                             "i // S with system id --sysid + i mod S, each network on its own ground-station port")
+    parser.add_argument("--verbose", action="store_true",
+                        help="a fleet's start-up listing names every vehicle's API link, not only the networks")
     parser.add_argument("--spacing", type=_ranged(*SPACING_RANGE), default=5.0, metavar="M",
                         help="a fleet's homes: a square grid this many metres apart, north and east of --home")
     parser.add_argument("--api-port-base", type=_port, default=None, metavar="PORT",
@@ -179,39 +196,75 @@ def instance_ports(args) -> tuple[list[tuple[int, int]], list[int]]:
             [port + shift for port in (args.tcp or [])])
 
 
+def network_count(args) -> int:
+    """How many MAVLink networks the fleet has: --count over --network-size, rounded up."""
+    return -(-args.count // args.network_size)
+
+
 def first_sysid(args) -> int:
-    """The first vehicle's system id; ValueError naming the limit when the fleet would need 255."""
+    """The first vehicle's system id; ValueError naming the limit when a network would need 255."""
     first = protocol.VEHICLE_SYSID + args.instance if args.sysid is None else args.sysid
-    last = first + args.count - 1
-    if last > SYSID_RANGE[1]:
+    per_network = min(args.count, args.network_size)
+    last = first + per_network - 1
+    if last <= SYSID_RANGE[1]:
+        return first
+    why = (f"but MAVLink system ids stop at {SYSID_RANGE[1]} (0 is broadcast, 255 the ground station's)")
+    if args.count <= args.network_size:
         raise ValueError(f"argument --count: {args.count} vehicles from system id {first} need ids up to {last}, "
-                         f"but MAVLink system ids stop at {SYSID_RANGE[1]} (0 is broadcast, 255 the ground "
-                         f"station's): --count at most {SYSID_RANGE[1] - first + 1} with --sysid {first}")
-    return first
+                         f"{why}: --count at most {SYSID_RANGE[1] - first + 1} with --sysid {first} "
+                         f"(or --network-size at most {SYSID_RANGE[1] - first + 1}: several networks)")
+    raise ValueError(f"argument --network-size: networks of {args.network_size} vehicles from system id {first} need "
+                     f"ids up to {last}, {why}: --network-size must be within [1, {SYSID_RANGE[1] - first + 1}] "
+                     f"with --sysid {first}")
 
 
-def fleet_ports(args) -> tuple[list[tuple[int, int]], int]:
-    """A fleet's shared ground-station UDP ports (remote, local) and its first API port;
-    ValueError naming the flag when the API ports would pass 65535 or take a ground-station port."""
+def fleet_ports(args) -> tuple[list[list[tuple[int, int]]], int]:
+    """A fleet's ground-station UDP ports (remote, local) per network and its first API port.
+    One network: every --udp port (as before networks). Several: network k on the --udp port + k
+    (local port + k too, if given), or the k-th of a list of one port per network. ValueError
+    naming the flag when a port would pass 65535, the list does not fit the networks, or the API
+    ports would take a ground-station port."""
     if args.tcp:
         raise ValueError("argument --tcp: not with --count > 1 (a fleet shares UDP ports; docs/fleet.md)")
-    shared = args.udp or [(protocol.GCS_PORT, 0)]
+    given = args.udp or [(protocol.GCS_PORT, 0)]
+    m = network_count(args)
+    if m == 1:
+        networks = [given]
+    elif len(given) == 1:
+        remote, local = given[0]
+        highest = max(remote, local)
+        if highest + m - 1 > PORT_MAX:
+            raise ValueError(f"argument --udp: {m} networks (--count {args.count}, --network-size "
+                             f"{args.network_size}) use the ports {highest}..{highest + m - 1}, past {PORT_MAX}: "
+                             f"--udp must be within [1, {PORT_MAX - m + 1}]")
+        networks = [[(remote + k, local + k if local else 0)] for k in range(m)]
+    elif len(given) != m:
+        raise ValueError(f"argument --udp: {len(given)} ports for {m} networks (--count {args.count}, "
+                         f"--network-size {args.network_size}): give one PORT (network k on PORT + k) or "
+                         f"{m} of them, one per network")
+    else:
+        networks = [[pair] for pair in given]
+    remotes = [remote for ports in networks for remote, _ in ports]
+    if m > 1 and len(set(remotes)) != len(remotes):
+        twice = next(port for port in remotes if remotes.count(port) > 1)
+        raise ValueError(f"argument --udp: port {twice} is given to two networks: each network needs its own port")
     base = protocol.API_PORT + args.instance if args.api_port_base is None else args.api_port_base
     last = base + (args.count - 1) * protocol.FLEET_API_PORT_STEP
     if last > PORT_MAX:
         raise ValueError(f"argument --api-port-base: {base} + {args.count - 1} passes {PORT_MAX}: "
                          f"--api-port-base must be within [1, {PORT_MAX - args.count + 1}] for --count {args.count}")
-    taken = [port for pair in shared for port in pair if base <= port <= last]
+    taken = [port for ports in networks for pair in ports for port in pair if base <= port <= last]
     if taken:
         raise ValueError(f"argument --api-port-base: the API ports {base}..{last} of --count {args.count} include "
                          f"the ground-station port {taken[0]}; choose --api-port-base above {max(taken)} "
                          f"or at most {min(taken) - args.count}")
-    return shared, base
+    return networks, base
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.udp = [pair for ports in args.udp for pair in ports] if args.udp else None
     logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     from sitl.mav.server import home_from_text
@@ -231,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
         home = home_from_text(args.home) if homes is None else homes[0]
         p = _parameters(args)
         _resolve(args.target_host)
-        signing = _signing(args)
+        signing = _signing(args) if args.count == 1 else _fleet_signing(args)
     except ValueError as exc:
         parser.error(str(exc))  # usage and the message, exit 2, as for any other bad flag
     from sitl.mav import coldstart
@@ -240,13 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.count > 1:
         if args.log_dir != "none":
             parser.error("argument --log-dir: not with --count > 1 (flight logs are per vehicle; one vehicle for now)")
-        if args.signing_key is not None or args.signing_store:
-            parser.error("argument --signing-key: not with --count > 1 (a fleet's vehicles do not sign; docs/fleet.md)")
-        if args.signing_setup != "secure":
-            parser.error("argument --signing-setup: not with --count > 1 (a fleet's vehicles do not sign; docs/fleet.md)")
         from sitl import fleetcli
 
-        return fleetcli.serve(args, p, home, sysid, *ports, homes=homes)
+        return fleetcli.serve(args, p, home, sysid, *ports, homes=homes, signing=signing)
     return _serve(args, p, home, sysid, *ports, signing)
 
 
@@ -263,6 +312,27 @@ def _signing(args):
     try:
         return Signing(key, Store(args.signing_store) if args.signing_store else None,
                        setup=SetupPolicy(args.signing_setup))
+    except ValueError as exc:
+        raise ValueError(f"argument --signing-store: {exc}") from None
+
+
+def _fleet_signing(args):
+    """A fleet's signing (one key for every vehicle) from the --signing-* flags, None without any
+    (the vehicles do not sign and, with no secure link, no SETUP_SIGNING can turn it on);
+    ValueError names the flag."""
+    if args.signing_key is None and not args.signing_store and args.signing_setup == "secure":
+        return None
+    from sitl.mav.signing import FleetSigning, SetupPolicy, Store, key_from_text
+
+    key = None
+    if args.signing_key is not None:
+        try:
+            key = key_from_text(args.signing_key)
+        except ValueError as exc:
+            raise ValueError(f"argument --signing-key: {exc}") from None
+    try:
+        return FleetSigning(key, Store(args.signing_store) if args.signing_store else None,
+                            setup=SetupPolicy(args.signing_setup))
     except ValueError as exc:
         raise ValueError(f"argument --signing-store: {exc}") from None
 

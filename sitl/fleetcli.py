@@ -44,24 +44,28 @@ def load_homes(path: str) -> list:
     return homes
 
 
-def serve(args, p: dict[str, float], home, first_sysid: int, shared_ports: list[tuple[int, int]],
-          api_base: int, homes: list | None = None) -> int:
-    """Vehicle i: system id first_sysid + i, home on the --spacing grid (or homes[i]), seed --seed + i,
-    its own copy of the parameters; all stepped at once, paced or lock-step as a single vehicle."""
-    n = args.count
+def serve(args, p: dict[str, float], home, first_sysid: int, networks: list[list[tuple[int, int]]],
+          api_base: int, homes: list | None = None, signing=None) -> int:
+    """Vehicle i: network i // --network-size, system id first_sysid + i mod --network-size, home on
+    the --spacing grid (or homes[i]), seed --seed + i, its own copy of the parameters; all stepped
+    at once, paced or lock-step as a single vehicle. `networks`: each network's ground-station
+    (remote, local) ports (sitl.cli.fleet_ports); `signing` a sitl.mav.signing.FleetSigning or None."""
+    n, size = args.count, args.network_size
     autopilot = mavlink.MAV_AUTOPILOT_PX4 if args.autopilot == "px4" else mavlink.MAV_AUTOPILOT_GENERIC
     homes = grid_homes(home, n, args.spacing) if homes is None else homes
-    idents = [Identity(first_sysid + i, protocol.VEHICLE_COMPID, autopilot, homes[i]) for i in range(n)]
+    idents = [Identity(first_sysid + i % size, protocol.VEHICLE_COMPID, autopilot, homes[i]) for i in range(n)]
     fleet = fleet_of([dict(p) for _ in range(n)], [np.random.default_rng(args.seed + i) for i in range(n)],
                   [args.paper] * n)
     try:
-        server = open_fleet(fleet, idents, shared_ports, api_base, args.target_host,
-                            protocol.STREAM_PROFILES[args.streams])
+        server = open_fleet(fleet, idents, networks[0], api_base, args.target_host,
+                            protocol.STREAM_PROFILES[args.streams], networks=networks, network_size=size,
+                            signing=signing, verbose=args.verbose)
     except LinkError as exc:
         print(f"sitl-quad: error: {exc}", file=sys.stderr)
         return 2
-    log.info("fleet of %d: system ids %d..%d, %s, T = %g s, homes %g m apart from %.7f,%.7f,%g", n, first_sysid,
-             first_sysid + n - 1, args.autopilot, p["dt"], args.spacing, home.lat0_deg, home.lon0_deg, home.alt0_m)
+    log.info("fleet of %d in %d network(s) of up to %d: system ids %d..%d, %s, T = %g s, homes %g m apart "
+             "from %.7f,%.7f,%g", n, len(server.networks), size, first_sysid, first_sysid + min(n, size) - 1,
+             args.autopilot, p["dt"], args.spacing, home.lat0_deg, home.lon0_deg, home.alt0_m)
     freeze_heap()
     return realtime.run(server, args, p["dt"], server.sockets, server.close)
 

@@ -24,6 +24,15 @@ SETUP_SIGNING only on a secure link (the TCP server, the SITL's wired port) unle
 chose `--signing-setup any`; one signed with the current key on any link (rotation, or the
 all-zero key to switch off); never while armed. A refused one is counted (`Drop.INSECURE_SETUP`).
 
+A fleet (`sitl-quad --count`, `FleetSigning`) has one key for all its vehicles and one signing
+state per (vehicle, link): each vehicle's own state signs what it sends (its own timestamp, its
+drop counters, the stream table of its API port), and each network's shared ground-station socket
+has its verifier (`FleetSigning.network`): every frame arriving there is checked once, against the
+stream table of that network's senders (link id, system, component), and then handed to the
+vehicles it is for; a frame it drops is counted by each of them (`SigningParser.parse_char` marks
+the BAD_DATA with its cause, `Signing.record`). A SETUP_SIGNING accepted by one vehicle sets the
+key of the whole fleet.
+
 Timestamps are in 10 us units since 2015-01-01 UTC. The vehicle's own starts at the larger of the
 wall clock and the stored one, follows the wall clock (`tick`), goes one up per frame sent and up to
 any newer timestamp accepted (pymavlink). The key, that timestamp and the streams' timestamps are
@@ -47,7 +56,7 @@ from sitl.mav.mavlink import mavlink
 from sitl.mav.protocol import SIGNING_KEY_BYTES as KEY_BYTES
 from sitl.mav.protocol import signing_key_from_text as key_from_text
 
-__all__ = ["Drop", "SetupPolicy", "Signing", "SigningParser", "Store", "Stored", "key_from_text"]
+__all__ = ["Drop", "FleetSigning", "SetupPolicy", "Signing", "SigningParser", "Store", "Stored", "key_from_text"]
 
 log = logging.getLogger(__name__)
 logging.getLogger(mavlink.__name__).setLevel(logging.WARNING)
@@ -70,6 +79,10 @@ ACCEPTED_UNSIGNED = frozenset({mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
 common.xml does not have)."""
 INVALID_SIGNATURE = "Invalid signature"
 """pymavlink's reason in the BAD_DATA placeholder of a dropped frame."""
+FLEET_TICK_INTERVAL_S = 1.0
+"""A fleet's vehicles' timestamps are brought up to the wall clock this often (s of wall time;
+one vehicle does it every period): a thousand vehicles are not walked every period, and a
+vehicle sending 1000 frames a second (10 ms of timestamp) stays ahead of the clock between."""
 
 
 class Drop(enum.Enum):
@@ -167,6 +180,8 @@ class Signing:
         self.last_drop: tuple[Drop, int] | None = None
         """(cause, message id) of the last frame dropped."""
         self._logged: set[Drop] = set()
+        self.fleet: FleetSigning | None = None
+        """The fleet this vehicle's (or network's) state belongs to: a new key is the fleet's."""
         self._saved_at = clock()
         stored = store.load() if store is not None else None
         timestamp = ticks_from_unix(clock())
@@ -203,13 +218,20 @@ class Signing:
     def set_key(self, key: bytes, initial_timestamp: int) -> None:
         """SETUP_SIGNING: a new key (all zero with timestamp 0: signing off), our timestamp at least
         initial_timestamp; the stream table starts again when the key changed (it belonged to the
-        old key). Saved at once."""
+        old key). Saved at once. In a fleet, every vehicle and network takes the key (FleetSigning)."""
+        if self.fleet is not None:
+            self.fleet.set_key(key, initial_timestamp)
+            return
+        self.rekey(key, initial_timestamp)
+        self.save()
+
+    def rekey(self, key: bytes, initial_timestamp: int) -> None:
+        """set_key's change of this state alone (not saved)."""
         off = not any(key) and initial_timestamp == 0
         if (None if off else bytes(key)) != self.state.secret_key:
             self.state.stream_timestamps.clear()  # a replay of the same key's frames stays a replay
         self.state.timestamp = max(self.state.timestamp, ticks_from_unix(self.clock()), int(initial_timestamp))
         self._set(None if off else bytes(key))
-        self.save()
 
     def tick(self) -> None:
         """Once per period: our timestamp follows the wall clock; saved every SAVE_INTERVAL_S.
@@ -247,12 +269,18 @@ class Signing:
         if cause is Drop.UNSIGNED and msg_id in ACCEPTED_UNSIGNED:
             return True
         self._count(cause, msg_id)
+        mav.dropped = (cause, msg_id)
         return False
 
-    def _count(self, cause: Drop, msg_id: int) -> None:
+    def record(self, cause: Drop, msg_id: int) -> None:
+        """Count a drop without a log line: a frame a fleet network's verifier dropped, counted by
+        each vehicle it was for (the verifier logged the first of each cause)."""
         self.drops[cause] += 1
         self._dropped += 1
         self.last_drop = (cause, msg_id)
+
+    def _count(self, cause: Drop, msg_id: int) -> None:
+        self.record(cause, msg_id)
         if cause not in self._logged:
             self._logged.add(cause)
             log.warning("signing: dropped a %s frame (message id %d); later ones are counted, not logged",
@@ -267,6 +295,16 @@ class SigningParser(mavlink.MAVLink):
         self.robust_parsing = True
         self.signing = owner.state
         self.pending_drop: Drop | None = None
+        self.dropped: tuple[Drop, int] | None = None
+        """(cause, message id) of the frame just dropped, until parse_char marks its BAD_DATA."""
+
+    def parse_char(self, c):
+        """pymavlink's, and the BAD_DATA of a frame the signature check dropped carries its cause
+        and message id as `signing_drop` (a fleet counts it on each vehicle the frame was for)."""
+        m = super().parse_char(c)
+        if m is not None and self.dropped is not None and getattr(m, "reason", "") == INVALID_SIGNATURE:
+            m.signing_drop, self.dropped = self.dropped, None
+        return m
 
     def check_signature(self, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
         streams = self.signing.stream_timestamps
@@ -286,3 +324,79 @@ class SigningParser(mavlink.MAVLink):
         else:
             streams[stream] = before
         return False
+
+
+class FleetSigning:
+    """A fleet's signing (sitl-quad --count): one key, one store file, the SETUP_SIGNING policy;
+    a Signing per vehicle (`vehicle()`) and a verifier per network socket (`network()`), all
+    re-keyed together. The store keeps the key and the newest of the vehicles' timestamps; the
+    stream tables start empty after a restart (the new-stream minute still bounds a replay)."""
+
+    def __init__(self, key: bytes | None = None, store: Store | None = None,
+                 clock: Callable[[], float] = time.time, setup: SetupPolicy = SetupPolicy.SECURE):
+        self.store = store
+        self.clock = clock
+        self.setup = setup
+        stored = store.load() if store is not None else None
+        self.timestamp = ticks_from_unix(clock())
+        if stored is not None:
+            self.timestamp = max(self.timestamp, stored.timestamp)
+            if key is None:
+                key = stored.key
+        self.key = key
+        self.members: list[Signing] = []
+        self._ticked_at = clock()
+        self._saved_at = self._ticked_at
+
+    @property
+    def enabled(self) -> bool:
+        return self.key is not None
+
+    def _member(self) -> Signing:
+        member = Signing(self.key, None, self.clock, setup=self.setup)
+        member.state.timestamp = max(member.state.timestamp, self.timestamp)
+        member.fleet = self
+        self.members.append(member)
+        return member
+
+    def vehicle(self) -> Signing:
+        """A vehicle's own state: signs its frames, checks its API port, counts its drops."""
+        return self._member()
+
+    def network(self) -> Signing:
+        """A network socket's verifier: checks each frame arriving there once."""
+        return self._member()
+
+    def set_key(self, key: bytes, initial_timestamp: int) -> None:
+        """SETUP_SIGNING accepted by one vehicle: every vehicle and network takes the key; saved."""
+        for member in self.members:
+            member.rekey(key, initial_timestamp)
+        self.key = None if not any(key) and initial_timestamp == 0 else bytes(key)
+        self.save()
+
+    def tick(self) -> None:
+        """Called every period: every FLEET_TICK_INTERVAL_S the members' timestamps follow the
+        wall clock; saved every SAVE_INTERVAL_S. Nothing while signing is off."""
+        if self.key is None:
+            return
+        now = self.clock()
+        if now - self._ticked_at < FLEET_TICK_INTERVAL_S:
+            return
+        self._ticked_at = now
+        ticks = ticks_from_unix(now)
+        for member in self.members:
+            if member.state.timestamp < ticks:
+                member.state.timestamp = ticks
+        if now - self._saved_at >= SAVE_INTERVAL_S:
+            self.save()
+
+    def save(self) -> None:
+        """Write the store (if any): the key and the newest timestamp; an error is logged, never raised."""
+        self._saved_at = self.clock()
+        if self.store is None:
+            return
+        timestamp = max([self.timestamp] + [m.state.timestamp for m in self.members])
+        try:
+            self.store.save(Stored(self.key, timestamp, {}))
+        except OSError as exc:
+            log.error("--signing-store %s: cannot write (%s); signing goes on", self.store.path, exc.strerror or exc)
