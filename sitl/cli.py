@@ -87,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
     dt = params.BY_SYMBOL["dt"]
     parser = argparse.ArgumentParser(prog="sitl-quad", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--udp", type=_udp, action="append", metavar="PORT[:LOCAL][,...]",
+    parser.add_argument("--udp", type=_udp, action="extend", metavar="PORT[:LOCAL][,...]",
                         help="send to TARGET_HOST:PORT from LOCAL (default: any free port); repeatable, or a "
                              "comma list; a fleet of several networks: network k on PORT + k, or the k-th of the list")
     parser.add_argument("--tcp", type=_port, action="append", metavar="PORT",
@@ -264,7 +264,6 @@ def fleet_ports(args) -> tuple[list[list[tuple[int, int]]], int]:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    args.udp = [pair for ports in args.udp for pair in ports] if args.udp else None
     logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s: %(message)s")
     from sitl.mav.server import home_from_text

@@ -93,3 +93,36 @@ def test_a_store_that_cannot_be_written_is_logged_not_raised(tmp_path, caplog):
     s = Signing(KEY, Store(tmp_path / "no-such-dir" / "s.json"), clock=lambda: NOW_S)
     s.save()
     assert "cannot write" in caplog.text
+
+
+def test_a_dropped_frames_bad_data_carries_its_cause_for_the_fleet():
+    s = Signing(KEY, clock=lambda: NOW_S)
+    msg = parse(s, heartbeat().pack(mavlink.MAVLink(None, 255, 190)))
+    assert msg.get_type() == "BAD_DATA" and msg.signing_drop == (Drop.UNSIGNED, mavlink.MAVLINK_MSG_ID_HEARTBEAT)
+    assert not hasattr(parse(s, signed(heartbeat())), "signing_drop")
+    other = Signing(KEY, clock=lambda: NOW_S)
+    other.record(*msg.signing_drop)
+    assert other.dropped == 1 and other.last_drop == msg.signing_drop
+
+
+def test_a_fleet_has_one_key_and_a_state_per_member(tmp_path):
+    from sitl.mav.signing import FleetSigning
+
+    now = [NOW_S]
+    fleet = FleetSigning(KEY, Store(tmp_path / "s.json"), clock=lambda: now[0])
+    network, a, b = fleet.network(), fleet.vehicle(), fleet.vehicle()
+    t0 = ticks_from_unix(NOW_S)
+    assert parse(network, signed(heartbeat(), timestamp=t0)).get_type() == "HEARTBEAT"
+    assert set(network.state.stream_timestamps) == {(1, 255, 190)} and not a.state.stream_timestamps
+    a.state.timestamp += 300_000  # ahead of the clock by 3 s (frames sent)
+    now[0] += 2.0
+    fleet.tick()
+    assert a.state.timestamp == t0 + 300_000 and b.state.timestamp == ticks_from_unix(NOW_S + 2.0)
+    new = key_from_text("new key")
+    assert a.may_set_key(signed=True, secure_link=False)
+    a.set_key(new, 0)
+    assert {m.state.secret_key for m in (network, a, b)} == {new} and not network.state.stream_timestamps
+    assert json.loads((tmp_path / "s.json").read_text())["key"] == new.hex()
+    b.set_key(bytes(32), 0)
+    assert not (fleet.enabled or network.enabled or a.enabled)
+    assert FleetSigning(None, Store(tmp_path / "s.json")).key is None
