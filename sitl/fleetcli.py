@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import resource
 import sys
 import tomllib
 
@@ -57,6 +58,7 @@ def serve(args, p: dict[str, float], home, first_sysid: int, networks: list[list
     fleet = fleet_of([dict(p) for _ in range(n)], [np.random.default_rng(args.seed + i) for i in range(n)],
                   [args.paper] * n)
     try:
+        open_files(n + sum(len(ports) for ports in networks) + SPARE_DESCRIPTORS)
         server = open_fleet(fleet, idents, networks[0], api_base, args.target_host,
                             protocol.STREAM_PROFILES[args.streams], networks=networks, network_size=size,
                             signing=signing, verbose=args.verbose)
@@ -68,6 +70,22 @@ def serve(args, p: dict[str, float], home, first_sysid: int, networks: list[list
              args.autopilot, p["dt"], args.spacing, home.lat0_deg, home.lon0_deg, home.alt0_m)
     freeze_heap()
     return realtime.run(server, args, p["dt"], server.sockets, server.close)
+
+
+SPARE_DESCRIPTORS = 64
+"""File descriptors beyond the fleet's sockets (stdio, the selector, the numba cache, logs)."""
+
+
+def open_files(needed: int) -> None:
+    """Raise the soft limit of open files to `needed` (one socket per vehicle, one per network
+    port): LinkError naming --count when the hard limit is lower."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if needed <= soft:
+        return
+    if hard != resource.RLIM_INFINITY and needed > hard:
+        raise LinkError(f"--count: the fleet needs {needed} open files (a socket per vehicle and per network), "
+                        f"the limit is {hard} (ulimit -Hn)")
+    resource.setrlimit(resource.RLIMIT_NOFILE, (needed, hard))
 
 
 GC_THRESHOLD = (20000, 20, 20)
