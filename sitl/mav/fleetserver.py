@@ -82,15 +82,15 @@ class SharedChannel(Endpoint):
 
 class Network:
     """One MAVLink network of a fleet: its shared ground-station endpoints and its vehicles (one
-    id space: their system ids are distinct)."""
+    id space: sitl-quad gives them distinct system ids)."""
 
     def __init__(self, index: int, shared: list[UdpEndpoint], servers: list[Server]):
         self.index = index
         self.shared = shared
         self.servers = servers
         self.by_sysid = {s.ident.sysid: s for s in servers}
-        if len(self.by_sysid) != len(servers):
-            raise ValueError(f"network {index}: a system id is taken twice")
+        """System id -> vehicle (sitl-quad gives distinct ids; benchmarks/bench_fleet.py repeats
+        them in one network, and a frame for a repeated id reaches the last vehicle with it)."""
 
     def describe(self) -> str:
         sysids = [s.ident.sysid for s in self.servers]
