@@ -6,10 +6,10 @@ it arrived), fds() (descriptors to wait on), send() (live only) and finished (re
 
 import time
 
+from gcs.fastdecode import read_tlog_fast
 from gcs.link import Link
 from gcs.model import USED_TYPES
 from gcs.outgoing import Outgoing
-from gcs.tlog import read_tlog
 
 REPLAY_BATCH = 500
 """Messages handed over per receive() when replaying as fast as possible."""
@@ -46,7 +46,9 @@ class LiveSource:
 
 class ReplaySource:
     """A tlog played back; times are the log's (s since the epoch). Only the message types the model
-    reads are decoded (gcs.tlog.read_tlog); the others count in the link statistics by their header.
+    reads are decoded (gcs.fastdecode.read_tlog_fast, which gives what gcs.tlog.read_tlog gives: the
+    model's high-rate types in one compiled pass, the others by pymavlink); the others count in the
+    link statistics by their header.
 
     speed > 0 paces the replay against the wall clock (1.0 = as recorded); speed None plays as fast as
     receive() is called.
@@ -56,7 +58,7 @@ class ReplaySource:
     signing = False
 
     def __init__(self, path: str, speed: float | None = 1.0):
-        self._records = read_tlog(path, decode_types=USED_TYPES)
+        self._records = read_tlog_fast(path, decode_types=USED_TYPES)
         self._speed = speed
         self._next = next(self._records, None)
         self.finished = self._next is None
