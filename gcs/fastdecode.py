@@ -18,7 +18,8 @@ What it checks, as pymavlink's MAVLink.decode does:
 
 The CRC is computed by the standard library's C code: binascii.crc_hqx is the same polynomial
 (0x1021) unreflected, so it runs over the log with every byte bit-reversed (one bytes.translate of
-the whole file) and its result is bit-reversed back. No numba: its first compiled call in a process
+the whole file) and its result is compared with the frame's CRC bytes bit-reversed (crc_hqx's high byte is the
+reversed first CRC byte on the wire, its low byte the reversed second). No numba: its first compiled call in a process
 costs about 0.3 s of CPU (numba's target set-up imports scipy.linalg), 6 us a message over a
 50,000-message log, more than the whole saving; the ground station imports no numba at all.
 
@@ -46,8 +47,6 @@ from gcs.tlog import HeaderOnly, MAGIC_V1, MAGIC_V2, STAMP_BYTES, TIMESTAMP, _re
 
 BIT_REVERSED = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
 """Byte -> the byte with its bits in reverse order (bytes.translate table)."""
-BIT_REVERSED_16 = [BIT_REVERSED[c & 0xFF] << 8 | BIT_REVERSED[c >> 8] for c in range(1 << 16)]
-"""16-bit value -> its bits in reverse order."""
 CRC_INIT = 0xFFFF
 """X.25's initial value (its own bit reversal)."""
 
@@ -56,7 +55,9 @@ class FastMessage:
     """pymavlink's header methods over the raw frame, and the decoded fields as attributes.
 
     A subclass lists its FIELDS ((name, length) pairs in wire order; length > 1: a list, as
-    pymavlink gives arrays) and assigns them in _fill from the unpacked values, in that order.
+    pymavlink gives arrays) and its __init__ assigns them from the unpacked values, in that order
+    (one call a message: the subclass does not call this __init__). header_at: the index of the
+    sequence number in the frame (4 in MAVLink 2, 2 in MAVLink 1).
     """
 
     __slots__ = ("_frame", "_header_at")
@@ -64,12 +65,7 @@ class FastMessage:
     MSG_ID = -1
     FIELDS: tuple = ()
 
-    def __init__(self, frame: bytes, values: tuple):
-        self._frame = frame
-        self._header_at = 4 if frame[0] == MAGIC_V2 else 2
-        self._fill(values)
-
-    def _fill(self, values: tuple) -> None:
+    def __init__(self, frame: bytes, header_at: int, values: tuple):
         raise NotImplementedError
 
     def get_type(self) -> str:
@@ -105,7 +101,8 @@ class Attitude(FastMessage):
     TYPE = "ATTITUDE"
     FIELDS = (("time_boot_ms", 1), ("roll", 1), ("pitch", 1), ("yaw", 1))
 
-    def _fill(self, values):
+    def __init__(self, frame, header_at, values):
+        self._frame, self._header_at = frame, header_at
         self.time_boot_ms, self.roll, self.pitch, self.yaw = values
 
 
@@ -114,7 +111,8 @@ class LocalPositionNed(FastMessage):
     TYPE = "LOCAL_POSITION_NED"
     FIELDS = (("time_boot_ms", 1), ("x", 1), ("y", 1), ("z", 1))
 
-    def _fill(self, values):
+    def __init__(self, frame, header_at, values):
+        self._frame, self._header_at = frame, header_at
         self.time_boot_ms, self.x, self.y, self.z = values
 
 
@@ -123,7 +121,8 @@ class Odometry(FastMessage):
     TYPE = "ODOMETRY"
     FIELDS = (("time_usec", 1), ("x", 1), ("y", 1), ("z", 1), ("q", 4), ("pose_covariance", 21), ("frame_id", 1))
 
-    def _fill(self, values):
+    def __init__(self, frame, header_at, values):
+        self._frame, self._header_at = frame, header_at
         self.time_usec, self.x, self.y, self.z = values[:4]
         self.q = list(values[4:8])
         self.pose_covariance = list(values[8:29])
@@ -135,7 +134,8 @@ class LocalPositionNedCov(FastMessage):
     TYPE = "LOCAL_POSITION_NED_COV"
     FIELDS = (("covariance", 45),)
 
-    def _fill(self, values):
+    def __init__(self, frame, header_at, values):
+        self._frame, self._header_at = frame, header_at
         self.covariance = list(values)
 
 
@@ -144,7 +144,8 @@ class HilStateQuaternion(FastMessage):
     TYPE = "HIL_STATE_QUATERNION"
     FIELDS = (("time_usec", 1), ("attitude_quaternion", 4), ("lat", 1), ("lon", 1), ("alt", 1))
 
-    def _fill(self, values):
+    def __init__(self, frame, header_at, values):
+        self._frame, self._header_at = frame, header_at
         self.time_usec = values[0]
         self.attitude_quaternion = list(values[1:5])
         self.lat, self.lon, self.alt = values[5:]
@@ -156,7 +157,8 @@ class SimState(FastMessage):
     FIELDS = (("roll", 1), ("pitch", 1), ("yaw", 1), ("lat", 1), ("lon", 1), ("alt", 1), ("lat_int", 1),
               ("lon_int", 1))
 
-    def _fill(self, values):
+    def __init__(self, frame, header_at, values):
+        self._frame, self._header_at = frame, header_at
         self.roll, self.pitch, self.yaw, self.lat, self.lon, self.alt, self.lat_int, self.lon_int = values
 
 
@@ -165,7 +167,8 @@ class PositionTargetLocalNed(FastMessage):
     TYPE = "POSITION_TARGET_LOCAL_NED"
     FIELDS = (("x", 1), ("y", 1), ("z", 1), ("yaw", 1), ("type_mask", 1))
 
-    def _fill(self, values):
+    def __init__(self, frame, header_at, values):
+        self._frame, self._header_at = frame, header_at
         self.x, self.y, self.z, self.yaw, self.type_mask = values
 
 
@@ -238,7 +241,7 @@ def decode_records(data: bytes, decoders: Decoders) -> Iterator[tuple[float, obj
     decode, bad_data, error_type = parser.decode, mavlink.MAVLink_bad_data, mavlink.MAVError
     reversed_data = data.translate(BIT_REVERSED)
     view = memoryview(reversed_data)
-    crc_hqx, reverse16, by_id = binascii.crc_hqx, BIT_REVERSED_16, decoders.by_id
+    crc_hqx, by_id = binascii.crc_hqx, decoders.by_id
     check_crc = not mavlink.MAVLINK_IGNORE_CRC
     stamp_of = TIMESTAMP.unpack_from
     at, end, last_us = 0, len(data), None
@@ -265,15 +268,15 @@ def decode_records(data: bytes, decoders: Decoders) -> Iterator[tuple[float, obj
         at = frame_end
         if marker == MAGIC_V2:
             entry = by_id.get(frame[7] | frame[8] << 8 | frame[9] << 16) if flags < 2 else None
-            header = 10
+            header, header_at = 10, 4
         else:
             entry = by_id.get(frame[5])
-            header = 6
+            header, header_at = 6, 2
         if entry is not None:
             extra, action, how = entry
             crc_at = frame_end - 2 - signature
-            if check_crc and reverse16[crc_hqx(extra, crc_hqx(view[f + 1:crc_at], CRC_INIT))] != \
-                    data[crc_at] | data[crc_at + 1] << 8:
+            if check_crc and crc_hqx(extra, crc_hqx(view[f + 1:crc_at], CRC_INIT)) != \
+                    reversed_data[crc_at] << 8 | reversed_data[crc_at + 1]:
                 action = PYMAVLINK
             if action == FAST:
                 cls, unpacker, payload_size = how
@@ -282,7 +285,7 @@ def decode_records(data: bytes, decoders: Decoders) -> Iterator[tuple[float, obj
                     values = unpacker.unpack_from(data, start)
                 else:
                     values = unpacker.unpack(data[start:crc_at] + bytes(payload_size - crc_at + start))
-                yield last_us / 1e6, cls(frame, values)
+                yield last_us / 1e6, cls(frame, header_at, values)
                 continue
             if action == HEADER_ONLY:
                 yield last_us / 1e6, HeaderOnly(frame, *how)

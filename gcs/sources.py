@@ -57,8 +57,10 @@ class ReplaySource:
     can_send = False
     signing = False
 
-    def __init__(self, path: str, speed: float | None = 1.0):
-        self._records = read_tlog_fast(path, decode_types=USED_TYPES)
+    def __init__(self, path: str, speed: float | None = 1.0, reader=read_tlog_fast):
+        """reader(path, decode_types): the records of the log (the tests replay through
+        gcs.tlog.read_tlog, pymavlink's decoding, to compare)."""
+        self._records = reader(path, decode_types=USED_TYPES)
         self._speed = speed
         self._next = next(self._records, None)
         self.finished = self._next is None
