@@ -1,7 +1,7 @@
 """Ground-station costs, measured side by side (interleaved rounds, medians and spread).
 
-    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_gcs.py [--rounds 5] [--messages 50000] [--baseline-rev 40510aa]
-                                                          [--from-tlog RECORDED.tlog]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_gcs.py [--rounds 5] [--messages 50000] [--baseline-rev 7b093c7]
+                                                          [--record] [--from-tlog RECORDED.tlog]
 
 Writes a deterministic PX4-like tlog (sitl-quad's default streams, about 195 vehicle messages/s, plus
 the ground station's heartbeat and 20 Hz setpoints, a STATUSTEXT every 10 s) with pymavlink, then
@@ -16,9 +16,12 @@ prints messages per CPU second (time.process_time) of:
 and the live screen's cost: the CPU share of one core the monitor takes at 200 msg/s (each message
 parsed by pymavlink as a datagram, turns every 10 ms as gcs.runner's loop, the screen drawn at the
 default 5 Hz through rich Live onto a Console(file=io.StringIO()), 120 x 40) over --screen-s seconds
-of simulated time. Every measurement is a fresh child process; variants run interleaved per round.
---from-tlog measures a recorded log instead (e.g. `gcs-monitor --sitl --speed 10 --goto 0.8 0.8 -0.8
---duration 26 --tlog real.tlog`: about 50k messages of the real sitl-quad).
+of simulated time. Every measurement is a fresh child process; variants run interleaved per round,
+and each replay is also given as a ratio to parse_buffer's rate in the same round (median and spread
+of those ratios). --record also records a real sitl-quad flight of this checkout with every default
+stream (`gcs-monitor --goto 0.8 0.8 -0.8 --duration 26 --tlog F --sitl --speed 10`: about 49k
+records, ODOMETRY, SIM_STATE and HIL_STATE_QUATERNION included) and measures it the same way;
+--from-tlog measures a given recorded log as well.
 """
 
 from __future__ import annotations
@@ -297,8 +300,43 @@ def _extract(rev: str, into: Path) -> Path:
     return into
 
 
-def _spread(values: list[float]) -> str:
-    return f"{statistics.median(values):9.0f}  ({min(values):.0f} .. {max(values):.0f})"
+def _spread(values: list[float], digits: int = 0) -> str:
+    return (f"{statistics.median(values):9.{digits}f}  ({min(values):.{digits}f} .. {max(values):.{digits}f})")
+
+
+def record_sitl_flight(path: str) -> None:
+    """A real sitl-quad flight of this checkout through gcs-monitor: `--goto 0.8 0.8 -0.8 --duration 26
+    --tlog PATH --sitl --speed 10` (every default stream; about 49k records)."""
+    env = dict(os.environ, MAVLINK20="1", OPENBLAS_NUM_THREADS="1")
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    sitl = f"{sys.executable} -c 'import sys; from sitl.cli import main; sys.exit(main())'"
+    subprocess.run([sys.executable, "-m", "gcs", "--goto", "0.8", "0.8", "-0.8", "--duration", "26", "--tlog", path,
+                    "--summary-json", os.devnull, "--sitl-command", sitl, "--sitl", "--speed", "10"],
+                   env=env, capture_output=True, check=True, cwd=tempfile.gettempdir())
+
+
+def _report(label: str, count: int, results: dict[str, list[dict]], rounds: int) -> None:
+    print(f"{label}: {count} records, {rounds} interleaved rounds; medians (min .. max)")
+    print(f"{'case':52s} {'messages per CPU second':>30s}")
+    for name, runs in results.items():
+        if not name.startswith("screen"):
+            print(f"{name:52s} {_spread([r['messages'] / r['cpu_s'] for r in runs])}")
+    parse = results["pymavlink parse_buffer (all decoded)"]
+    for name, runs in results.items():
+        if name.startswith("gcs-monitor"):
+            ratios = [(r["messages"] / r["cpu_s"]) / (p["messages"] / p["cpu_s"]) for r, p in zip(runs, parse)]
+            print(f"{'  ratio ' + name.split(', ')[-1] + ' / parse_buffer (same round)':52s} {_spread(ratios, 2)}")
+    screens = {n: r for n, r in results.items() if n.startswith("screen")}
+    if screens:
+        print(f"{'case':52s} {'% of one core':>30s}")
+        for name, runs in screens.items():
+            share = [100.0 * r["cpu_share"] for r in runs]
+            print(f"{name:52s} {_spread(share, 2)}  {runs[0]['draws']} draws, {runs[0]['messages']} messages "
+                  f"in {runs[0]['seconds']:g} s")
+    checks = {n: (r[0]["north_samples"], r[0]["north_rms"]) for n, r in results.items() if n.startswith("gcs-monitor")}
+    print("replay summaries (north samples, RMS m):", "; ".join(f"{n.split(', ')[-1]} {v[0]}, {v[1]:.6f}"
+                                                              for n, v in checks.items()))
+    print()
 
 
 def main() -> None:
@@ -306,8 +344,12 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--messages", type=int, default=50_000)
     ap.add_argument("--screen-s", type=float, default=30.0, help="simulated seconds of the screen measurement")
-    ap.add_argument("--baseline-rev", default="40510aa", help="git revision of the 'old' ground station ('' to skip)")
-    ap.add_argument("--from-tlog", metavar="PATH", help="measure this tlog instead of a generated one")
+    ap.add_argument("--baseline-rev", default="7b093c7",
+                    help="git revision of the 'old' ground station (default: before the replay's own decoder; "
+                    "'' to skip)")
+    ap.add_argument("--from-tlog", metavar="PATH", help="also measure this recorded tlog")
+    ap.add_argument("--record", action="store_true",
+                    help="also record a sitl-quad flight (record_sitl_flight) and measure it")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--tlog", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -317,42 +359,34 @@ def main() -> None:
         print(json.dumps(children[args.child](args.tlog)))
         return
     with tempfile.TemporaryDirectory(prefix="bench-gcs-") as tmp:
+        generated = str(Path(tmp) / "px4_like.tlog")
+        logs = {"generated PX4-like log": (generated, write_px4_like_tlog(generated, args.messages))}
+        if args.record:
+            recorded = str(Path(tmp) / "sitl_quad.tlog")
+            record_sitl_flight(recorded)
+            logs["recorded sitl-quad flight (--record)"] = (recorded, len(_frames_of(recorded)))
         if args.from_tlog:
-            path, count = str(Path(args.from_tlog).resolve()), len(_frames_of(args.from_tlog))
-        else:
-            path = str(Path(tmp) / "px4_like.tlog")
-            count = write_px4_like_tlog(path, args.messages)
+            path = str(Path(args.from_tlog).resolve())
+            logs[f"recorded {Path(path).name}"] = (path, len(_frames_of(path)))
         roots = {"new": REPO}
         if args.baseline_rev:
             roots = {"old": _extract(args.baseline_rev, Path(tmp) / "old"), **roots}
-        cases = {"pymavlink parse_buffer (all decoded)": ("parse_buffer", REPO),
-                 "pymavlink tlog reader (mavlink_connection)": ("pymavlink_reader", REPO)}
+        cases: dict[tuple[str, str], tuple[str, str, Path]] = {}
+        for label, (path, _) in logs.items():
+            cases[(label, "pymavlink parse_buffer (all decoded)")] = ("parse_buffer", path, REPO)
+            cases[(label, "pymavlink tlog reader (mavlink_connection)")] = ("pymavlink_reader", path, REPO)
+            for name, root in roots.items():
+                cases[(label, f"gcs-monitor --replay --headless, {name}")] = ("replay", path, root)
         for name, root in roots.items():
-            cases[f"gcs-monitor --replay --headless, {name}"] = ("replay", root)
-        for name, root in roots.items():
-            cases[f"screen at 200 msg/s, 5 Hz refresh, {name}"] = ("screen", root)
-        results: dict[str, list[dict]] = {name: [] for name in cases}
+            cases[("generated PX4-like log", f"screen at 200 msg/s, 5 Hz refresh, {name}")] = ("screen", generated, root)
+        results: dict[tuple[str, str], list[dict]] = {key: [] for key in cases}
         for _ in range(args.rounds):
-            for name, (kind, root) in cases.items():
-                results[name].append(_run_child(kind, path, root, args.screen_s))
-    print(f"{count} records ({Path(path).name}), {args.rounds} interleaved rounds; medians (min .. max)")
-    print(f"{'case':52s} {'messages per CPU second':>30s}")
-    for name, runs in results.items():
-        if name.startswith("screen"):
-            continue
-        print(f"{name:52s} {_spread([r['messages'] / r['cpu_s'] for r in runs])}")
+            for key, (kind, path, root) in cases.items():
+                results[key].append(_run_child(kind, path, root, args.screen_s))
+    print(f"baseline ('old'): {args.baseline_rev or 'none'}; {time.strftime('%Y-%m-%d')}")
     print()
-    print(f"{'case':52s} {'% of one core':>30s}")
-    for name, runs in results.items():
-        if name.startswith("screen"):
-            share = [100.0 * r["cpu_share"] for r in runs]
-            print(f"{name:52s} {statistics.median(share):9.2f}  ({min(share):.2f} .. {max(share):.2f})"
-                  f"  {runs[0]['draws']} draws, {runs[0]['messages']} messages in {runs[0]['seconds']:g} s")
-    replays = {n: r for n, r in results.items() if n.startswith("gcs-monitor")}
-    checks = {n: (r[0]["north_samples"], r[0]["north_rms"]) for n, r in replays.items()}
-    print()
-    print("replay summaries (north samples, RMS m):", "; ".join(f"{n.split(', ')[-1]} {v[0]}, {v[1]:.6f}"
-                                                              for n, v in checks.items()))
+    for label, (_, count) in logs.items():
+        _report(label, count, {name: runs for (lab, name), runs in results.items() if lab == label}, args.rounds)
 
 
 if __name__ == "__main__":

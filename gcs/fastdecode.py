@@ -64,6 +64,8 @@ class FastMessage:
     TYPE = ""
     MSG_ID = -1
     FIELDS: tuple = ()
+    gcs_source = None
+    """Where the datagram came from (gcs.link sets it on live messages): a replay does not know."""
 
     def __init__(self, frame: bytes, header_at: int, values: tuple):
         raise NotImplementedError

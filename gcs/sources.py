@@ -4,6 +4,7 @@ A source has clock() (its current time in seconds), receive() (messages ready no
 it arrived), fds() (descriptors to wait on), send() (live only) and finished (replay only).
 """
 
+from itertools import islice
 import time
 
 from gcs.fastdecode import read_tlog_fast
@@ -74,13 +75,24 @@ class ReplaySource:
         return self._log_now_s
 
     def receive(self) -> list[tuple[float, object]]:
-        until_s = self.clock() if self._speed is not None else float("inf")
+        if self._speed is None:
+            return self._receive_all()
+        until_s = self.clock()
         out = []
         while self._next is not None and self._next[0] <= until_s and len(out) < REPLAY_BATCH:
             out.append(self._next)
             self._next = next(self._records, None)
-        if self._speed is None and out:
-            self._log_now_s = out[-1][0]
+        self.finished = self._next is None
+        return out
+
+    def _receive_all(self) -> list[tuple[float, object]]:
+        """The next REPLAY_BATCH records, taken by islice (no Python loop per record)."""
+        if self._next is None:
+            return []
+        out = [self._next]
+        out += islice(self._records, REPLAY_BATCH - 1)
+        self._next = next(self._records, None)
+        self._log_now_s = out[-1][0]
         self.finished = self._next is None
         return out
 

@@ -68,6 +68,8 @@ class HeaderOnly:
     """
 
     __slots__ = ("_frame", "_type", "_msg_id", "_header_at")
+    gcs_source = None
+    """Where the datagram came from (gcs.link sets it on live messages): a replay does not know."""
 
     def __init__(self, frame: bytes, msg_type: str, msg_id: int):
         self._frame, self._type, self._msg_id = frame, msg_type, msg_id

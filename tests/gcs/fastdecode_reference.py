@@ -5,6 +5,7 @@ decode_types), so a corrupted frame of any type is pymavlink's BAD_DATA there.
 """
 
 from collections import Counter
+from pathlib import Path
 import struct
 
 from gcs.fastdecode import FastMessage, read_tlog_fast
@@ -55,3 +56,21 @@ def assert_same_records(path, decode_types=USED_TYPES) -> Counter:
             assert all(same_value(ours_dict[k], theirs_dict[k]) for k in theirs_dict), where
             kinds[f"pymavlink {our_msg.get_type()}"] += 1
     return kinds
+
+
+def pymavlink_everything(path, decode_types):
+    """A ReplaySource reader with every frame decoded by pymavlink (the reference replay)."""
+    return read_tlog(path)
+
+
+def replay_summary(path, reader, summary_path) -> str:
+    """The text of the headless summary of a whole replay of path through reader, as gcs-monitor
+    --replay path --summary-json writes it."""
+    from gcs.runner import Monitor, RunOptions, run_headless
+    from gcs.sources import ReplaySource
+    source = ReplaySource(str(path), speed=None, reader=reader)
+    monitor = Monitor(source, RunOptions(title="replay", connect=str(path), headless=True, replay=True,
+                                         summary_path=str(summary_path)))
+    run_headless(monitor)
+    source.close()
+    return Path(summary_path).read_text()

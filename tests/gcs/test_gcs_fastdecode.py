@@ -13,11 +13,9 @@ import pytest
 from gcs import fastdecode
 from gcs.mav import mavlink
 from gcs.model import USED_TYPES
-from gcs.runner import Monitor, RunOptions, run_headless
-from gcs.sources import ReplaySource
 from gcs.tlog import read_tlog
 from pymavlink.generator.mavcrc import x25crc_slow
-from tests.gcs.fastdecode_reference import assert_same_records
+from tests.gcs.fastdecode_reference import assert_same_records, pymavlink_everything, replay_summary
 
 REPO = Path(__file__).resolve().parents[2]
 STAMP_US = 1_700_000_000_000_000
@@ -174,16 +172,7 @@ def test_garbage_first_and_a_cut_last_record(px4_log, tmp_path):
 
 
 def _summary(path, tmp_path, reader) -> str:
-    summary_path = tmp_path / f"summary-{reader.__name__}.json"
-    source = ReplaySource(str(path), speed=None, reader=reader)
-    monitor = Monitor(source, RunOptions(title="t", connect=str(path), headless=True, replay=True,
-                                         summary_path=str(summary_path)))
-    run_headless(monitor)
-    return summary_path.read_text()
-
-
-def _pymavlink_everything(path, decode_types):
-    return read_tlog(path)
+    return replay_summary(path, reader, tmp_path / f"summary-{reader.__name__}.json")
 
 
 def test_headless_replay_summary_is_pymavlinks(px4_log, tmp_path):
@@ -191,7 +180,7 @@ def test_headless_replay_summary_is_pymavlinks(px4_log, tmp_path):
     with every frame decoded by pymavlink, and on the clean log also that of the previous replay
     reader (read_tlog with HeaderOnly for the types the model does not read)."""
     ours = _summary(px4_log, tmp_path, fastdecode.read_tlog_fast)
-    assert ours == _summary(px4_log, tmp_path, _pymavlink_everything) == _summary(px4_log, tmp_path, read_tlog)
+    assert ours == _summary(px4_log, tmp_path, pymavlink_everything) == _summary(px4_log, tmp_path, read_tlog)
     summary = json.loads(ours)
     assert summary["error"]["north"]["samples"] > 0 and summary["link"]["messages"] > 5000
     rng = random.Random(7)
@@ -201,5 +190,5 @@ def test_headless_replay_summary_is_pymavlinks(px4_log, tmp_path):
     corrupt = tmp_path / "corrupt.tlog"
     corrupt.write_bytes(bytes(data))
     ours = _summary(corrupt, tmp_path, fastdecode.read_tlog_fast)
-    assert ours == _summary(corrupt, tmp_path, _pymavlink_everything)
+    assert ours == _summary(corrupt, tmp_path, pymavlink_everything)
     assert json.loads(ours)["link"]["bad_frames"] > 0
