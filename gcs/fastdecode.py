@@ -217,9 +217,9 @@ PYMAVLINK, HEADER_ONLY, FAST = 0, 1, 2
 
 
 class Decoders:
-    """Message id -> (its CRC_EXTRA bit-reversed, as one byte; then PYMAVLINK, None; HEADER_ONLY,
-    (name, id); or FAST, (FastMessage subclass, its struct, payload length)) for the types the caller
-    wants decoded (None: all)."""
+    """Message id -> (its CRC_EXTRA bit-reversed, as one byte; then PYMAVLINK, None, None, None;
+    HEADER_ONLY, name, id, None; or FAST, FastMessage subclass, its struct, payload length), with the
+    types the caller wants decoded (None: all) not HEADER_ONLY."""
 
     def __init__(self, decode_types: Iterable[str] | None = None):
         wanted = None if decode_types is None else set(decode_types)
@@ -228,12 +228,12 @@ class Decoders:
         for msg_id, msg_class in mavlink.mavlink_map.items():
             extra = BIT_REVERSED[msg_class.crc_extra:msg_class.crc_extra + 1]
             if wanted is not None and msg_class.msgname not in wanted:
-                self.by_id[msg_id] = (extra, HEADER_ONLY, (msg_class.msgname, msg_id))
+                self.by_id[msg_id] = (extra, HEADER_ONLY, msg_class.msgname, msg_id, None)
             elif msg_id in fast:
                 unpacker = fields_struct(fast[msg_id])
-                self.by_id[msg_id] = (extra, FAST, (fast[msg_id], unpacker, unpacker.size))
+                self.by_id[msg_id] = (extra, FAST, fast[msg_id], unpacker, unpacker.size)
             else:
-                self.by_id[msg_id] = (extra, PYMAVLINK, None)
+                self.by_id[msg_id] = (extra, PYMAVLINK, None, None, None)
 
 
 def decode_records(data: bytes, decoders: Decoders) -> Iterator[tuple[float, object]]:
@@ -275,22 +275,21 @@ def decode_records(data: bytes, decoders: Decoders) -> Iterator[tuple[float, obj
             entry = by_id.get(frame[5])
             header, header_at = 6, 2
         if entry is not None:
-            extra, action, how = entry
+            extra, action, first, second, payload_size = entry
             crc_at = frame_end - 2 - signature
             if check_crc and crc_hqx(extra, crc_hqx(view[f + 1:crc_at], CRC_INIT)) != \
                     reversed_data[crc_at] << 8 | reversed_data[crc_at + 1]:
                 action = PYMAVLINK
             if action == FAST:
-                cls, unpacker, payload_size = how
                 start = f + header
                 if crc_at - start >= payload_size:
-                    values = unpacker.unpack_from(data, start)
+                    values = second.unpack_from(data, start)
                 else:
-                    values = unpacker.unpack(data[start:crc_at] + bytes(payload_size - crc_at + start))
-                yield last_us / 1e6, cls(frame, header_at, values)
+                    values = second.unpack(data[start:crc_at] + bytes(payload_size - crc_at + start))
+                yield last_us / 1e6, first(frame, header_at, values)
                 continue
             if action == HEADER_ONLY:
-                yield last_us / 1e6, HeaderOnly(frame, *how)
+                yield last_us / 1e6, HeaderOnly(frame, first, second)
                 continue
         try:
             msg = decode(bytearray(frame))
