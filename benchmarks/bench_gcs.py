@@ -378,7 +378,8 @@ def main() -> None:
             for name, root in roots.items():
                 cases[(label, f"gcs-monitor --replay --headless, {name}")] = ("replay", path, root)
         for name, root in roots.items():
-            cases[("generated PX4-like log", f"screen at 200 msg/s, 5 Hz refresh, {name}")] = ("screen", generated, root)
+            screen = f"screen at 200 msg/s, 5 Hz refresh, {name}"
+            cases[("generated PX4-like log", screen)] = ("screen", generated, root)
         results: dict[tuple[str, str], list[dict]] = {key: [] for key in cases}
         for _ in range(args.rounds):
             for key, (kind, path, root) in cases.items():

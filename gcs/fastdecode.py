@@ -18,10 +18,12 @@ What it checks, as pymavlink's MAVLink.decode does:
 
 The CRC is computed by the standard library's C code: binascii.crc_hqx is the same polynomial
 (0x1021) unreflected, so it runs over the log with every byte bit-reversed (one bytes.translate of
-the whole file) and its result is compared with the frame's CRC bytes bit-reversed (crc_hqx's high byte is the
-reversed first CRC byte on the wire, its low byte the reversed second). No numba: its first compiled call in a process
-costs about 0.3 s of CPU (numba's target set-up imports scipy.linalg), 6 us a message over a
-50,000-message log, more than the whole saving; the ground station imports no numba at all.
+the whole file) and its result is compared with the frame's CRC bytes bit-reversed (crc_hqx's high
+byte is the reversed first CRC byte on the wire, its low byte the reversed second). The log and that
+copy are held in memory: twice the file's size (about 10 MB for 50,000 messages). No numba: its
+first compiled call in a process costs about 0.3 s of CPU (numba's target set-up imports
+scipy.linalg), 6 us a message over a 50,000-message log, more than the whole saving; the ground
+station imports no numba at all.
 
 A frame not decoded here goes to pymavlink's MAVLink.decode exactly as in read_tlog, and comes out
 as pymavlink's message (or BAD_DATA with pymavlink's reason): a bad CRC, an unknown message id,

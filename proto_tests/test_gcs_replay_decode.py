@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from gcs_helpers import Processes, free_port, monitor_command  # noqa: F401
+from gcs_helpers import Processes, free_port
 
 from tests.gcs.fastdecode_reference import assert_same_records, pymavlink_everything, replay_summary
 

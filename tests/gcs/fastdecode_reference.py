@@ -45,7 +45,8 @@ def assert_same_records(path, decode_types=USED_TYPES) -> Counter:
         assert header(our_msg) == header(their_msg), where
         if isinstance(our_msg, FastMessage):
             for name, value in our_msg.fields().items():
-                assert same_value(value, getattr(their_msg, name)), f"{where}.{name}: {value} != {getattr(their_msg, name)}"
+                theirs_value = getattr(their_msg, name)
+                assert same_value(value, theirs_value), f"{where}.{name}: {value} != {theirs_value}"
             kinds[f"fast {our_msg.get_type()}"] += 1
         elif isinstance(our_msg, HeaderOnly):
             assert our_msg.get_type() not in decode_types, where
