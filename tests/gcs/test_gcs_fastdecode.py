@@ -192,3 +192,10 @@ def test_headless_replay_summary_is_pymavlinks(px4_log, tmp_path):
     ours = _summary(corrupt, tmp_path, fastdecode.read_tlog_fast)
     assert ours == _summary(corrupt, tmp_path, pymavlink_everything)
     assert json.loads(ours)["link"]["bad_frames"] > 0
+
+
+@pytest.mark.parametrize("content", [b"", bytes(range(1, 200)), b"\xfd" * 5])
+def test_empty_garbage_only_and_tiny_logs(tmp_path, content):
+    path = tmp_path / "odd.tlog"
+    path.write_bytes(content)
+    assert sum(assert_same_records(path).values()) == len(list(read_tlog(str(path))))
