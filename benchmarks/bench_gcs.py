@@ -20,7 +20,8 @@ of simulated time. Every measurement is a fresh child process; variants run inte
 and each replay is also given as a ratio to parse_buffer's rate in the same round (median and spread
 of those ratios). --record also records a real sitl-quad flight of this checkout with every default
 stream (`gcs-monitor --goto 0.8 0.8 -0.8 --duration 26 --tlog F --sitl --speed 10`: about 49k
-records, ODOMETRY, SIM_STATE and HIL_STATE_QUATERNION included) and measures it the same way;
+records on a quiet host, fewer when sitl-quad cannot keep up with --speed 10; ODOMETRY, SIM_STATE
+and HIL_STATE_QUATERNION included) and measures it the same way;
 --from-tlog measures a given recorded log as well.
 """
 
