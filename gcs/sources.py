@@ -4,12 +4,13 @@ A source has clock() (its current time in seconds), receive() (messages ready no
 it arrived), fds() (descriptors to wait on), send() (live only) and finished (replay only).
 """
 
+from itertools import islice
 import time
 
+from gcs.fastdecode import read_tlog_fast
 from gcs.link import Link
 from gcs.model import USED_TYPES
 from gcs.outgoing import Outgoing
-from gcs.tlog import read_tlog
 
 REPLAY_BATCH = 500
 """Messages handed over per receive() when replaying as fast as possible."""
@@ -46,7 +47,9 @@ class LiveSource:
 
 class ReplaySource:
     """A tlog played back; times are the log's (s since the epoch). Only the message types the model
-    reads are decoded (gcs.tlog.read_tlog); the others count in the link statistics by their header.
+    reads are decoded (gcs.fastdecode.read_tlog_fast, which gives what gcs.tlog.read_tlog gives: the
+    model's high-rate types in one compiled pass, the others by pymavlink); the others count in the
+    link statistics by their header.
 
     speed > 0 paces the replay against the wall clock (1.0 = as recorded); speed None plays as fast as
     receive() is called.
@@ -55,8 +58,10 @@ class ReplaySource:
     can_send = False
     signing = False
 
-    def __init__(self, path: str, speed: float | None = 1.0):
-        self._records = read_tlog(path, decode_types=USED_TYPES)
+    def __init__(self, path: str, speed: float | None = 1.0, reader=read_tlog_fast):
+        """reader(path, decode_types): the records of the log (the tests replay through
+        gcs.tlog.read_tlog, pymavlink's decoding, to compare)."""
+        self._records = reader(path, decode_types=USED_TYPES)
         self._speed = speed
         self._next = next(self._records, None)
         self.finished = self._next is None
@@ -70,13 +75,24 @@ class ReplaySource:
         return self._log_now_s
 
     def receive(self) -> list[tuple[float, object]]:
-        until_s = self.clock() if self._speed is not None else float("inf")
+        if self._speed is None:
+            return self._receive_all()
+        until_s = self.clock()
         out = []
         while self._next is not None and self._next[0] <= until_s and len(out) < REPLAY_BATCH:
             out.append(self._next)
             self._next = next(self._records, None)
-        if self._speed is None and out:
-            self._log_now_s = out[-1][0]
+        self.finished = self._next is None
+        return out
+
+    def _receive_all(self) -> list[tuple[float, object]]:
+        """The next REPLAY_BATCH records, taken by islice (no Python loop per record)."""
+        if self._next is None:
+            return []
+        out = [self._next]
+        out += islice(self._records, REPLAY_BATCH - 1)
+        self._next = next(self._records, None)
+        self._log_now_s = out[-1][0]
         self.finished = self._next is None
         return out
 
