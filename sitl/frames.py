@@ -172,6 +172,28 @@ def dof_covariances_ned_into(P, pose_var, vel_var, pos_vel):
         pos_vel[i] = P[i, 0, 1]
 
 
+
+@njit(cache=True, nogil=True)
+def dof_ned_into(v, out):
+    """A per-DOF vector (6,) of the paper's (x, y, z, phi, theta, psi) (an innovation, a rate) as
+    (north, east, down, roll, pitch, yaw): v times DOF_SIGNS, compiled, into out (6,). Variances and
+    gains of a DOF are the same in both frames (the sign squares away or cancels)."""
+    out[0], out[1], out[2] = v[0], -v[1], -v[2]
+    out[3], out[4], out[5] = v[3], -v[4], -v[5]
+
+
+@njit(cache=True, nogil=True)
+def setpoint_ned_into(pos6, vel6, acc6, out):
+    """A controller reference (the paper's 6-DOF position, velocity, acceleration) in local NED,
+    compiled, into out (11,): position (m), velocity (m/s), acceleration (m/s^2), yaw (rad,
+    wrapped into (-pi, pi]) and yaw rate (rad/s, about Down: -psi'), PX4's
+    vehicle_local_position_setpoint order (x, y, z, vx, vy, vz, acceleration[3], yaw, yawspeed)."""
+    out[0], out[1], out[2] = pos6[0], -pos6[1], -pos6[2]
+    out[3], out[4], out[5] = vel6[0], -vel6[1], -vel6[2]
+    out[6], out[7], out[8] = acc6[0], -acc6[1], -acc6[2]
+    out[9] = math.pi - (math.pi - -pos6[5]) % (2.0 * math.pi)
+    out[10] = -vel6[5]
+
 def upper_triangle_21(diag6) -> np.ndarray:
     """MAVLink's 21-element row-major upper triangle (..., 21) of the 6x6 matrix diag(diag6).
 

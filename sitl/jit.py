@@ -43,11 +43,12 @@ from numba.core.dispatcher import Dispatcher
 log = logging.getLogger(__name__)
 
 PACKAGE = "sitl"
-COMPILED_ONLY = ("sitl.mav.wirespec",)
+COMPILED_ONLY = ("sitl.mav.wirespec", "sitl.ulog.packer")
 """Modules whose functions are never interpreted: their uint8 byte arithmetic follows numba's
 integer rules, which numpy 2's scalar rules do not (NEP 50: uint8 << 8 stays uint8). While the
 vehicle runs interpreted, sitl.mav.server frames every stream through its stream function (their
-reference, pinned byte for byte by tests/test_wirespec.py) instead."""
+reference, pinned byte for byte by tests/test_wirespec.py) instead, and sitl.mav.flightlog packs
+with struct (its reference, pinned by tests/test_ulog.py)."""
 
 _interpreted: dict[Dispatcher, types.FunctionType] = {}
 _namespaces: dict[str, types.SimpleNamespace] = {}

@@ -279,8 +279,15 @@ GEOFENCE = (
        "geofence: largest height of the estimate above home (0: no limit)"),
 )
 
+LOGGER = (
+    _p("sdlog_mode", "SDLOG_MODE", 0, "", -1, 2, "PX4",
+       "flight log (with --log-dir): -1 none; 0 from arming to disarming; 1 from boot to the first disarming "
+       "(then per armed period); 2 from boot to shutdown (PX4's 3, by an RC switch, is not offered); "
+       "a reboot is a new boot", is_int=True, applies=Applies.REBOOT),
+)
+
 PARAMS: tuple[Param, ...] = (PLANT + SMC + FIXED + OKF + ADAPTIVE + OPTIONS + NOISE + VEHICLE + MISSION + BATTERY
-                             + GEOFENCE)
+                             + GEOFENCE + LOGGER)
 BY_SYMBOL: dict[str, Param] = {p.symbol: p for p in PARAMS}
 BY_MAV_NAME: dict[str, Param] = {p.mav_name: p for p in PARAMS}
 

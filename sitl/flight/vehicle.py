@@ -58,6 +58,8 @@ class Vehicle(Row):
         """Stored parameter values not yet in force (symbol -> value): they apply at reboot, or
         (params.Applies.START) at the next start of sitl-quad."""
         self.commander, self.nav = Commander(self), Navigator()
+        self.boots = 0
+        """Reboots so far (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN): a flight log from boot starts a new file."""
         self._reset()
         if paper is not None:
             self.start_paper(scenarios.SCENARIOS[paper])
@@ -160,6 +162,7 @@ class Vehicle(Row):
         if self.armed:
             raise Refused("Reboot denied: armed")
         params.apply_at_reboot(self.p, self.pending_params)
+        self.boots += 1
         self._reset()
         self.paper = None
         self.say(6, "Rebooted: at home, disarmed")

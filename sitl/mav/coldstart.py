@@ -38,8 +38,10 @@ import pickle
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -50,6 +52,7 @@ from sitl.flight.types import Refused
 from sitl.flight.vehicle import Vehicle
 from sitl.mav import protocol, streams
 from sitl.mav.context import Identity
+from sitl.mav.flightlog import FlightLog
 from sitl.mav.link import Endpoint, Link
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
@@ -130,13 +133,24 @@ def exercise(setup: Setup, seconds: float = EXERCISE_S) -> None:
     """Run a throwaway copy of the vehicle through the per-period path for `seconds` of simulated
     time (on the ground, then taking off), with every default stream and each stream once more on
     request, on an endpoint that frames and discards: every kernel the live vehicle calls is
-    called with the live vehicle's argument types (compiled or loaded from the cache)."""
-    p = dict(setup.params)
+    called with the live vehicle's argument types (compiled or loaded from the cache), logging
+    from arming on to a temporary folder (SDLOG_MODE 0 whatever the vehicle's)."""
+    p = dict(setup.params, sdlog_mode=0.0)
     vehicle = Vehicle(p, np.random.default_rng(0), paper=setup.paper)
     server = Server(vehicle, Link([_Discard(setup.sysid, protocol.VEHICLE_COMPID)]),
                     Identity(setup.sysid, protocol.VEHICLE_COMPID, mavlink.MAV_AUTOPILOT_PX4, frames.Home(*setup.home)),
                     StreamScheduler(protocol.DEFAULT_STREAM_RATES_HZ))
-    periods = max(2, math.ceil(seconds / p["dt"]))
+    with tempfile.TemporaryDirectory(prefix="sitl-exercise-") as tmp:
+        server.flight_log = FlightLog(Path(tmp), setup.sysid, protocol.VEHICLE_COMPID, mavlink.MAV_TYPE_QUADROTOR)
+        _exercise_periods(server, vehicle, setup, max(2, math.ceil(seconds / p["dt"])))
+        server.flight_log.close()
+    for name in streams.STREAMS:
+        server.send_stream(None, name)
+
+
+def _exercise_periods(server: Server, vehicle: Vehicle, setup: Setup, periods: int) -> None:
+    """The periods of exercise(): on the ground, then armed and taking off (logging, so that the
+    flight log's packing is compiled too)."""
     for k in range(periods):
         if k == periods // 2 and setup.paper is None:
             try:
@@ -145,8 +159,6 @@ def exercise(setup: Setup, seconds: float = EXERCISE_S) -> None:
             except Refused as exc:
                 log.debug("exercise: %s", exc)
         server.period()
-    for name in streams.STREAMS:
-        server.send_stream(None, name)
 
 
 def main() -> int:

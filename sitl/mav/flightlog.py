@@ -1,34 +1,36 @@
-"""One ULog file per armed period (PX4's logger with SDLOG_MODE 0: from arming to disarming).
+"""The vehicle's flight logs, as PX4's logger writes them: one ULog file per armed period
+(SDLOG_MODE 0), from boot to the first disarming (1) or from boot to shutdown (2); -1 none.
 
-Reads the period's snapshot (sitl.mav.snapshot: the wire's NED/FRD numbers, converted there and
-nowhere else) and writes PX4's topics (sitl.ulog.topics) with sitl.ulog.writer. The file is
-DIR/YYYY-MM-DD/HH_MM_SS.ulg from the wall clock (UTC) at arming, as PX4 names its logs; a second
-file of the same second gets a _1, _2, ... suffix. Buffered: one write and flush per simulated
-second (a kill loses at most that), no fsync.
+Writes PX4's topics (sitl.ulog.topics): vehicle_status and battery_status from Python (on change,
+every 200 ms), and every per-period topic in one compiled call (sitl.ulog.packer) from the arrays
+the vehicle's fleet already holds, with the snapshot's own conversions (sitl.mav.snapshot,
+sitl.frames: the wire's NED/FRD numbers). The file is DIR/YYYY-MM-DD/HH_MM_SS.ulg from the wall
+clock (UTC) at its start, as PX4 names its logs; a second file of the same second gets a _1,
+_2, ... suffix. Buffered: one write and flush per simulated second (a kill loses at most that),
+no fsync.
 """
 
 from __future__ import annotations
 
 import datetime
 import logging
-import math
 from pathlib import Path
 from typing import Callable
 
-from sitl import params
-from sitl.mav import snapshot
-from sitl.mav.snapshot import _F_COV, _F_TRUTH
+import numpy as np
+
+from sitl import jit, params
+from sitl.ulog import packer
 from sitl.ulog import topics as T
 from sitl.ulog.writer import Writer, parameter_entry
 
 log = logging.getLogger(__name__)
 
-_LP, _LP_GT = T.MSG_ID["vehicle_local_position"], T.MSG_ID["vehicle_local_position_groundtruth"]
-_ATT, _ATT_GT = T.MSG_ID["vehicle_attitude"], T.MSG_ID["vehicle_attitude_groundtruth"]
 _STATUS, _BATTERY = T.MSG_ID["vehicle_status"], T.MSG_ID["battery_status"]
-_INTERVAL = [T.INTERVAL_US[t.name] for t in T.TOPICS]
-_ZERO_SIGMAS = (0.0, 0.0, 0.0, 0.0)
-"""The truth's eph, epv, evh, evv."""
+_BATTERY_INTERVAL_US = T.INTERVAL_US["battery_status"]
+_ROWS, _CODES, _PERIOD_BYTES = packer.PLAN.rows, packer.PLAN.codes, packer.PLAN.max_bytes
+SDLOG_DISABLED, SDLOG_ARMED, SDLOG_BOOT_UNTIL_DISARM, SDLOG_BOOT_UNTIL_SHUTDOWN = -1, 0, 1, 2
+"""SDLOG_MODE's values (PX4's logger; PX4's 3, by an RC switch, is not offered: no RC)."""
 
 
 def _utc_now() -> datetime.datetime:
@@ -46,25 +48,40 @@ def log_path(log_dir: Path, when: datetime.datetime) -> Path:
     return path
 
 
-def _sqrt(x: float) -> float:
-    return math.sqrt(x) if x > 0.0 else 0.0
+def _next_due():
+    """Each compiled topic's next due time (us), all due now."""
+    return np.zeros(len(packer.PLAN.rows), dtype=np.int64)
 
 
 class FlightLog:
-    """The vehicle's flight logs under log_dir. record() every period after the step, text() for
-    every STATUSTEXT; close() at exit. now: the wall clock (UTC datetime) that names the files."""
+    """The vehicle's flight logs under log_dir. sync() before and record() after every period,
+    text() for every STATUSTEXT; close() at exit (shutdown). now: the wall clock (UTC datetime)
+    that names the files."""
 
     def __init__(self, log_dir: Path, sysid: int, compid: int, mav_type: int,
-                 now: Callable[[], datetime.datetime] = _utc_now):
+                 now: Callable[[], datetime.datetime] = _utc_now, compiled: bool = True):
         self.log_dir = Path(log_dir)
+        self.compiled = compiled
+        """Pack the per-period topics in compiled code (sitl.ulog.packer.log_period); False: the
+        reference path (the same values, struct-packed by Writer.data; the tests compare both)."""
         self.sysid, self.compid, self.mav_type = sysid, compid, mav_type
         self.now = now
         self.writer: Writer | None = None
         self.path: Path | None = None
         self.paths: list[Path] = []
         """Every file written, in order."""
-        self._next_us: list[int] = []
-        self._status: T.Status | None = None
+        self._next_us = _next_due()
+        self._battery_next_us = 0
+        self._arrays: tuple | None = None
+        """(fleet, its arrays for parity 0, for parity 1): packer.fleet_arrays, made once."""
+        self._boot: int | None = None
+        """The vehicle's boot count at the last sync (a change: it rebooted)."""
+        self._boot_logged = False
+        """This boot's file from boot (SDLOG_MODE 1, 2) was opened."""
+        self._armed_in_file = False
+        self._last_armed: bool | None = None
+        self._last_mode = None
+        """The arming and mode of the last vehicle_status written (None: none yet in this file)."""
         self._status_us = 0
         self._nav_since_us = 0
         self._armed_us = 0
@@ -76,8 +93,23 @@ class FlightLog:
     def active(self) -> bool:
         return self.writer is not None
 
-    def sync(self, armed: bool, t_us: int, p: dict[str, float]) -> None:
-        """Open a file at arming; the file is closed by record() of the first disarmed period."""
+    def sync(self, armed: bool, t_us: int, p: dict[str, float], boot: int = 0) -> None:
+        """Open a file when SDLOG_MODE (p["sdlog_mode"], in force) says so: at arming (0, and 1
+        after its boot file ended), at boot (1, 2: the first sync, and the first after a reboot,
+        `boot` being the vehicle's boot count; a reboot closes the previous boot's file). The file
+        is closed by record() of the first disarmed period after arming (0, 1), by close() (2)."""
+        if boot != self._boot:
+            if self._boot is not None:
+                self.close()
+            self._boot, self._boot_logged, self._given_up = boot, False, False
+        mode = int(p["sdlog_mode"])
+        if mode == SDLOG_DISABLED:
+            return
+        if not self._boot_logged and mode in (SDLOG_BOOT_UNTIL_DISARM, SDLOG_BOOT_UNTIL_SHUTDOWN):
+            self._boot_logged = True
+            if self.writer is None:
+                self._open(t_us, p)
+            return
         if not armed:
             self._given_up = False
         elif self.writer is None and not self._given_up:
@@ -102,9 +134,12 @@ class FlightLog:
         self._logged_params = {d.symbol: p[d.symbol] for d in params.PARAMS}
         self.path = path
         self.paths.append(path)
-        self._next_us = [0] * len(T.TOPICS)
-        self._status = None
-        self._armed_us = t_us
+        self._next_us = _next_due()
+        self._battery_next_us = 0
+        self._armed_in_file = False
+        self._mode = int(p["sdlog_mode"])
+        self._last_armed = self._last_mode = None
+        self._armed_us = 0
         log.info("flight log %s", path)
 
     def text(self, severity: int, text: str, t_us: int) -> None:
@@ -123,54 +158,64 @@ class FlightLog:
                 self._logged_params[d.symbol] = value
                 w.parameter(*parameter_entry(d.mav_name, d.integer, value))
 
-    def record(self, snap: snapshot.Snapshot, armed: bool, mode) -> None:
-        """This period's samples of the topics that are due; at disarming, the last ones and close."""
+    def record(self, v, home) -> None:
+        """This period's samples of the topics that are due, of vehicle v (sitl.flight.vehicle.Vehicle,
+        after its step) about home (lat0, lon0 deg, alt0 m); at the end of the file's period
+        (disarming, SDLOG_MODE 0 or 1), the last ones and close."""
         w = self.writer
         if w is None:
             return
-        t = snap.time_usec
-        nxt = self._next_us
-        status = T.Status(T.ARMING_STATE_ARMED if armed else T.ARMING_STATE_DISARMED, T.NAV_STATE[mode])
-        if status != self._status or t - self._status_us >= T.STATUS_REPEAT_US:
-            if self._status is None or status.nav_state != self._status.nav_state:
-                self._nav_since_us = t
-            self._status, self._status_us = status, t
-            w.data(_STATUS, t, self._armed_us, status.arming_state, self._nav_since_us, status.nav_state,
-                   self.mav_type, self.sysid, self.compid)
-        f = snap.wire_lists()[0]
-        home = snap.home
-        if t >= nxt[_LP]:
-            c = _F_COV
-            sigmas = (_sqrt(f[c] + f[c + 1]), _sqrt(f[c + 2]), _sqrt(f[c + 6] + f[c + 7]), _sqrt(f[c + 8]))
-            self._local_position(w, _LP, t, f, 0, sigmas, home)
-        if t >= nxt[_ATT]:
-            w.data(_ATT, t, t, f[15], f[16], f[17], f[18])
-            nxt[_ATT] = t + _INTERVAL[_ATT]
-        if t >= nxt[_LP_GT]:
-            self._local_position(w, _LP_GT, t, f, _F_TRUTH, _ZERO_SIGMAS, home)
-        if t >= nxt[_ATT_GT]:
-            o = _F_TRUTH + 15
-            w.data(_ATT_GT, t, t, f[o], f[o + 1], f[o + 2], f[o + 3])
-            nxt[_ATT_GT] = t + _INTERVAL[_ATT_GT]
-        if t >= nxt[_BATTERY]:
-            b = snap.battery
+        t = int(round(v.last_sample_t * 1e6))
+        armed, mode = v.armed, v.mode
+        if armed is not self._last_armed or mode is not self._last_mode or t - self._status_us >= T.STATUS_REPEAT_US:
+            self._status_changed(w, t, armed, mode)
+        if t >= self._battery_next_us:
+            b = v.battery_reading
             w.data(_BATTERY, t, True, b.voltage_v, b.current_a, b.consumed_mah, b.remaining, b.time_left_s,
                    b.n_cells, int(b.warning))
-            nxt[_BATTERY] = t + _INTERVAL[_BATTERY]
-        try:
-            if not armed:
-                self.close()
+            self._battery_next_us = t + _BATTERY_INTERVAL_US
+        if v.has_sample:
+            fleet = v.fleet
+            cached = self._arrays
+            if cached is None or cached[0] is not fleet:
+                cached = self._arrays = (fleet, packer.fleet_arrays(fleet, 0), packer.fleet_arrays(fleet, 1))
+            arrays = cached[1 + fleet._parity]
+            if self.compiled and not jit.interpreting():
+                if w.n + _PERIOD_BYTES > len(w.buf):
+                    w.reserve(_PERIOD_BYTES)
+                w.n = packer.log_period(w.buf, w.n, t, self._next_us, _ROWS, _CODES, v.index, *arrays,
+                                        home[0], home[1], home[2])
             else:
+                self._reference(w, v.index, arrays, home, t)
+        if armed:
+            self._armed_in_file = True
+        try:
+            if not armed and self._armed_in_file and self._mode in (SDLOG_ARMED, SDLOG_BOOT_UNTIL_DISARM):
+                self.close()
+            elif t - w.last_flush_us >= w.flush_interval_us:
                 w.tick(t)
         except OSError as exc:
             self._abandon(exc)
 
-    def _local_position(self, w: Writer, msg_id: int, t: int, f: list[float], o: int, sigmas, home) -> None:
-        """One VehicleLocalPosition from the wire floats f of one state at offset o (the snapshot's
-        layout: position, velocity, acceleration NED at o + 0, 3, 6; Euler angles at o + 9)."""
-        w.data(msg_id, t, t, True, True, True, True, f[o], f[o + 1], f[o + 2], f[o + 3], f[o + 4], f[o + 5],
-               f[o + 6], f[o + 7], f[o + 8], f[o + 11], True, True, home[0], home[1], home[2], *sigmas)
-        self._next_us[msg_id] = t + _INTERVAL[msg_id]
+    def _status_changed(self, w: Writer, t: int, armed: bool, mode) -> None:
+        """vehicle_status, on a change of arming or mode and at least once per STATUS_REPEAT_US."""
+        nav = T.NAV_STATE[mode]
+        if self._last_mode is None or nav != T.NAV_STATE[self._last_mode]:
+            self._nav_since_us = t
+        if armed and not self._last_armed:
+            self._armed_us = t
+        self._last_armed, self._last_mode, self._status_us = armed, mode, t
+        w.data(_STATUS, t, self._armed_us, T.ARMING_STATE_ARMED if armed else T.ARMING_STATE_DISARMED,
+               self._nav_since_us, nav, self.mav_type, self.sysid, self.compid)
+
+    def _reference(self, w: Writer, i: int, arrays: tuple, home, t: int) -> None:
+        """The compiled topics due, by the reference path: packer.values, struct-packed."""
+        vals = packer.values(i, arrays, home, t)
+        nxt = self._next_us
+        for j, (msg_id, interval, first, count, _) in enumerate(packer.PLAN.rows.tolist()):
+            if t >= nxt[j]:
+                nxt[j] = t + interval
+                w.data(msg_id, *packer.typed(vals, first, count))
 
     def _abandon(self, exc: OSError) -> None:
         """A write failed (disk full, file gone): log it once and stop logging this flight; the

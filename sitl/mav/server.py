@@ -126,7 +126,7 @@ class Server:
         (the same `id`, `chunk_seq` 0, 1, ...; a chunk shorter than 50 bytes ends it)."""
         flight_log = self.flight_log
         if flight_log is not None:
-            flight_log.sync(self.v.armed, int(round(self.v.t * 1e6)), self.v.p)
+            flight_log.sync(self.v.armed, int(round(self.v.t * 1e6)), self.v.p, self.v.boots)
         while self.v.messages:
             severity, text = self.v.messages.popleft()
             if flight_log is not None:
@@ -177,12 +177,12 @@ class Server:
         due = self.schedule.due(self.v.last_sample_t)
         flight_log = self.flight_log
         if flight_log is not None:
-            flight_log.sync(self.v.armed, int(round(self.v.last_sample_t * 1e6)), self.v.p)
+            flight_log.sync(self.v.armed, int(round(self.v.last_sample_t * 1e6)), self.v.p, self.v.boots)
             if not flight_log.active:
                 flight_log = None
         if due:
             snap, st = self.snapshot(), self.status()
-            parts = snapshot.ALL_PARTS if flight_log is not None else 0
+            parts = 0
             for name in due:
                 parts |= streams.NEEDS[name]
             snap.needs(parts)
@@ -208,10 +208,7 @@ class Server:
             if msgs:
                 self.link.send_all(msgs)
         if flight_log is not None:
-            snap = self.snapshot()
-            if not due:
-                snap.needs(snapshot.ALL_PARTS)
-            flight_log.record(snap, self.v.armed, self.v.mode)
+            flight_log.record(self.v, self.ident.home)
         self.tick_missions()
         logs = self.handlers.ctx.logs
         if logs.servers:

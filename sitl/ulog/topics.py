@@ -8,8 +8,6 @@ quaternion [w, x, y, z] of FRD in NED; every timestamp in us of simulated time s
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 from sitl.flight.types import Mode
 from sitl.ulog.writer import Topic
 
@@ -42,17 +40,49 @@ BATTERY_STATUS = Topic("battery_status", (
     ("uint8_t", "cell_count"), ("uint8_t", "warning")))
 """BatteryStatus: V, A, mAh, remaining 0..1, s (NaN unknown), warning BATTERY_WARNING_*."""
 
+VEHICLE_LOCAL_POSITION_SETPOINT = Topic("vehicle_local_position_setpoint", (
+    ("uint64_t", "timestamp"), ("float", "x"), ("float", "y"), ("float", "z"),
+    ("float", "vx"), ("float", "vy"), ("float", "vz"), ("float[3]", "acceleration"), ("float[3]", "thrust"),
+    ("float", "yaw"), ("float", "yawspeed")))
+"""VehicleLocalPositionSetpoint, every field: the sliding-mode controller's reference of the
+period in local NED: x y z (m), vx vy vz (m/s), acceleration (m/s^2), yaw (rad, (-pi, pi]),
+yawspeed (rad/s about Down); thrust NaN (PX4: "NaN means the state was not controlled"; the
+controller commands a collective thrust, not a normalised NED thrust vector)."""
+ACTUATOR_OUTPUTS = Topic("actuator_outputs", (
+    ("uint64_t", "timestamp"), ("uint32_t", "noutputs"), ("float[16]", "output")))
+"""ActuatorOutputs, every field: noutputs 4, output[0..3] the rotor speeds of the period's command
+in rad/s (PX4: "output data, in natural output units"; a simulated rotor's natural unit is its
+speed), output[4..15] 0."""
+ESTIMATOR_OKF = Topic("estimator_okf", (
+    ("uint64_t", "timestamp"), ("uint64_t", "timestamp_sample"),
+    ("float[6]", "innovation"), ("float[6]", "innovation_variance"), ("float[6]", "test_ratio"),
+    ("float[6]", "gain_pos"), ("float[6]", "gain_vel"), ("float[6]", "q"), ("float[6]", "r")))
+"""The filter's own topic (no PX4 message: PX4's EKF2 has estimator_innovations and
+estimator_innovation_variances): per axis, in the order north, east, down, roll, pitch, yaw,
+this period's update: innovation y - C x(k|k-1) (m, rad; NaN: the measurement was not fused),
+innovation_variance S = C P(k|k-1) C' + R (m^2, rad^2), test_ratio nu^2 / S (NIS), the Kalman
+gain K = P(k|k-1) C' / S as gain_pos (position row, 1) and gain_vel (velocity row, 1/s), and
+the Q ((m/s^2)^2, (rad/s^2)^2) and R (m^2, rad^2) the update used (the adaptive preset's estimates
+of the period, or the fixed preset's)."""
+
 TOPICS = (VEHICLE_LOCAL_POSITION, VEHICLE_LOCAL_POSITION_GROUNDTRUTH, VEHICLE_ATTITUDE,
-          VEHICLE_ATTITUDE_GROUNDTRUTH, VEHICLE_STATUS, BATTERY_STATUS)
+          VEHICLE_ATTITUDE_GROUNDTRUTH, VEHICLE_STATUS, BATTERY_STATUS, VEHICLE_LOCAL_POSITION_SETPOINT,
+          ACTUATOR_OUTPUTS, ESTIMATOR_OKF)
 """In msg_id order (a topic's msg_id is its index)."""
 MSG_ID = {t.name: i for i, t in enumerate(TOPICS)}
 
 INTERVAL_US = {"vehicle_local_position": 0, "vehicle_local_position_groundtruth": 20_000,
                "vehicle_attitude": 0, "vehicle_attitude_groundtruth": 10_000,
-               "vehicle_status": 0, "battery_status": 200_000}
+               "vehicle_status": 0, "battery_status": 200_000,
+               "vehicle_local_position_setpoint": 100_000, "actuator_outputs": 100_000, "estimator_okf": 0}
 """PX4's logger in SITL (src/modules/logger/logged_topics.cpp): the least time between two
 samples of a topic (0: every update). vehicle_status is written when it changes and at least
-once per STATUS_REPEAT_US."""
+once per STATUS_REPEAT_US. estimator_okf (not PX4's) every period, so that NEES and the adaptive
+preset can be followed sample by sample."""
+COMPILED = ("vehicle_local_position", "vehicle_local_position_groundtruth", "vehicle_attitude",
+            "vehicle_attitude_groundtruth", "vehicle_local_position_setpoint", "actuator_outputs", "estimator_okf")
+"""The topics sitl.ulog.packer packs each period in one compiled call, in this order (after
+vehicle_status and battery_status, which are rare and written from Python)."""
 STATUS_REPEAT_US = 1_000_000
 
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
@@ -63,9 +93,3 @@ NAV_STATE = {Mode.READY: 4, Mode.TAKEOFF: 17, Mode.HOLD: 4, Mode.OFFBOARD: 14, M
 shows them (HOLD, OFFBOARD)."""
 assert set(NAV_STATE) == set(Mode), "every mode needs its nav_state"
 
-
-class Status(NamedTuple):
-    """What vehicle_status holds, to tell a change."""
-
-    arming_state: int
-    nav_state: int

@@ -1,0 +1,113 @@
+"""The values of the flight log's per-period topics (sitl.ulog.topics.COMPILED, in that order)
+for one row of a fleet, compiled: what sitl.ulog.packer packs. The snapshot's own conversions
+(sitl.mav.snapshot._wire_parts: the wire's NED/FRD numbers, sitl.frames), the reference in NED
+(frames.setpoint_ned_into), and the filter's update of the period recomputed from its own kernels
+(the noise it used, sitl.kernels.filter_noise; its prediction, sitl.kernels.okf_predict: the gain
+K = P(k|k-1) C' / S). Pure numerics.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sitl import frames, kernels
+from sitl.mav import fields
+from sitl.mav.snapshot import _COV_LAYOUT, _F_COV, _F_TRUTH, _N_FLOATS, _N_INTS, _wire_parts
+from sitl.ulog import topics as T
+
+_N_WIRE = 2 * _N_FLOATS + _COV_LAYOUT["size"]
+_ESTIMATE_AND_TRUTH = 3
+"""snapshot.Part bits: the covariances' triangles are not needed (their variances are)."""
+
+
+def _offsets() -> list[int]:
+    out, k = [], 0
+    for name in T.COMPILED:
+        out.append(k)
+        for ctype, _ in T.TOPICS[T.MSG_ID[name]].fields:
+            base, _, count = ctype.partition("[")
+            k += int(count[:-1]) if count else 1
+    return out
+
+
+_V_LP, _V_GT, _V_ATT, _V_ATT_GT, _V_SP, _V_ACT, _V_OKF = _offsets()
+"""Where each compiled topic's values start in the vector."""
+
+
+@njit(cache=True, nogil=True)
+def _sqrt0(x):
+    return math.sqrt(x) if x > 0.0 else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _local_position(vals, o, t_us, f, fo, lat0, lon0, alt0, sig):
+    """VehicleLocalPosition from the wire floats f of one state at fo (topics._LOCAL_POSITION)."""
+    vals[o], vals[o + 1] = t_us, t_us
+    for j in range(4):
+        vals[o + 2 + j] = 1.0
+    for j in range(9):
+        vals[o + 6 + j] = f[fo + j]
+    vals[o + 15] = f[fo + 11]
+    vals[o + 16], vals[o + 17] = 1.0, 1.0
+    vals[o + 18], vals[o + 19], vals[o + 20] = lat0, lon0, alt0
+    for j in range(4):
+        vals[o + 21 + j] = sig[j]
+
+
+@njit(cache=True, nogil=True)
+def period_values(i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S, truth_acc, ref_pos, ref_vel, ref_acc,
+                  c, lat0, lon0, alt0, t_us, vals):
+    """Every value of the compiled topics (PLAN's order) of row i at t_us into vals: buffers 0
+    (before the step: the truth x0 of the sample, the filter's x(k-1|k-1) xh0, P0, its input acc0,
+    its noise state ad0) and 1 (after it: P1 = P(k|k), the command's accelerations acc1 and rotor
+    speeds omega1), the record (est, nu, S, truth_acc), the reference and the packed parameters c."""
+    work = np.empty(_N_WIRE + 33)
+    f = work[0:_N_WIRE]
+    n = np.empty(2 * _N_INTS, dtype=np.int64)
+    _wire_parts(_ESTIMATE_AND_TRUTH, est[i], acc1[i], x0[i], truth_acc[i], P1[i], lat0, lon0, alt0, f, n)
+    c0 = _F_COV  # the snapshot's covariance part: its pose and velocity variances only
+    frames.dof_covariances_ned_into(P1[i], f[c0:c0 + 6], f[c0 + 6:c0 + 12], f[c0 + 12:c0 + 15])
+    w = _N_WIRE
+    sig = work[w:w + 4]
+    sig[0], sig[1] = _sqrt0(f[_F_COV] + f[_F_COV + 1]), _sqrt0(f[_F_COV + 2])
+    sig[2], sig[3] = _sqrt0(f[_F_COV + 6] + f[_F_COV + 7]), _sqrt0(f[_F_COV + 8])
+    _local_position(vals, _V_LP, t_us, f, 0, lat0, lon0, alt0, sig)
+    sig[:] = 0.0
+    _local_position(vals, _V_GT, t_us, f, _F_TRUTH, lat0, lon0, alt0, sig)
+    for o, fo in ((_V_ATT, 15), (_V_ATT_GT, _F_TRUTH + 15)):
+        vals[o], vals[o + 1] = t_us, t_us
+        for j in range(4):
+            vals[o + 2 + j] = f[fo + j]
+    sp = work[w + 4:w + 15]
+    frames.setpoint_ned_into(ref_pos[i], ref_vel[i], ref_acc[i], sp)
+    o = _V_SP
+    vals[o] = t_us
+    for j in range(9):
+        vals[o + 1 + j] = fields.wire_f32(sp[j])
+    for j in range(3):
+        vals[o + 10 + j] = math.nan
+    vals[o + 13], vals[o + 14] = fields.wire_f32(sp[9]), fields.wire_f32(sp[10])
+    o = _V_ACT
+    vals[o], vals[o + 1] = t_us, 4.0
+    for j in range(16):
+        vals[o + 2 + j] = fields.wire_f32(omega1[i, j]) if j < 4 else 0.0
+    Q, R = work[w + 15:w + 21], work[w + 21:w + 27]
+    kernels.filter_noise(ad0[i], c[i], Q, R)
+    xp, Pp = np.empty((6, 2)), np.empty((6, 2, 2))
+    kernels.okf_predict(xh0[i], P0[i], acc0[i], c[i], Q, xp, Pp)
+    inn = work[w + 27:w + 33]
+    frames.dof_ned_into(nu[i], inn)
+    o = _V_OKF
+    vals[o], vals[o + 1] = t_us, t_us
+    for j in range(6):
+        s = S[i, j]
+        vals[o + 2 + j] = fields.wire_f32(inn[j])
+        vals[o + 8 + j] = fields.wire_f32(s)
+        vals[o + 14 + j] = fields.wire_f32(inn[j] * inn[j] / s)
+        vals[o + 20 + j] = fields.wire_f32(Pp[j, 0, 0] / s)
+        vals[o + 26 + j] = fields.wire_f32(Pp[j, 0, 1] / s)
+        vals[o + 32 + j] = fields.wire_f32(Q[j])
+        vals[o + 38 + j] = fields.wire_f32(R[j])
