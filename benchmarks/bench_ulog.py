@@ -41,10 +41,10 @@ def _server(log_dir: Path | None) -> Server:
 
 
 def _time(server: Server, n: int) -> float:
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for _ in range(n):
         server.period()
-    return (time.perf_counter() - t0) / n
+    return (time.process_time() - t0) / n
 
 
 def _spread(values: list[float]) -> str:

@@ -1,5 +1,5 @@
 """Flight logs: a lock-step sitl-quad with --log-dir flown (arm, takeoff, land, disarm) leaves one
-ULog that pyulog reads, with the estimate near the truth."""
+ULog that pyulog reads, with the estimate near the truth; SDLOG_MODE 1 and 2 log from boot."""
 
 from __future__ import annotations
 
@@ -30,11 +30,12 @@ def test_a_flight_leaves_one_ulog_with_the_estimate_near_the_truth(start_vehicle
     assert re.fullmatch(r"\d{4}-\d\d-\d\d/\d\d_\d\d_\d\d\.ulg", rel), rel
     ulog = pyulog.ULog(str(files[0]))
     names = {d.name for d in ulog.data_list}
-    assert {"vehicle_local_position", "vehicle_local_position_groundtruth", "vehicle_attitude",
-            "vehicle_attitude_groundtruth", "vehicle_status", "battery_status"} <= names
+    assert names == {"vehicle_local_position", "vehicle_local_position_groundtruth", "vehicle_attitude",
+                     "vehicle_attitude_groundtruth", "vehicle_status", "battery_status",
+                     "vehicle_local_position_setpoint", "actuator_outputs", "estimator_okf"}
     est = ulog.get_dataset("vehicle_local_position").data
     truth = ulog.get_dataset("vehicle_local_position_groundtruth").data
-    assert len(est["timestamp"]) == len(truth["timestamp"]) > 100
+    assert len(est["timestamp"]) == len(truth["timestamp"]) > 40  # every 100 ms
     assert np.array_equal(est["timestamp"], truth["timestamp"])
     err = np.hypot(np.hypot(est["x"] - truth["x"], est["y"] - truth["y"]), est["z"] - truth["z"])
     assert float(np.max(err)) < 0.5 and float(np.sqrt(np.mean(err ** 2))) < 0.2, (np.max(err), np.mean(err))
@@ -47,3 +48,51 @@ def test_a_flight_leaves_one_ulog_with_the_estimate_near_the_truth(start_vehicle
     q = ulog.get_dataset("vehicle_attitude").data
     norm = np.sqrt(sum(q[f"q[{i}]"] ** 2 for i in range(4)))
     np.testing.assert_allclose(norm, 1.0, atol=1e-4)
+    sp = ulog.get_dataset("vehicle_local_position_setpoint").data
+    assert float(np.min(sp["z"])) == pytest.approx(-1.0, abs=0.05)  # the takeoff's reference, NED
+    okf = ulog.get_dataset("estimator_okf").data
+    assert np.array_equal(okf["timestamp"], est["timestamp"])
+    nis = np.array([okf[f"test_ratio[{j}]"] for j in range(3)])
+    assert 0.3 < float(np.nanmean(nis)) < 3.0  # the position innovations about as large as S says
+
+
+def _ulogs(folder):
+    return sorted(folder.rglob("*.ulg"))
+
+
+def test_sdlog_mode_1_logs_from_boot_before_arming(start_vehicle, tmp_path):
+    v = start_vehicle("--log-dir", str(tmp_path), "--param", "SDLOG_MODE=1")
+    v.step(5)
+    files = _ulogs(tmp_path)
+    assert len(files) == 1, "no file at boot with SDLOG_MODE 1"
+    v.advance(1.5)  # past the first flush: the file holds the disarmed vehicle
+    ulog = pyulog.ULog(str(files[0]))
+    assert ulog.initial_parameters["SDLOG_MODE"] == 1
+    assert set(ulog.get_dataset("vehicle_status").data["arming_state"].tolist()) == {1}
+    assert v.arm() == mavlink.MAV_RESULT_ACCEPTED
+    v.advance(1.0)
+    assert v.arm(False) == mavlink.MAV_RESULT_ACCEPTED
+    v.wait_armed(False, 5.0)
+    v.advance(0.5)
+    assert _ulogs(tmp_path) == files, "the boot file ends at the first disarming, no new file"
+    status = pyulog.ULog(str(files[0])).get_dataset("vehicle_status").data
+    assert status["arming_state"][0] == 1 and 2 in set(status["arming_state"].tolist()) \
+        and status["arming_state"][-1] == 1
+
+
+def test_sdlog_mode_2_keeps_one_file_across_arming_and_a_reboot_starts_the_next(start_vehicle, tmp_path):
+    v = start_vehicle("--log-dir", str(tmp_path), "--param", "SDLOG_MODE=2")
+    v.step(5)
+    assert v.arm() == mavlink.MAV_RESULT_ACCEPTED
+    v.advance(0.5)
+    assert v.arm(False) == mavlink.MAV_RESULT_ACCEPTED
+    v.wait_armed(False, 5.0)
+    v.advance(0.5)
+    assert len(_ulogs(tmp_path)) == 1
+    assert v.ack(mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1.0) == mavlink.MAV_RESULT_ACCEPTED
+    v.advance(1.5)
+    first, second = _ulogs(tmp_path)
+    status = pyulog.ULog(str(first)).get_dataset("vehicle_status").data
+    assert status["arming_state"].tolist()[:1] == [1] and 2 in set(status["arming_state"].tolist())
+    assert pyulog.ULog(str(second)).get_dataset("vehicle_local_position").data["timestamp"][0] \
+        > status["timestamp"][-1], "the new boot's file starts after the old one ends"

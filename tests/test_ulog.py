@@ -170,11 +170,14 @@ def test_flight_log_writes_one_file_per_armed_period(tmp_path):
     assert fl.paths == [tmp_path / "2026-01-02" / "03_04_05.ulg", tmp_path / "2026-01-02" / "03_04_05_1.ulg"]
     ulog = pyulog.ULog(str(fl.paths[0]))
     est = ulog.get_dataset("vehicle_local_position").data
-    assert len(est["timestamp"]) == 51  # 50 armed periods and the one that disarmed
-    assert [int(t) for t in est["timestamp"][:50]] == [t for t, _, _ in snaps]
-    np.testing.assert_allclose(np.c_[est["x"], est["y"], est["z"]][:50], [pos for _, pos, _ in snaps], atol=1e-5)
+    by_t = {t: (pos, q) for t, pos, q in snaps}
+    t0 = snaps[0][0]
+    assert [int(t) for t in est["timestamp"]] == list(range(t0, t0 + 51 * 20_000, 100_000))  # every 100 ms, to the disarming
+    armed_t = est["timestamp"][:-1].tolist()  # the last sample is the disarming period's
+    np.testing.assert_allclose(np.c_[est["x"], est["y"], est["z"]][:-1], [by_t[t][0] for t in armed_t], atol=1e-5)
     att_gt = ulog.get_dataset("vehicle_attitude_groundtruth").data
-    np.testing.assert_allclose(att_gt["q[0]"][:50], [q[0] for _, _, q in snaps], atol=1e-6)
+    assert [int(t) for t in att_gt["timestamp"]] == list(range(t0, t0 + 51 * 20_000, 60_000))  # 50 ms: every 3rd period
+    np.testing.assert_allclose(att_gt["q[0]"], [by_t[t][1][0] for t in att_gt["timestamp"].tolist()], atol=1e-6)
     status = ulog.get_dataset("vehicle_status").data
     assert list(status["arming_state"]) == [T.ARMING_STATE_ARMED, T.ARMING_STATE_DISARMED]
     assert list(status["nav_state"]) == [4, 4]
@@ -225,7 +228,7 @@ def test_the_new_topics_carry_the_vehicles_own_state(tmp_path):
         assert all(act[f"output[{j}]"][k] == 0.0 for j in range(4, 16))
     assert float(np.min(act["output[0]"])) > 0.0
     okf = ulog.get_dataset("estimator_okf").data
-    assert len(okf["timestamp"]) == 200
+    assert len(okf["timestamp"]) == 40
     for k, t in enumerate(okf["timestamp"].tolist()):
         nu, S, r = by_t[t][4], by_t[t][5], by_t[t][6]
         np.testing.assert_allclose([okf[f"innovation[{j}]"][k] for j in range(6)], nu * frames.DOF_SIGNS,
@@ -235,16 +238,16 @@ def test_the_new_topics_carry_the_vehicles_own_state(tmp_path):
         gain = np.array([okf[f"gain_pos[{j}]"][k] for j in range(6)])
         used_r = np.array([okf[f"r[{j}]"][k] for j in range(6)])
         np.testing.assert_allclose(gain, 1.0 - used_r / S, rtol=1e-4, atol=1e-6)  # K = (S - R) / S
-        if k > 0:  # the R this update used is the one the filter held after the last period
-            np.testing.assert_allclose(used_r, by_t[okf["timestamp"][k - 1]][6], rtol=1e-6)
+        if t - 20_000 in by_t:  # the R this update used is the one the filter held after the last period
+            np.testing.assert_allclose(used_r, by_t[t - 20_000][6], rtol=1e-6)
     assert np.all(np.array([okf[f"gain_vel[{j}]"] for j in range(6)]) > 0.0)
     assert np.all(np.array([okf[f"q[{j}]"] for j in range(6)]) > 0.0)
     est, truth = ulog.get_dataset("vehicle_local_position").data, ulog.get_dataset("vehicle_local_position_groundtruth").data
     err = np.c_[est["x"] - truth["x"], est["y"] - truth["y"], est["z"] - truth["z"]]
-    own = np.array([frames.pos_ned_m(row[7]) - frames.pos_ned_m(row[8]) for _, *row in sorted(seen, key=lambda r: r[0])])
+    own = np.array([frames.pos_ned_m(by_t[t][7]) - frames.pos_ned_m(by_t[t][8]) for t in est["timestamp"].tolist()])
     rms_file, rms_own = np.sqrt(np.mean(err ** 2, axis=0)), np.sqrt(np.mean(own ** 2, axis=0))
     np.testing.assert_allclose(rms_file, rms_own, rtol=1e-3, atol=1e-6)
-    sigma = np.sqrt(np.mean(est["epv"][50:] ** 2))  # the filter's own 1-sigma of down
+    sigma = np.sqrt(np.mean(est["epv"][10:] ** 2))  # the filter's own 1-sigma of down
     assert 0.3 < rms_file[2] / sigma < 3.0, (rms_file, sigma)
 
 
@@ -253,12 +256,12 @@ def test_the_compiled_packing_writes_the_reference_bytes(tmp_path):
     v.takeoff(1.5)
     compiled = FlightLog(tmp_path / "compiled", 1, 1, 2, now=_clock())
     reference = FlightLog(tmp_path / "reference", 1, 1, 2, now=_clock(), compiled=False)
-    _fly(v, [compiled, reference], 120, True)
+    _fly(v, [compiled, reference], 150, True)
     for fl in (compiled, reference):
         fl.text(4, "a warning", int(round(v.t * 1e6)))
     _fly(v, [compiled, reference], 3, False)
     a, b = compiled.paths[0].read_bytes(), reference.paths[0].read_bytes()
-    assert len(a) > 50_000 and a == b
+    assert len(a) > 20_000 and a == b
     names = {d.name for d in pyulog.ULog(str(compiled.paths[0])).data_list}
     assert names == {t.name for t in T.TOPICS}
 
@@ -300,7 +303,7 @@ def test_sdlog_mode_1_logs_from_boot_to_the_first_disarming(tmp_path):
     assert len(fl.paths) == 2 and not fl.active
     status = pyulog.ULog(str(fl.paths[0])).get_dataset("vehicle_status").data
     assert list(status["arming_state"]) == [1, 2, 1]
-    assert len(pyulog.ULog(str(fl.paths[0])).get_dataset("vehicle_local_position").data["timestamp"]) == 31
+    assert len(pyulog.ULog(str(fl.paths[0])).get_dataset("vehicle_local_position").data["timestamp"]) == 7  # 31 periods, every 100 ms
 
 
 def test_sdlog_mode_2_logs_from_boot_to_shutdown_and_a_reboot_starts_a_new_file(tmp_path):
@@ -315,8 +318,8 @@ def test_sdlog_mode_2_logs_from_boot_to_shutdown_and_a_reboot_starts_a_new_file(
     fl.close()
     first = pyulog.ULog(str(fl.paths[0]))
     assert list(first.get_dataset("vehicle_status").data["arming_state"]) == [1, 2, 1]
-    assert len(first.get_dataset("vehicle_local_position").data["timestamp"]) == 30
-    assert len(pyulog.ULog(str(fl.paths[1])).get_dataset("vehicle_local_position").data["timestamp"]) == 5
+    assert len(first.get_dataset("vehicle_local_position").data["timestamp"]) == 6  # 30 periods
+    assert len(pyulog.ULog(str(fl.paths[1])).get_dataset("vehicle_local_position").data["timestamp"]) == 1  # 5 periods
 
 
 def test_sdlog_mode_minus_1_writes_nothing(tmp_path):
@@ -408,4 +411,4 @@ def test_while_interpreted_the_reference_path_writes_the_compiled_bytes(tmp_path
         finally:
             jit.use_compiled()
         files.append(fl.paths[0].read_bytes())
-    assert len(files[0]) > 20_000 and files[0] == files[1]
+    assert len(files[0]) > 8_000 and files[0] == files[1]

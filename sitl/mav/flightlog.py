@@ -21,6 +21,7 @@ import numpy as np
 
 from sitl import jit, params
 from sitl.ulog import packer
+from sitl.ulog.values import RAW_WIDTH, capture
 from sitl.ulog import topics as T
 from sitl.ulog.writer import Writer, parameter_entry
 
@@ -29,6 +30,11 @@ log = logging.getLogger(__name__)
 _STATUS, _BATTERY = T.MSG_ID["vehicle_status"], T.MSG_ID["battery_status"]
 _BATTERY_INTERVAL_US = T.INTERVAL_US["battery_status"]
 _ROWS, _CODES, _PERIOD_BYTES = packer.PLAN.rows, packer.PLAN.codes, packer.PLAN.max_bytes
+_ROW_LIST = packer.PLAN.rows.tolist()
+_INTERVALS = packer.PLAN.intervals
+CAPTURED_ROWS = 256
+"""Periods captured at most before they are packed (they are packed earlier whenever something
+else is written: a vehicle_status, a battery_status, a string, a parameter, a flush)."""
 SDLOG_DISABLED, SDLOG_ARMED, SDLOG_BOOT_UNTIL_DISARM, SDLOG_BOOT_UNTIL_SHUTDOWN = -1, 0, 1, 2
 """SDLOG_MODE's values (PX4's logger; PX4's 3, by an RC switch, is not offered: no RC)."""
 
@@ -71,7 +77,17 @@ class FlightLog:
         self.paths: list[Path] = []
         """Every file written, in order."""
         self._next_us = _next_due()
+        """Each compiled topic's next due time (us), kept by values.capture."""
+        self._next_capture = 0
+        """The soonest of them: no capture before."""
+        self._next_any = 0
+        """The soonest time anything periodic is due (a capture, vehicle_status, battery_status, the flush)."""
         self._battery_next_us = 0
+        self._raw = np.empty((CAPTURED_ROWS, RAW_WIDTH))
+        self._raw_t = np.zeros(CAPTURED_ROWS, dtype=np.int64)
+        self._pending = 0
+        """Rows of _raw captured and not yet packed."""
+        self._home = (0.0, 0.0, 0.0)
         self._arrays: tuple | None = None
         """(fleet, its arrays for parity 0, for parity 1): packer.fleet_arrays, made once."""
         self._boot: int | None = None
@@ -98,6 +114,8 @@ class FlightLog:
         after its boot file ended), at boot (1, 2: the first sync, and the first after a reboot,
         `boot` being the vehicle's boot count; a reboot closes the previous boot's file). The file
         is closed by record() of the first disarmed period after arming (0, 1), by close() (2)."""
+        if boot == self._boot and self.writer is not None:
+            return
         if boot != self._boot:
             if self._boot is not None:
                 self.close()
@@ -135,6 +153,8 @@ class FlightLog:
         self.path = path
         self.paths.append(path)
         self._next_us = _next_due()
+        self._next_any = self._next_capture = 0
+        self._pending = 0
         self._battery_next_us = 0
         self._armed_in_file = False
         self._mode = int(p["sdlog_mode"])
@@ -145,6 +165,7 @@ class FlightLog:
     def text(self, severity: int, text: str, t_us: int) -> None:
         """A STATUSTEXT, as a logged string of the open file (none: not logged)."""
         if self.writer is not None:
+            self._drain()
             self.writer.log_string(severity, t_us, text)
 
     def params_changed(self, p: dict[str, float]) -> None:
@@ -155,47 +176,63 @@ class FlightLog:
         for d in params.PARAMS:
             value = p[d.symbol]
             if self._logged_params.get(d.symbol) != value:
+                self._drain()
                 self._logged_params[d.symbol] = value
                 w.parameter(*parameter_entry(d.mav_name, d.integer, value))
 
-    def record(self, v, home) -> None:
+    def record(self, v, home, t_us: int | None = None, armed: bool | None = None) -> None:
         """This period's samples of the topics that are due, of vehicle v (sitl.flight.vehicle.Vehicle,
-        after its step) about home (lat0, lon0 deg, alt0 m); at the end of the file's period
-        (disarming, SDLOG_MODE 0 or 1), the last ones and close."""
+        after its step) about home (lat0, lon0 deg, alt0 m); t_us, armed: the sample's time (us)
+        and v.armed, when the caller has them. At the end of the file's period (disarming,
+        SDLOG_MODE 0 or 1), the last ones and close. Most periods cost two comparisons: all that
+        is periodic waits for the soonest time something is due."""
         w = self.writer
         if w is None:
             return
-        t = int(round(v.last_sample_t * 1e6))
-        armed, mode = v.armed, v.mode
-        if armed is not self._last_armed or mode is not self._last_mode or t - self._status_us >= T.STATUS_REPEAT_US:
+        if t_us is None:
+            t_us, armed = int(round(v.last_sample_t * 1e6)), v.armed
+        mode = v.mode
+        if armed is not self._last_armed or mode is not self._last_mode:
+            self._drain()
+            self._status_changed(w, t_us, armed, mode)
+        try:
+            if t_us >= self._next_any:
+                self._periodic(w, v, home, t_us, armed, mode)
+            if not armed and self._armed_in_file and self._mode in (SDLOG_ARMED, SDLOG_BOOT_UNTIL_DISARM):
+                self.close()
+        except OSError as exc:
+            self._abandon(exc)
+
+    def _periodic(self, w: Writer, v, home, t: int, armed: bool, mode) -> None:
+        """Whatever is due at t: vehicle_status again (STATUS_REPEAT_US), battery_status, a capture
+        of the compiled topics (values.capture), the flush; then the soonest next time."""
+        if t - self._status_us >= T.STATUS_REPEAT_US:
+            self._drain()
             self._status_changed(w, t, armed, mode)
         if t >= self._battery_next_us:
+            self._drain()
             b = v.battery_reading
             w.data(_BATTERY, t, True, b.voltage_v, b.current_a, b.consumed_mah, b.remaining, b.time_left_s,
                    b.n_cells, int(b.warning))
             self._battery_next_us = t + _BATTERY_INTERVAL_US
-        if v.has_sample:
+        if t >= self._next_capture and v.has_sample:
             fleet = v.fleet
             cached = self._arrays
             if cached is None or cached[0] is not fleet:
                 cached = self._arrays = (fleet, packer.fleet_arrays(fleet, 0), packer.fleet_arrays(fleet, 1))
-            arrays = cached[1 + fleet._parity]
-            if self.compiled and not jit.interpreting():
-                if w.n + _PERIOD_BYTES > len(w.buf):
-                    w.reserve(_PERIOD_BYTES)
-                w.n = packer.log_period(w.buf, w.n, t, self._next_us, _ROWS, _CODES, v.index, *arrays,
-                                        home[0], home[1], home[2])
-            else:
-                self._reference(w, v.index, arrays, home, t)
-        if armed:
-            self._armed_in_file = True
-        try:
-            if not armed and self._armed_in_file and self._mode in (SDLOG_ARMED, SDLOG_BOOT_UNTIL_DISARM):
-                self.close()
-            elif t - w.last_flush_us >= w.flush_interval_us:
-                w.tick(t)
-        except OSError as exc:
-            self._abandon(exc)
+            k = self._pending
+            self._next_capture = capture(self._raw, k, t, self._next_us, _INTERVALS, v.index,
+                                         *cached[1 + fleet._parity])
+            self._raw_t[k] = t
+            self._pending = k + 1
+            self._home = home
+            if k + 1 == len(self._raw_t) or not self.compiled or jit.interpreting():
+                self._drain()
+        if t - w.last_flush_us >= w.flush_interval_us:
+            self._drain()
+            w.tick(t)
+        self._next_any = min(self._status_us + T.STATUS_REPEAT_US, self._battery_next_us, self._next_capture,
+                             w.last_flush_us + w.flush_interval_us)
 
     def _status_changed(self, w: Writer, t: int, armed: bool, mode) -> None:
         """vehicle_status, on a change of arming or mode and at least once per STATUS_REPEAT_US."""
@@ -204,24 +241,38 @@ class FlightLog:
             self._nav_since_us = t
         if armed and not self._last_armed:
             self._armed_us = t
+            self._armed_in_file = True
         self._last_armed, self._last_mode, self._status_us = armed, mode, t
         w.data(_STATUS, t, self._armed_us, T.ARMING_STATE_ARMED if armed else T.ARMING_STATE_DISARMED,
                self._nav_since_us, nav, self.mav_type, self.sysid, self.compid)
 
-    def _reference(self, w: Writer, i: int, arrays: tuple, home, t: int) -> None:
-        """The compiled topics due, by the reference path: packer.values, struct-packed."""
-        vals = packer.values(i, arrays, home, t)
-        nxt = self._next_us
-        for j, (msg_id, interval, first, count, _) in enumerate(packer.PLAN.rows.tolist()):
-            if t >= nxt[j]:
-                nxt[j] = t + interval
-                w.data(msg_id, *packer.typed(vals, first, count))
+    def _drain(self) -> None:
+        """Convert and pack the rows captured since the last drain into the file's buffer, in
+        order: compiled (packer.pack_rows), or by the reference path (packer.values, struct) while
+        the vehicle runs interpreted or when not `compiled`."""
+        k, w = self._pending, self.writer
+        if not k or w is None:
+            self._pending = 0
+            return
+        self._pending = 0
+        home = self._home
+        if self.compiled and not jit.interpreting():
+            w.reserve(k * _PERIOD_BYTES)
+            w.n = packer.pack_rows(w.buf, w.n, self._raw, self._raw_t, k, _ROWS, _CODES, home[0], home[1], home[2])
+            return
+        for j in range(k):
+            vals = packer.values(self._raw[j], home, int(self._raw_t[j]))
+            due = int(self._raw[j, -1])
+            for r, (msg_id, _, first, count, _) in enumerate(_ROW_LIST):
+                if (due >> r) & 1:
+                    w.data(msg_id, *packer.typed(vals, first, count))
 
     def _abandon(self, exc: OSError) -> None:
         """A write failed (disk full, file gone): log it once and stop logging this flight; the
         vehicle flies on, and the file keeps what was flushed."""
         log.error("flight log %s: %s; the rest of this flight is not logged", self.path, exc)
         self._given_up = True
+        self._pending = 0
         w, self.writer = self.writer, None
         if w is not None:
             try:
@@ -234,6 +285,7 @@ class FlightLog:
         w = self.writer
         if w is None:
             return
+        self._drain()
         self.writer = None
         try:
             w.close()

@@ -125,7 +125,7 @@ class Server:
         """Send the queued texts; a text longer than 50 bytes goes out in MAVLink 2 chunks
         (the same `id`, `chunk_seq` 0, 1, ...; a chunk shorter than 50 bytes ends it)."""
         flight_log = self.flight_log
-        if flight_log is not None:
+        if flight_log is not None and self.v.messages:  # a file that opens now (arming) gets the texts
             flight_log.sync(self.v.armed, int(round(self.v.t * 1e6)), self.v.p, self.v.boots)
         while self.v.messages:
             severity, text = self.v.messages.popleft()
@@ -177,8 +177,10 @@ class Server:
         due = self.schedule.due(self.v.last_sample_t)
         flight_log = self.flight_log
         if flight_log is not None:
-            flight_log.sync(self.v.armed, int(round(self.v.last_sample_t * 1e6)), self.v.p, self.v.boots)
-            if not flight_log.active:
+            v = self.v
+            t_us, armed = int(round(v.last_sample_t * 1e6)), v.armed
+            flight_log.sync(armed, t_us, v.p, v.boots)
+            if flight_log.writer is None:
                 flight_log = None
         if due:
             snap, st = self.snapshot(), self.status()
@@ -208,7 +210,7 @@ class Server:
             if msgs:
                 self.link.send_all(msgs)
         if flight_log is not None:
-            flight_log.record(self.v, self.ident.home)
+            flight_log.record(v, self.ident.home, t_us, armed)
         self.tick_missions()
         logs = self.handlers.ctx.logs
         if logs.servers:

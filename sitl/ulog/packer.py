@@ -3,8 +3,11 @@ values from the arrays the vehicle's fleet already holds (sitl.ulog.values.perio
 as ULog 'D' messages straight into the writer's buffer (sitl.ulog.writer.Writer.buf), so logging
 costs the live vehicle little.
 
-`log_period` = period_values, then `pack_due` (the topics due). The reference (`values` below,
-then Writer.data with struct) writes the same bytes: tests/test_ulog.py pins the compiled packing
+Each period sitl.mav.flightlog copies the vehicle's numbers into a raw row (values.capture, a
+copy); `pack_rows` converts and packs the rows gathered (period_values, then `pack_due`: the
+topics due) before anything else is written to the file and at every flush, so the file's order
+is the periods' order. The reference (`values` below, then Writer.data with struct) writes the
+same bytes: tests/test_ulog.py pins the compiled packing
 to it byte for byte. Never interpreted (sitl.jit.COMPILED_ONLY: byte arithmetic); while the
 vehicle runs interpreted, sitl.mav.flightlog takes the reference path. Pure: no clock, no file.
 """
@@ -39,6 +42,8 @@ class Plan(NamedTuple):
 
     rows: np.ndarray
     codes: np.ndarray
+    intervals: np.ndarray
+    """rows[:, 1]: each topic's interval (us), contiguous (what values.capture takes)."""
     n_values: int
     max_bytes: int
 
@@ -51,23 +56,22 @@ def _plan() -> Plan:
         rows.append((T.MSG_ID[name], T.INTERVAL_US[name], len(codes), len(c), sum(_SIZE[k] for k in c)))
         codes += c
     table = np.array(rows, dtype=np.int64)
-    return Plan(table, np.array(codes, dtype=np.int64), len(codes), int(np.sum(table[:, 4] + 5)))
+    return Plan(table, np.array(codes, dtype=np.int64), np.ascontiguousarray(table[:, 1]), len(codes),
+                int(np.sum(table[:, 4] + 5)))
 
 
 PLAN = _plan()
 
 
 @njit(cache=True, nogil=True)
-def pack_due(out, n, t_us, next_us, rows, codes, vals):
-    """The 'D' message of every compiled topic due at t_us (next_us[j] <= t_us; then next_us[j]
-    = t_us + its interval) into out[n:]: each value of vals packed by its code (little endian);
-    returns the new end."""
+def pack_due(out, n, due, rows, codes, vals):
+    """The 'D' message of every compiled topic whose bit is set in `due` into out[n:]: each value
+    of vals packed by its code (little endian); returns the new end."""
     bits32 = vals.astype(np.float32).view(np.uint32)
     bits64 = vals.view(np.uint64)
     for j in range(rows.shape[0]):
-        if t_us < next_us[j]:
+        if not (due >> j) & 1:
             continue
-        next_us[j] = t_us + rows[j, 1]
         size = rows[j, 4] + 2
         out[n], out[n + 1], out[n + 2] = size & 0xFF, (size >> 8) & 0xFF, 68  # msg_size, 'D'
         out[n + 3], out[n + 4] = rows[j, 0] & 0xFF, (rows[j, 0] >> 8) & 0xFF  # msg_id
@@ -91,17 +95,18 @@ def pack_due(out, n, t_us, next_us, rows, codes, vals):
 
 
 @njit(cache=True, nogil=True)
-def log_period(out, n, t_us, next_us, rows, codes, i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S,
-               truth_acc, ref_pos, ref_vel, ref_acc, c, lat0, lon0, alt0):
-    """period_values, then pack_due: one call per period; returns the buffer's new end."""
+def pack_rows(out, n, raw, times, count, rows, codes, lat0, lon0, alt0):
+    """The first `count` raw rows (sitl.ulog.values.capture; times[k] their time in us), in order:
+    period_values, then pack_due (the row's topics due), into out[n:]; returns the buffer's new end."""
     vals = np.empty(codes.shape[0])
-    period_values(i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S, truth_acc, ref_pos, ref_vel, ref_acc,
-                  c, lat0, lon0, alt0, float(t_us), vals)
-    return pack_due(out, n, t_us, next_us, rows, codes, vals)
+    for k in range(count):
+        period_values(raw[k], lat0, lon0, alt0, float(times[k]), vals)
+        n = pack_due(out, n, np.int64(raw[k, 150]), rows, codes, vals)
+    return n
 
 
 def fleet_arrays(fleet, parity: int) -> tuple[np.ndarray, ...]:
-    """The arrays log_period reads of a fleet (sitl.flight.rows.Fleet) whose current buffer is
+    """The arrays values.capture reads of a fleet (sitl.flight.rows.Fleet) whose current buffer is
     `parity`: (x0, xh0, P0, acc0, ad0) of the buffer before the step, (P1, acc1, omega1) of the
     current one, the record's est, nu, S, truth_acc, the reference rows and the packed
     parameters. The same array objects every period of that parity (made once, kept)."""
@@ -111,10 +116,10 @@ def fleet_arrays(fleet, parity: int) -> tuple[np.ndarray, ...]:
             rec["est"], rec["nu"], rec["S"], rec["truth_acc"], fleet.ref_pos, fleet.ref_vel, fleet.ref_acc, fleet.c)
 
 
-def values(i: int, arrays: tuple[np.ndarray, ...], home, t_us: int) -> np.ndarray:
-    """period_values as a float64 vector (the reference path and the tests)."""
+def values(row: np.ndarray, home, t_us: int) -> np.ndarray:
+    """period_values of one raw row as a float64 vector (the reference path and the tests)."""
     vals = np.empty(PLAN.n_values)
-    period_values(i, *arrays, float(home[0]), float(home[1]), float(home[2]), float(t_us), vals)
+    period_values(row, float(home[0]), float(home[1]), float(home[2]), float(t_us), vals)
     return vals
 
 

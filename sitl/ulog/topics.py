@@ -71,14 +71,18 @@ TOPICS = (VEHICLE_LOCAL_POSITION, VEHICLE_LOCAL_POSITION_GROUNDTRUTH, VEHICLE_AT
 """In msg_id order (a topic's msg_id is its index)."""
 MSG_ID = {t.name: i for i, t in enumerate(TOPICS)}
 
-INTERVAL_US = {"vehicle_local_position": 0, "vehicle_local_position_groundtruth": 20_000,
-               "vehicle_attitude": 0, "vehicle_attitude_groundtruth": 10_000,
+INTERVAL_US = {"vehicle_local_position": 100_000, "vehicle_local_position_groundtruth": 100_000,
+               "vehicle_attitude": 50_000, "vehicle_attitude_groundtruth": 50_000,
                "vehicle_status": 0, "battery_status": 200_000,
-               "vehicle_local_position_setpoint": 100_000, "actuator_outputs": 100_000, "estimator_okf": 0}
-"""PX4's logger in SITL (src/modules/logger/logged_topics.cpp): the least time between two
-samples of a topic (0: every update). vehicle_status is written when it changes and at least
-once per STATUS_REPEAT_US. estimator_okf (not PX4's) every period, so that NEES and the adaptive
-preset can be followed sample by sample."""
+               "vehicle_local_position_setpoint": 100_000, "actuator_outputs": 100_000, "estimator_okf": 100_000}
+"""The least time between two samples of a topic (us; 0: every update), PX4's logger's default
+set (src/modules/logger/logged_topics.cpp: vehicle_local_position and its setpoint 100 ms,
+vehicle_attitude 50 ms, actuator_outputs 100 ms, battery_status 200 ms; SITL's
+vehicle_local_position_groundtruth 100 ms), except vehicle_attitude_groundtruth at 50 ms (PX4:
+10 ms) so that every truth sample has its estimate at the same instant; estimator_okf (not
+PX4's) with vehicle_local_position. A topic is written at the first period at least its
+interval after its last sample. vehicle_status is written when it changes and at least once
+per STATUS_REPEAT_US."""
 COMPILED = ("vehicle_local_position", "vehicle_local_position_groundtruth", "vehicle_attitude",
             "vehicle_attitude_groundtruth", "vehicle_local_position_setpoint", "actuator_outputs", "estimator_okf")
 """The topics sitl.ulog.packer packs each period in one compiled call, in this order (after

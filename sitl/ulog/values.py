@@ -57,19 +57,71 @@ def _local_position(vals, o, t_us, f, fo, lat0, lon0, alt0, sig):
         vals[o + 21 + j] = sig[j]
 
 
+RAW = {"x0": (0, 12), "xh0": (12, 12), "P0": (24, 24), "acc0": (48, 6), "q": (54, 6), "r": (60, 6),
+       "P1": (66, 24), "acc1": (90, 6), "omega1": (96, 4), "est": (100, 12), "nu": (112, 6), "S": (118, 6),
+       "truth_acc": (124, 6), "ref_pos": (130, 6), "ref_vel": (136, 6), "ref_acc": (142, 6), "period": (148, 1),
+       "b_pos": (149, 1), "due": (150, 1)}
+"""One period's raw row (capture): what period_values needs, copied from the fleet's arrays, and
+the bits of the compiled topics due at that period (bit j: topics.COMPILED[j])."""
+RAW_WIDTH = 151
+
+
 @njit(cache=True, nogil=True)
-def period_values(i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S, truth_acc, ref_pos, ref_vel, ref_acc,
-                  c, lat0, lon0, alt0, t_us, vals):
-    """Every value of the compiled topics (PLAN's order) of row i at t_us into vals: buffers 0
-    (before the step: the truth x0 of the sample, the filter's x(k-1|k-1) xh0, P0, its input acc0,
-    its noise state ad0) and 1 (after it: P1 = P(k|k), the command's accelerations acc1 and rotor
-    speeds omega1), the record (est, nu, S, truth_acc), the reference and the packed parameters c."""
+def _copy(row, at, a):
+    k = at
+    for v in a.flat:
+        row[k] = v
+        k += 1
+
+
+@njit(cache=True, nogil=True)
+def capture(raw, k, t_us, next_us, interval_us, i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S, truth_acc,
+            ref_pos, ref_vel, ref_acc, c):
+    """The compiled topics due at t_us (next_us[j] <= t_us; then next_us[j] = t_us + interval_us[j])
+    as bits in raw[k, 150], and row i's numbers of this period into raw[k] (RAW); returns the
+    next time (us) a topic is due (the caller captures again only then). The numbers: buffer 0
+    of the fleet (before the step:
+    the truth x0 of the sample, the filter's x(k-1|k-1) xh0, P0, its input acc0, its noise state
+    ad0: the Q and R this update used, kernels.filter_noise), buffer 1 (after it: P(k|k) P1, the
+    command's accelerations acc1 and rotor speeds omega1), the record (est, nu, S, truth_acc),
+    the reference and the period and input gain of the packed parameters c."""
+    row = raw[k]
+    _copy(row, 0, x0[i])
+    _copy(row, 12, xh0[i])
+    _copy(row, 24, P0[i])
+    _copy(row, 48, acc0[i])
+    kernels.filter_noise(ad0[i], c[i], row[54:60], row[60:66])
+    _copy(row, 66, P1[i])
+    _copy(row, 90, acc1[i])
+    _copy(row, 96, omega1[i])
+    _copy(row, 100, est[i])
+    _copy(row, 112, nu[i])
+    _copy(row, 118, S[i])
+    _copy(row, 124, truth_acc[i])
+    _copy(row, 130, ref_pos[i])
+    _copy(row, 136, ref_vel[i])
+    _copy(row, 142, ref_acc[i])
+    row[148], row[149] = c[i, kernels.PERIOD], c[i, kernels.B_POS]
+    due, soonest = 0, np.int64(9223372036854775807)
+    for j in range(next_us.shape[0]):
+        if t_us >= next_us[j]:
+            due |= 1 << j
+            next_us[j] = t_us + interval_us[j]
+        soonest = min(soonest, next_us[j])
+    row[150] = due
+    return soonest
+
+
+@njit(cache=True, nogil=True)
+def period_values(row, lat0, lon0, alt0, t_us, vals):
+    """Every value of the compiled topics (PLAN's order) of one raw row (capture) at t_us into vals."""
     work = np.empty(_N_WIRE + 33)
     f = work[0:_N_WIRE]
     n = np.empty(2 * _N_INTS, dtype=np.int64)
-    _wire_parts(_ESTIMATE_AND_TRUTH, est[i], acc1[i], x0[i], truth_acc[i], P1[i], lat0, lon0, alt0, f, n)
+    P1 = row[66:90].copy().reshape((6, 2, 2))
+    _wire_parts(_ESTIMATE_AND_TRUTH, row[100:112], row[90:96], row[0:12], row[124:130], P1, lat0, lon0, alt0, f, n)
     c0 = _F_COV  # the snapshot's covariance part: its pose and velocity variances only
-    frames.dof_covariances_ned_into(P1[i], f[c0:c0 + 6], f[c0 + 6:c0 + 12], f[c0 + 12:c0 + 15])
+    frames.dof_covariances_ned_into(P1, f[c0:c0 + 6], f[c0 + 6:c0 + 12], f[c0 + 12:c0 + 15])
     w = _N_WIRE
     sig = work[w:w + 4]
     sig[0], sig[1] = _sqrt0(f[_F_COV] + f[_F_COV + 1]), _sqrt0(f[_F_COV + 2])
@@ -82,7 +134,7 @@ def period_values(i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S, truth
         for j in range(4):
             vals[o + 2 + j] = f[fo + j]
     sp = work[w + 4:w + 15]
-    frames.setpoint_ned_into(ref_pos[i], ref_vel[i], ref_acc[i], sp)
+    frames.setpoint_ned_into(row[130:136], row[136:142], row[142:148], sp)
     o = _V_SP
     vals[o] = t_us
     for j in range(9):
@@ -93,21 +145,22 @@ def period_values(i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S, truth
     o = _V_ACT
     vals[o], vals[o + 1] = t_us, 4.0
     for j in range(16):
-        vals[o + 2 + j] = fields.wire_f32(omega1[i, j]) if j < 4 else 0.0
-    Q, R = work[w + 15:w + 21], work[w + 21:w + 27]
-    kernels.filter_noise(ad0[i], c[i], Q, R)
+        vals[o + 2 + j] = fields.wire_f32(row[96 + j]) if j < 4 else 0.0
+    c = np.zeros(kernels.N_PACKED)
+    c[kernels.PERIOD], c[kernels.B_POS] = row[148], row[149]
     xp, Pp = np.empty((6, 2)), np.empty((6, 2, 2))
-    kernels.okf_predict(xh0[i], P0[i], acc0[i], c[i], Q, xp, Pp)
+    kernels.okf_predict(row[12:24].copy().reshape((6, 2)), row[24:48].copy().reshape((6, 2, 2)), row[48:54], c,
+                        row[54:60], xp, Pp)
     inn = work[w + 27:w + 33]
-    frames.dof_ned_into(nu[i], inn)
+    frames.dof_ned_into(row[112:118], inn)
     o = _V_OKF
     vals[o], vals[o + 1] = t_us, t_us
     for j in range(6):
-        s = S[i, j]
+        s = row[118 + j]
         vals[o + 2 + j] = fields.wire_f32(inn[j])
         vals[o + 8 + j] = fields.wire_f32(s)
         vals[o + 14 + j] = fields.wire_f32(inn[j] * inn[j] / s)
         vals[o + 20 + j] = fields.wire_f32(Pp[j, 0, 0] / s)
         vals[o + 26 + j] = fields.wire_f32(Pp[j, 0, 1] / s)
-        vals[o + 32 + j] = fields.wire_f32(Q[j])
-        vals[o + 38 + j] = fields.wire_f32(R[j])
+        vals[o + 32 + j] = fields.wire_f32(row[54 + j])
+        vals[o + 38 + j] = fields.wire_f32(row[60 + j])
