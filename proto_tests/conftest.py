@@ -9,6 +9,8 @@ from pathlib import Path
 
 os.environ["MAVLINK20"] = "1"
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ["SITL_QUAD_LOG_DIR"] = "none"  # every sitl-quad started here (and by gcs-monitor --sitl) logs
+# nowhere unless its test gives --log-dir: the default ./log/ would be the repository
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -59,3 +61,14 @@ def link():
         if sitl is not None:
             sitl.stop()
         gcs.close()
+
+
+_REPO_LOG = Path(__file__).resolve().parents[1] / "log"
+_REPO_LOG_BEFORE = _REPO_LOG.exists()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """No test leaves a flight log in the tree (sitl-quad's default --log-dir is ./log/)."""
+    if not _REPO_LOG_BEFORE and _REPO_LOG.exists():
+        session.exitstatus = 1
+        sys.stderr.write(f"\nA test wrote flight logs into the repository: {_REPO_LOG}\n")

@@ -96,3 +96,14 @@ def test_sdlog_mode_2_keeps_one_file_across_arming_and_a_reboot_starts_the_next(
     assert status["arming_state"].tolist()[:1] == [1] and 2 in set(status["arming_state"].tolist())
     assert pyulog.ULog(str(second)).get_dataset("vehicle_local_position").data["timestamp"][0] \
         > status["timestamp"][-1], "the new boot's file starts after the old one ends"
+
+
+def test_the_default_log_dir_is_log_in_the_working_directory_as_px4(start_vehicle, tmp_path):
+    v = start_vehicle("--seed", "4", cwd=tmp_path, env={"SITL_QUAD_LOG_DIR": ""})  # no harness override
+    v.step(5)
+    assert not (tmp_path / "log").exists(), "a log before arming (SDLOG_MODE 0)"
+    assert v.arm() == mavlink.MAV_RESULT_ACCEPTED
+    v.advance(1.2)
+    (path,) = _ulogs(tmp_path / "log")
+    assert re.fullmatch(r"\d{4}-\d\d-\d\d/\d\d_\d\d_\d\d\.ulg", path.relative_to(tmp_path / "log").as_posix())
+    assert pyulog.ULog(str(path)).get_dataset("vehicle_status").data["arming_state"][0] == 2

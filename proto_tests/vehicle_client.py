@@ -187,7 +187,7 @@ class Vehicle:
     def __init__(self, args: Iterable[str] = (), *, lockstep: bool = True, gcs_port: int | None = None,
                  bind_gcs: bool = True, extra_udp: int = 0, start_timeout: float = 30.0,
                  dt: float = 0.02, record_raw: bool = False, port_shift: int = 0,
-                 local_port: int | None = None):
+                 local_port: int | None = None, cwd: Path | None = None, env: dict[str, str] | None = None):
         self.lockstep = lockstep
         self.dt = dt
         self.args = list(args)
@@ -228,7 +228,7 @@ class Vehicle:
         cmd += self.args
         self.cmd = cmd
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, bufsize=1, cwd=REPO, env=child_env())
+                                     text=True, bufsize=1, cwd=cwd or REPO, env={**child_env(), **(env or {})})
         self._reader(self.proc.stdout, self._on_stdout)
         self._reader(self.proc.stderr, self.stderr_all.append)
         try:

@@ -22,6 +22,11 @@ from sitl.mav import protocol  # noqa: E402  (constants only)
 log = logging.getLogger("sitl-quad")
 
 SPEED_RANGE = (0.01, 1000.0)
+DEFAULT_LOG_DIR = "log"
+"""--log-dir's default, relative to the working directory: PX4 SITL's ./log/."""
+LOG_DIR_ENV = "SITL_QUAD_LOG_DIR"
+"""An environment variable that replaces that default (the test harnesses set it to none, so that
+no test writes into the tree)."""
 INSTANCE_RANGE = (0, 254 - protocol.VEHICLE_SYSID)
 """System id = VEHICLE_SYSID + instance stays within [1, 254]: 0 is broadcast, 255 the ground station's."""
 PORT_MAX = 65535
@@ -127,10 +132,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--signing-store", metavar="FILE",
                         help="keep the signing key and timestamps in FILE across restarts (created if "
                              "missing; a key from SETUP_SIGNING is written there too)")
-    parser.add_argument("--log-dir", default="none", metavar="DIR",
-                        help="write one ULog flight log per armed period (arming to disarming, PX4's "
-                             "SDLOG_MODE 0) as DIR/YYYY-MM-DD/HH_MM_SS.ulg; 'none' (default here; PX4's "
-                             "would be ./log/) writes nothing")
+    parser.add_argument("--log-dir", default=None, metavar="DIR",
+                        help="write ULog flight logs as DIR/YYYY-MM-DD/HH_MM_SS.ulg, one per armed period "
+                             "(SDLOG_MODE 0, PX4's default) or per boot (SDLOG_MODE 1, 2); 'none' writes "
+                             f"nothing; default: ${LOG_DIR_ENV} if set, else ./log/ as PX4 (none with --count > 1)")
     parser.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default="info")
     return parser
 
@@ -237,8 +242,11 @@ def main(argv: list[str] | None = None) -> int:
     from sitl.mav import coldstart
 
     coldstart.announce_compiles()
+    explicit_log_dir = args.log_dir is not None
+    if not explicit_log_dir:
+        args.log_dir = "none" if args.count > 1 else os.environ.get(LOG_DIR_ENV) or DEFAULT_LOG_DIR
     if args.count > 1:
-        if args.log_dir != "none":
+        if explicit_log_dir and args.log_dir != "none":
             parser.error("argument --log-dir: not with --count > 1 (flight logs are per vehicle; one vehicle for now)")
         if args.signing_key is not None or args.signing_store:
             parser.error("argument --signing-key: not with --count > 1 (a fleet's vehicles do not sign; docs/fleet.md)")
