@@ -2,7 +2,7 @@
 (SDLOG_MODE 0), from boot to the first disarming (1) or from boot to shutdown (2); -1 none.
 
 Writes PX4's topics (sitl.ulog.topics): vehicle_status and battery_status from Python (on change,
-every 200 ms), and every per-period topic in one compiled call (sitl.ulog.packer) from the arrays
+every 200 ms), and every per-period topic in one compiled call (sitl.mav.logvalues, sitl.ulog.packer) from the arrays
 the vehicle's fleet already holds, with the snapshot's own conversions (sitl.mav.snapshot,
 sitl.frames: the wire's NED/FRD numbers). The file is DIR/YYYY-MM-DD/HH_MM_SS.ulg from the wall
 clock (UTC) at its start, as PX4 names its logs; a second file of the same second gets a _1,
@@ -20,8 +20,9 @@ from typing import Callable
 import numpy as np
 
 from sitl import jit, params
+from sitl.mav import logvalues
+from sitl.mav.logvalues import RAW_WIDTH, capture
 from sitl.ulog import packer
-from sitl.ulog.values import RAW_WIDTH, capture
 from sitl.ulog import topics as T
 from sitl.ulog.writer import Writer, parameter_entry
 
@@ -68,7 +69,7 @@ class FlightLog:
                  now: Callable[[], datetime.datetime] = _utc_now, compiled: bool = True):
         self.log_dir = Path(log_dir)
         self.compiled = compiled
-        """Pack the per-period topics in compiled code (sitl.ulog.packer.log_period); False: the
+        """Pack the per-period topics in compiled code (sitl.mav.logvalues.pack_rows); False: the
         reference path (the same values, struct-packed by Writer.data; the tests compare both)."""
         self.sysid, self.compid, self.mav_type = sysid, compid, mav_type
         self.now = now
@@ -77,7 +78,7 @@ class FlightLog:
         self.paths: list[Path] = []
         """Every file written, in order."""
         self._next_us = _next_due()
-        """Each compiled topic's next due time (us), kept by values.capture."""
+        """Each compiled topic's next due time (us), kept by logvalues.capture."""
         self._next_capture = 0
         """The soonest of them: no capture before."""
         self._next_any = 0
@@ -89,7 +90,7 @@ class FlightLog:
         """Rows of _raw captured and not yet packed."""
         self._home = (0.0, 0.0, 0.0)
         self._arrays: tuple | None = None
-        """(fleet, its arrays for parity 0, for parity 1): packer.fleet_arrays, made once."""
+        """(fleet, its arrays for parity 0, for parity 1): logvalues.fleet_arrays, made once."""
         self._boot: int | None = None
         """The vehicle's boot count at the last sync (a change: it rebooted)."""
         self._boot_logged = False
@@ -205,7 +206,7 @@ class FlightLog:
 
     def _periodic(self, w: Writer, v, home, t: int, armed: bool, mode) -> None:
         """Whatever is due at t: vehicle_status again (STATUS_REPEAT_US), battery_status, a capture
-        of the compiled topics (values.capture), the flush; then the soonest next time."""
+        of the compiled topics (logvalues.capture), the flush; then the soonest next time."""
         if t - self._status_us >= T.STATUS_REPEAT_US:
             self._drain()
             self._status_changed(w, t, armed, mode)
@@ -219,7 +220,7 @@ class FlightLog:
             fleet = v.fleet
             cached = self._arrays
             if cached is None or cached[0] is not fleet:
-                cached = self._arrays = (fleet, packer.fleet_arrays(fleet, 0), packer.fleet_arrays(fleet, 1))
+                cached = self._arrays = (fleet, logvalues.fleet_arrays(fleet, 0), logvalues.fleet_arrays(fleet, 1))
             k = self._pending
             self._next_capture = capture(self._raw, k, t, self._next_us, _INTERVALS, v.index,
                                          *cached[1 + fleet._parity])
@@ -248,7 +249,7 @@ class FlightLog:
 
     def _drain(self) -> None:
         """Convert and pack the rows captured since the last drain into the file's buffer, in
-        order: compiled (packer.pack_rows), or by the reference path (packer.values, struct) while
+        order: compiled (logvalues.pack_rows), or by the reference path (logvalues.values, struct) while
         the vehicle runs interpreted or when not `compiled`."""
         k, w = self._pending, self.writer
         if not k or w is None:
@@ -258,10 +259,10 @@ class FlightLog:
         home = self._home
         if self.compiled and not jit.interpreting():
             w.reserve(k * _PERIOD_BYTES)
-            w.n = packer.pack_rows(w.buf, w.n, self._raw, self._raw_t, k, _ROWS, _CODES, home[0], home[1], home[2])
+            w.n = logvalues.pack_rows(w.buf, w.n, self._raw, self._raw_t, k, _ROWS, _CODES, home[0], home[1], home[2])
             return
         for j in range(k):
-            vals = packer.values(self._raw[j], home, int(self._raw_t[j]))
+            vals = logvalues.values(self._raw[j], home, int(self._raw_t[j]))
             due = int(self._raw[j, -1])
             for r, (msg_id, _, first, count, _) in enumerate(_ROW_LIST):
                 if (due >> r) & 1:

@@ -1,14 +1,8 @@
-"""The flight log's per-period topics (sitl.ulog.topics.COMPILED) in one compiled call: their
-values from the arrays the vehicle's fleet already holds (sitl.ulog.values.period_values), packed
-as ULog 'D' messages straight into the writer's buffer (sitl.ulog.writer.Writer.buf), so logging
-costs the live vehicle little.
-
-Each period sitl.mav.flightlog copies the vehicle's numbers into a raw row (values.capture, a
-copy); `pack_rows` converts and packs the rows gathered (period_values, then `pack_due`: the
-topics due) before anything else is written to the file and at every flush, so the file's order
-is the periods' order. The reference (`values` below, then Writer.data with struct) writes the
-same bytes: tests/test_ulog.py pins the compiled packing
-to it byte for byte. Never interpreted (sitl.jit.COMPILED_ONLY: byte arithmetic); while the
+"""The flight log's per-period topics (sitl.ulog.topics.COMPILED) as ULog 'D' messages, packed in
+compiled code straight into the writer's buffer (sitl.ulog.writer.Writer.buf) from a float64
+vector of their values (sitl.mav.logvalues.period_values), so logging costs the live vehicle
+little. The reference (`typed`, then Writer.data with struct) writes the same bytes:
+tests/test_ulog.py pins the compiled packing to it byte for byte. Never interpreted (sitl.jit.COMPILED_ONLY: byte arithmetic); while the
 vehicle runs interpreted, sitl.mav.flightlog takes the reference path. Pure: no clock, no file.
 """
 
@@ -20,7 +14,6 @@ import numpy as np
 from numba import njit
 
 from sitl.ulog import topics as T
-from sitl.ulog.values import period_values
 
 U64, F32, F64, BOOL, U32 = range(5)
 """Value codes: how one value of the float64 vector is packed (little endian)."""
@@ -43,7 +36,7 @@ class Plan(NamedTuple):
     rows: np.ndarray
     codes: np.ndarray
     intervals: np.ndarray
-    """rows[:, 1]: each topic's interval (us), contiguous (what values.capture takes)."""
+    """rows[:, 1]: each topic's interval (us), contiguous (what sitl.mav.logvalues.capture takes)."""
     n_values: int
     max_bytes: int
 
@@ -92,35 +85,6 @@ def pack_due(out, n, due, rows, codes, vals):
                     out[n + b] = (u64 >> np.uint64(8 * b)) & np.uint64(0xFF)
                 n += width
     return n
-
-
-@njit(cache=True, nogil=True)
-def pack_rows(out, n, raw, times, count, rows, codes, lat0, lon0, alt0):
-    """The first `count` raw rows (sitl.ulog.values.capture; times[k] their time in us), in order:
-    period_values, then pack_due (the row's topics due), into out[n:]; returns the buffer's new end."""
-    vals = np.empty(codes.shape[0])
-    for k in range(count):
-        period_values(raw[k], lat0, lon0, alt0, float(times[k]), vals)
-        n = pack_due(out, n, np.int64(raw[k, 150]), rows, codes, vals)
-    return n
-
-
-def fleet_arrays(fleet, parity: int) -> tuple[np.ndarray, ...]:
-    """The arrays values.capture reads of a fleet (sitl.flight.rows.Fleet) whose current buffer is
-    `parity`: (x0, xh0, P0, acc0, ad0) of the buffer before the step, (P1, acc1, omega1) of the
-    current one, the record's est, nu, S, truth_acc, the reference rows and the packed
-    parameters. The same array objects every period of that parity (made once, kept)."""
-    before, after = fleet._buffers[1 - parity], fleet._buffers[parity]
-    rec = fleet.record
-    return (before.x, before.xh, before.P, before.acc_cmd, before.ad, after.P, after.acc_cmd, after.omega,
-            rec["est"], rec["nu"], rec["S"], rec["truth_acc"], fleet.ref_pos, fleet.ref_vel, fleet.ref_acc, fleet.c)
-
-
-def values(row: np.ndarray, home, t_us: int) -> np.ndarray:
-    """period_values of one raw row as a float64 vector (the reference path and the tests)."""
-    vals = np.empty(PLAN.n_values)
-    period_values(row, float(home[0]), float(home[1]), float(home[2]), float(t_us), vals)
-    return vals
 
 
 def typed(vals: np.ndarray, first: int, count: int) -> list:

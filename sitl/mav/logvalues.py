@@ -1,5 +1,10 @@
 """The values of the flight log's per-period topics (sitl.ulog.topics.COMPILED, in that order)
-for one row of a fleet, compiled: what sitl.ulog.packer packs. The snapshot's own conversions
+for one row of a fleet, compiled, and their packing (sitl.ulog.packer.pack_due) in one call.
+
+Each period in which a topic is due, sitl.mav.flightlog copies the vehicle's numbers into a raw
+row (`capture`: a copy, and the schedule); `pack_rows` converts and packs the rows gathered before
+anything else is written to the file and at every flush, so the file's order is the periods'
+order; `values` is the reference path's conversion. The snapshot's own conversions
 (sitl.mav.snapshot._wire_parts: the wire's NED/FRD numbers, sitl.frames), the reference in NED
 (frames.setpoint_ned_into), and the filter's update of the period recomputed from its own kernels
 (the noise it used, sitl.kernels.filter_noise; its prediction, sitl.kernels.okf_predict: the gain
@@ -17,6 +22,7 @@ from sitl import frames, kernels
 from sitl.mav import fields
 from sitl.mav.snapshot import _COV_LAYOUT, _F_COV, _F_TRUTH, _N_FLOATS, _N_INTS, _wire_parts
 from sitl.ulog import topics as T
+from sitl.ulog.packer import PLAN, pack_due
 
 _N_WIRE = 2 * _N_FLOATS + _COV_LAYOUT["size"]
 _ESTIMATE_AND_TRUTH = 3
@@ -164,3 +170,32 @@ def period_values(row, lat0, lon0, alt0, t_us, vals):
         vals[o + 26 + j] = fields.wire_f32(Pp[j, 0, 1] / s)
         vals[o + 32 + j] = fields.wire_f32(row[54 + j])
         vals[o + 38 + j] = fields.wire_f32(row[60 + j])
+
+
+@njit(cache=True, nogil=True)
+def pack_rows(out, n, raw, times, count, rows, codes, lat0, lon0, alt0):
+    """The first `count` raw rows (capture; times[k] their time in us), in order:
+    period_values, then pack_due (the row's topics due), into out[n:]; returns the buffer's new end."""
+    vals = np.empty(codes.shape[0])
+    for k in range(count):
+        period_values(raw[k], lat0, lon0, alt0, float(times[k]), vals)
+        n = pack_due(out, n, np.int64(raw[k, 150]), rows, codes, vals)
+    return n
+
+
+def fleet_arrays(fleet, parity: int) -> tuple[np.ndarray, ...]:
+    """The arrays capture reads of a fleet (sitl.flight.rows.Fleet) whose current buffer is
+    `parity`: (x0, xh0, P0, acc0, ad0) of the buffer before the step, (P1, acc1, omega1) of the
+    current one, the record's est, nu, S, truth_acc, the reference rows and the packed
+    parameters. The same array objects every period of that parity (made once, kept)."""
+    before, after = fleet._buffers[1 - parity], fleet._buffers[parity]
+    rec = fleet.record
+    return (before.x, before.xh, before.P, before.acc_cmd, before.ad, after.P, after.acc_cmd, after.omega,
+            rec["est"], rec["nu"], rec["S"], rec["truth_acc"], fleet.ref_pos, fleet.ref_vel, fleet.ref_acc, fleet.c)
+
+
+def values(row: np.ndarray, home, t_us: int) -> np.ndarray:
+    """period_values of one raw row as a float64 vector (the reference path and the tests)."""
+    vals = np.empty(PLAN.n_values)
+    period_values(row, float(home[0]), float(home[1]), float(home[2]), float(t_us), vals)
+    return vals
