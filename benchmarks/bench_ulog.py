@@ -3,8 +3,10 @@ for two null endpoints, as benchmarks/bench_vehicle.py measures it) with and wit
 written (sitl-quad --log-dir), in one process, rounds interleaved.
 
 Each round times BLOCK periods of each of two armed vehicles (the paper's 4.2 run, the same seed),
-one logging to a temporary folder and one not, in alternating order. Printed: the median period of
-each with its spread [min..max], and the median of the rounds' ratios (logging / not).
+one logging to a temporary folder and one not, in alternating order, in CPU time of this process
+(time.process_time: what the period costs, not the time other programs of a shared machine take
+from it). Printed: the median period of each with its spread [min..max], and the median of the
+rounds' ratios (logging / not).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_ulog.py [--rounds 15] [--block 500]
 """

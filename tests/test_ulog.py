@@ -176,8 +176,8 @@ def test_flight_log_writes_one_file_per_armed_period(tmp_path):
     armed_t = est["timestamp"][:-1].tolist()  # the last sample is the disarming period's
     np.testing.assert_allclose(np.c_[est["x"], est["y"], est["z"]][:-1], [by_t[t][0] for t in armed_t], atol=1e-5)
     att_gt = ulog.get_dataset("vehicle_attitude_groundtruth").data
-    assert [int(t) for t in att_gt["timestamp"]] == list(range(t0, t0 + 51 * 20_000, 60_000))  # 50 ms: every 3rd period
-    np.testing.assert_allclose(att_gt["q[0]"], [by_t[t][1][0] for t in att_gt["timestamp"].tolist()], atol=1e-6)
+    assert np.array_equal(att_gt["timestamp"], est["timestamp"])  # every 100 ms, with the estimate
+    np.testing.assert_allclose(att_gt["q[0]"][:-1], [by_t[t][1][0] for t in armed_t], atol=1e-6)
     status = ulog.get_dataset("vehicle_status").data
     assert list(status["arming_state"]) == [T.ARMING_STATE_ARMED, T.ARMING_STATE_DISARMED]
     assert list(status["nav_state"]) == [4, 4]

@@ -72,17 +72,18 @@ TOPICS = (VEHICLE_LOCAL_POSITION, VEHICLE_LOCAL_POSITION_GROUNDTRUTH, VEHICLE_AT
 MSG_ID = {t.name: i for i, t in enumerate(TOPICS)}
 
 INTERVAL_US = {"vehicle_local_position": 100_000, "vehicle_local_position_groundtruth": 100_000,
-               "vehicle_attitude": 50_000, "vehicle_attitude_groundtruth": 50_000,
+               "vehicle_attitude": 100_000, "vehicle_attitude_groundtruth": 100_000,
                "vehicle_status": 0, "battery_status": 200_000,
                "vehicle_local_position_setpoint": 100_000, "actuator_outputs": 100_000, "estimator_okf": 100_000}
 """The least time between two samples of a topic (us; 0: every update), PX4's logger's default
 set (src/modules/logger/logged_topics.cpp: vehicle_local_position and its setpoint 100 ms,
-vehicle_attitude 50 ms, actuator_outputs 100 ms, battery_status 200 ms; SITL's
-vehicle_local_position_groundtruth 100 ms), except vehicle_attitude_groundtruth at 50 ms (PX4:
-10 ms) so that every truth sample has its estimate at the same instant; estimator_okf (not
-PX4's) with vehicle_local_position. A topic is written at the first period at least its
-interval after its last sample. vehicle_status is written when it changes and at least once
-per STATUS_REPEAT_US."""
+actuator_outputs 100 ms, battery_status 200 ms; SITL's vehicle_local_position_groundtruth 100 ms)
+except the attitudes at 100 ms (PX4: vehicle_attitude 50 ms, vehicle_attitude_groundtruth 10 ms):
+every per-period topic is sampled at the same instants, so that every truth sample has its
+estimate and the vehicle's numbers are copied once per 100 ms (the logging cost, docs/protocol.md);
+estimator_okf (not PX4's) with vehicle_local_position. A topic is written at the first period at
+least its interval after its last sample. vehicle_status is written when it changes and at least
+once per STATUS_REPEAT_US."""
 COMPILED = ("vehicle_local_position", "vehicle_local_position_groundtruth", "vehicle_attitude",
             "vehicle_attitude_groundtruth", "vehicle_local_position_setpoint", "actuator_outputs", "estimator_okf")
 """The topics sitl.ulog.packer packs each period in one compiled call, in this order (after
