@@ -65,7 +65,6 @@ BAD_FLAGS = [
     (["--config", "/nonexistent/dir/vehicle.toml"], "--config", None),  # (naming the file is enough)
     (["--target-host", "no-such-host.invalid"], "--target-host", None),
     (["--bogus-flag"], "--bogus-flag", None),
-    (["--log-dir", "/nonexistent/logs", "--count", "2"], "--log-dir", None),  # one vehicle's logs for now
 ]
 
 

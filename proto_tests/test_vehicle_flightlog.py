@@ -107,3 +107,27 @@ def test_the_default_log_dir_is_log_in_the_working_directory_as_px4(start_vehicl
     (path,) = _ulogs(tmp_path / "log")
     assert re.fullmatch(r"\d{4}-\d\d-\d\d/\d\d_\d\d_\d\d\.ulg", path.relative_to(tmp_path / "log").as_posix())
     assert pyulog.ULog(str(path)).get_dataset("vehicle_status").data["arming_state"][0] == 2
+
+
+def test_a_fleet_logs_each_vehicle_in_its_own_folder(tmp_path):
+    from fleet_client import Fleet
+
+    f = Fleet(3, ["--log-dir", str(tmp_path), "--seed", "5"])
+    try:
+        f.step(2)
+        f.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, target_system=2)  # vehicle 1 only
+        f.advance(1.5)
+        f.command_long(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, target_system=2)
+        f.advance(0.5)
+    finally:
+        f.close()
+    files = _ulogs(tmp_path)
+    assert [p.relative_to(tmp_path).parts[0] for p in files] == ["vehicle_1"], files
+    ulog = pyulog.ULog(str(files[0]))
+    status = ulog.get_dataset("vehicle_status").data
+    assert set(status["system_id"].tolist()) == {2}
+    assert status["arming_state"][0] == 2 and status["arming_state"][-1] == 1
+    est = ulog.get_dataset("vehicle_local_position").data
+    truth = ulog.get_dataset("vehicle_local_position_groundtruth").data
+    assert len(est["timestamp"]) >= 15 and np.array_equal(est["timestamp"], truth["timestamp"])
+    assert float(np.max(np.abs(est["x"] - truth["x"]))) < 0.5

@@ -152,7 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log-dir", default=None, metavar="DIR",
                         help="write ULog flight logs as DIR/YYYY-MM-DD/HH_MM_SS.ulg, one per armed period "
                              "(SDLOG_MODE 0, PX4's default) or per boot (SDLOG_MODE 1, 2); 'none' writes "
-                             f"nothing; default: ${LOG_DIR_ENV} if set, else ./log/ as PX4 (none with --count > 1)")
+                             f"nothing; default: ${LOG_DIR_ENV} if set, else ./log/ as PX4 (none with --count > 1; "
+                             "a fleet's vehicle i logs in DIR/vehicle_<i>/)")
     parser.add_argument("--log-level", choices=("debug", "info", "warning", "error"), default="info")
     return parser
 
@@ -294,12 +295,9 @@ def main(argv: list[str] | None = None) -> int:
     from sitl.mav import coldstart
 
     coldstart.announce_compiles()
-    explicit_log_dir = args.log_dir is not None
-    if not explicit_log_dir:
+    if args.log_dir is None:
         args.log_dir = "none" if args.count > 1 else os.environ.get(LOG_DIR_ENV) or DEFAULT_LOG_DIR
     if args.count > 1:
-        if explicit_log_dir and args.log_dir != "none":
-            parser.error("argument --log-dir: not with --count > 1 (flight logs are per vehicle; one vehicle for now)")
         from sitl import fleetcli
 
         return fleetcli.serve(args, p, home, sysid, *ports, homes=homes, signing=signing)

@@ -7,6 +7,7 @@ import logging
 import resource
 import sys
 import tomllib
+from pathlib import Path
 
 import numpy as np
 
@@ -68,8 +69,22 @@ def serve(args, p: dict[str, float], home, first_sysid: int, networks: list[list
     log.info("fleet of %d in %d network(s) of up to %d: system ids %d..%d, %s, T = %g s, homes %g m apart "
              "from %.7f,%.7f,%g", n, len(server.networks), size, first_sysid, first_sysid + min(n, size) - 1,
              args.autopilot, p["dt"], args.spacing, home.lat0_deg, home.lon0_deg, home.alt0_m)
+    if args.log_dir != "none":
+        attach_flight_logs(server, Path(args.log_dir))
     freeze_heap()
     return realtime.run(server, args, p["dt"], server.sockets, server.close)
+
+
+def attach_flight_logs(server, log_dir: Path) -> None:
+    """Vehicle i's flight logs (and its log download) in DIR/vehicle_<i>/ (i from 0, in --count's
+    order: a fleet's networks repeat system ids); FleetServer logs them every period."""
+    from sitl.mav.flightlog import FlightLog
+
+    for i, s in enumerate(server.servers):
+        folder = log_dir / f"vehicle_{i}"
+        s.flight_log = FlightLog(folder, s.ident.sysid, s.ident.compid, mavlink.MAV_TYPE_QUADROTOR)
+        s.handlers.ctx.logs.log_dir = folder
+    server.logging = list(server.servers)
 
 
 SPARE_DESCRIPTORS = 64

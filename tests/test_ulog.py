@@ -412,3 +412,27 @@ def test_while_interpreted_the_reference_path_writes_the_compiled_bytes(tmp_path
             jit.use_compiled()
         files.append(fl.paths[0].read_bytes())
     assert len(files[0]) > 8_000 and files[0] == files[1]
+
+
+def test_each_row_of_a_fleet_logs_its_own_vehicle(tmp_path):
+    from sitl.flight.vehicle import fleet_of
+
+    fleet = fleet_of([params.vehicle_defaults() for _ in range(2)], [np.random.default_rng(s) for s in (1, 2)])
+    logs = [FlightLog(tmp_path / str(i), i + 1, 1, 2, now=_clock()) for i in range(2)]
+    seen = {0: {}, 1: {}}
+    for v in fleet.vehicles:
+        v.arm()
+    for _ in range(30):
+        fleet.step()
+        for i, (v, fl) in enumerate(zip(fleet.vehicles, logs)):
+            fl.sync(v.armed, int(round(v.last_sample_t * 1e6)), v.p, v.boots)
+            fl.record(v, HOME)
+            seen[i][int(round(v.last_sample_t * 1e6))] = snapshot.take(v, HOME).estimate.pos_ned_m
+    for i, fl in enumerate(logs):
+        fl.close()
+        est = pyulog.ULog(str(fl.paths[0])).get_dataset("vehicle_local_position").data
+        assert len(est["timestamp"]) == 6
+        np.testing.assert_allclose(np.c_[est["x"], est["y"], est["z"]],
+                                   [seen[i][t] for t in est["timestamp"].tolist()], atol=1e-5)
+    a, b = (pyulog.ULog(str(fl.paths[0])).get_dataset("vehicle_local_position").data["x"] for fl in logs)
+    assert not np.array_equal(a, b), "both files hold the same vehicle"

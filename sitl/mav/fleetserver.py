@@ -127,6 +127,8 @@ class FleetServer:
         """The fleet's signing (None: the vehicles do not sign, as without --signing-* flags)."""
         self.verbose = verbose
         """describe() lists every vehicle (sitl-quad --verbose), not only the networks."""
+        self.logging: list[Server] = []
+        """The vehicles with a flight log (sitl-quad --count N --log-dir DIR): logged every period."""
         self._channels = {id(s): {ep.shared: ep for ep in s.link.endpoints if isinstance(ep, SharedChannel)}
                           for s in servers}
         """Per vehicle (id of its Server): shared endpoint -> that vehicle's channel on it."""
@@ -228,6 +230,8 @@ class FleetServer:
             modes[i], mission_due[i] = v.mode, missions.next_current_s
             busy[i] = missions.transferring or v.mode is Mode.MISSION
         touched.clear()
+        for server in self.logging:
+            server.log_period()
         self._periods += 1
         if self._periods % PEER_CHECK_PERIODS == 0:
             for ep in self.shared:
@@ -262,6 +266,8 @@ class FleetServer:
         return lines
 
     def close(self) -> None:
+        for server in self.logging:
+            server.flight_log.close()
         for ep in self.apis + self.shared:
             ep.close()
         self._selector.close()

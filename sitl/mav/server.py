@@ -218,6 +218,16 @@ class Server:
         if self.v.messages:
             self.flush_statustext()
 
+    def log_period(self) -> None:
+        """The flight log's part of emit() alone (a fleet's vehicle with nothing else due this period;
+        a second call in the same period writes nothing new)."""
+        flight_log = self.flight_log
+        if flight_log is not None:
+            v = self.v
+            t_us, armed = int(round(v.last_sample_t * 1e6)), v.armed
+            flight_log.sync(armed, t_us, v.p, v.boots)
+            flight_log.record(v, self.ident.home, t_us, armed)
+
     def _send_compiled(self, compiled: list[int], snap: snapshot.Snapshot, st: streams.Status) -> dict[str, int]:
         """The streams that sitl.mav.wirespec frames, in one compiled call per numbering; should
         it fail, they are encoded one by one instead, and wirespec is not used again. Returns the
