@@ -21,7 +21,7 @@ import numpy as np
 
 from sitl import jit, params
 from sitl.mav import logvalues
-from sitl.mav.logvalues import RAW_WIDTH, capture
+from sitl.mav.logvalues import BATTERY_AT, BATTERY_BIT, DUE_AT, RAW_WIDTH, capture
 from sitl.ulog import packer
 from sitl.ulog import topics as T
 from sitl.ulog.writer import Writer, parameter_entry
@@ -32,7 +32,8 @@ _STATUS, _BATTERY = T.MSG_ID["vehicle_status"], T.MSG_ID["battery_status"]
 _BATTERY_INTERVAL_US = T.INTERVAL_US["battery_status"]
 _ROWS, _CODES, _PERIOD_BYTES = packer.PLAN.rows, packer.PLAN.codes, packer.PLAN.max_bytes
 _ROW_LIST = packer.PLAN.rows.tolist()
-_INTERVALS = packer.PLAN.intervals
+_INTERVALS = np.ascontiguousarray(packer.PLAN.intervals[:-1])
+"""The intervals capture schedules: every compiled topic but battery_status (this module's)."""
 CAPTURED_ROWS = 256
 """Periods captured at most before they are packed (they are packed earlier whenever something
 else is written: a vehicle_status, a battery_status, a string, a parameter, a flush)."""
@@ -57,7 +58,7 @@ def log_path(log_dir: Path, when: datetime.datetime) -> Path:
 
 def _next_due():
     """Each compiled topic's next due time (us), all due now."""
-    return np.zeros(len(packer.PLAN.rows), dtype=np.int64)
+    return np.zeros(len(_INTERVALS), dtype=np.int64)
 
 
 class FlightLog:
@@ -210,25 +211,32 @@ class FlightLog:
         if t - self._status_us >= T.STATUS_REPEAT_US:
             self._drain()
             self._status_changed(w, t, armed, mode)
-        if t >= self._battery_next_us:
-            self._drain()
-            b = v.battery_reading
-            w.data(_BATTERY, t, True, b.voltage_v, b.current_a, b.consumed_mah, b.remaining, b.time_left_s,
-                   b.n_cells, int(b.warning))
-            self._battery_next_us = t + _BATTERY_INTERVAL_US
-        if t >= self._next_capture and v.has_sample:
+        battery_due = t >= self._battery_next_us
+        if (battery_due or t >= self._next_capture) and v.has_sample:
             fleet = v.fleet
             cached = self._arrays
             if cached is None or cached[0] is not fleet:
                 cached = self._arrays = (fleet, logvalues.fleet_arrays(fleet, 0), logvalues.fleet_arrays(fleet, 1))
             k = self._pending
-            self._next_capture = capture(self._raw, k, t, self._next_us, _INTERVALS, v.index,
-                                         *cached[1 + fleet._parity])
+            raw = self._raw
+            self._next_capture = capture(raw, k, t, self._next_us, _INTERVALS, v.index, *cached[1 + fleet._parity])
+            if battery_due:
+                b = v.battery_reading
+                raw[k, BATTERY_AT:BATTERY_AT + 8] = (1.0, b.voltage_v, b.current_a, b.consumed_mah, b.remaining,
+                                                     b.time_left_s, b.n_cells, int(b.warning))
+                raw[k, DUE_AT] += BATTERY_BIT
+                self._battery_next_us = t + _BATTERY_INTERVAL_US
             self._raw_t[k] = t
             self._pending = k + 1
             self._home = home
             if k + 1 == len(self._raw_t) or not self.compiled or jit.interpreting():
                 self._drain()
+        elif battery_due:  # no sample to go with it (the period right after a reboot)
+            self._drain()
+            b = v.battery_reading
+            w.data(_BATTERY, t, True, b.voltage_v, b.current_a, b.consumed_mah, b.remaining, b.time_left_s,
+                   b.n_cells, int(b.warning))
+            self._battery_next_us = t + _BATTERY_INTERVAL_US
         if t - w.last_flush_us >= w.flush_interval_us:
             self._drain()
             w.tick(t)
@@ -263,7 +271,7 @@ class FlightLog:
             return
         for j in range(k):
             vals = logvalues.values(self._raw[j], home, int(self._raw_t[j]))
-            due = int(self._raw[j, -1])
+            due = int(self._raw[j, DUE_AT])
             for r, (msg_id, _, first, count, _) in enumerate(_ROW_LIST):
                 if (due >> r) & 1:
                     w.data(msg_id, *packer.typed(vals, first, count))

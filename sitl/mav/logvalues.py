@@ -39,7 +39,7 @@ def _offsets() -> list[int]:
     return out
 
 
-_V_LP, _V_GT, _V_ATT, _V_ATT_GT, _V_SP, _V_ACT, _V_OKF = _offsets()
+_V_LP, _V_GT, _V_ATT, _V_ATT_GT, _V_SP, _V_ACT, _V_OKF, _V_BAT = _offsets()
 """Where each compiled topic's values start in the vector."""
 
 
@@ -66,10 +66,14 @@ def _local_position(vals, o, t_us, f, fo, lat0, lon0, alt0, sig):
 RAW = {"x0": (0, 12), "xh0": (12, 12), "P0": (24, 24), "acc0": (48, 6), "q": (54, 6), "r": (60, 6),
        "P1": (66, 24), "acc1": (90, 6), "omega1": (96, 4), "est": (100, 12), "nu": (112, 6), "S": (118, 6),
        "truth_acc": (124, 6), "ref_pos": (130, 6), "ref_vel": (136, 6), "ref_acc": (142, 6), "period": (148, 1),
-       "b_pos": (149, 1), "due": (150, 1)}
-"""One period's raw row (capture): what period_values needs, copied from the fleet's arrays, and
-the bits of the compiled topics due at that period (bit j: topics.COMPILED[j])."""
-RAW_WIDTH = 151
+       "b_pos": (149, 1), "due": (150, 1), "battery": (151, 8)}
+"""One period's raw row (capture): what period_values needs, copied from the fleet's arrays, the
+bits of the compiled topics due at that period (bit j: topics.COMPILED[j]), and battery_status's
+fields after its timestamp (put in from Python when it is due: BATTERY_AT)."""
+RAW_WIDTH = 159
+DUE_AT = 150
+BATTERY_AT = 151
+BATTERY_BIT = 1 << T.COMPILED.index("battery_status")
 
 
 @njit(cache=True, nogil=True)
@@ -83,8 +87,9 @@ def _copy(row, at, a):
 @njit(cache=True, nogil=True)
 def capture(raw, k, t_us, next_us, interval_us, i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S, truth_acc,
             ref_pos, ref_vel, ref_acc, c):
-    """The compiled topics due at t_us (next_us[j] <= t_us; then next_us[j] = t_us + interval_us[j])
-    as bits in raw[k, 150], and row i's numbers of this period into raw[k] (RAW); returns the
+    """The compiled topics due at t_us (next_us[j] <= t_us; then next_us[j] = t_us + interval_us[j],
+    for the first len(next_us) of them: battery_status's bit is the caller's) as bits in
+    raw[k, DUE_AT], and row i's numbers of this period into raw[k] (RAW); returns the
     next time (us) a topic is due (the caller captures again only then). The numbers: buffer 0
     of the fleet (before the step:
     the truth x0 of the sample, the filter's x(k-1|k-1) xh0, P0, its input acc0, its noise state
@@ -114,7 +119,7 @@ def capture(raw, k, t_us, next_us, interval_us, i, x0, xh0, P0, acc0, ad0, P1, a
             due |= 1 << j
             next_us[j] = t_us + interval_us[j]
         soonest = min(soonest, next_us[j])
-    row[150] = due
+    row[DUE_AT] = due
     return soonest
 
 
@@ -170,6 +175,10 @@ def period_values(row, lat0, lon0, alt0, t_us, vals):
         vals[o + 26 + j] = fields.wire_f32(Pp[j, 0, 1] / s)
         vals[o + 32 + j] = fields.wire_f32(row[54 + j])
         vals[o + 38 + j] = fields.wire_f32(row[60 + j])
+    o = _V_BAT
+    vals[o] = t_us
+    for j in range(8):
+        vals[o + 1 + j] = row[BATTERY_AT + j]
 
 
 @njit(cache=True, nogil=True)
@@ -179,7 +188,7 @@ def pack_rows(out, n, raw, times, count, rows, codes, lat0, lon0, alt0):
     vals = np.empty(codes.shape[0])
     for k in range(count):
         period_values(raw[k], lat0, lon0, alt0, float(times[k]), vals)
-        n = pack_due(out, n, np.int64(raw[k, 150]), rows, codes, vals)
+        n = pack_due(out, n, np.int64(raw[k, DUE_AT]), rows, codes, vals)
     return n
 
 

@@ -15,10 +15,10 @@ from numba import njit
 
 from sitl.ulog import topics as T
 
-U64, F32, F64, BOOL, U32 = range(5)
+U64, F32, F64, BOOL, U32, U8 = range(6)
 """Value codes: how one value of the float64 vector is packed (little endian)."""
-_CODE = {"uint64_t": U64, "float": F32, "double": F64, "bool": BOOL, "uint32_t": U32}
-_SIZE = {U64: 8, F32: 4, F64: 8, BOOL: 1, U32: 4}
+_CODE = {"uint64_t": U64, "float": F32, "double": F64, "bool": BOOL, "uint32_t": U32, "uint8_t": U8}
+_SIZE = {U64: 8, F32: 4, F64: 8, BOOL: 1, U32: 4, U8: 1}
 
 
 def _codes(topic) -> list[int]:
@@ -78,6 +78,9 @@ def pack_due(out, n, due, rows, codes, vals):
             elif code == 3:  # BOOL
                 out[n] = 1 if vals[k] != 0.0 else 0
                 n += 1
+            elif code == 5:  # U8
+                out[n] = np.int64(vals[k]) & 0xFF
+                n += 1
             else:
                 u64 = bits64[k] if code == 2 else np.uint64(np.int64(vals[k]))
                 width = 4 if code == 4 else 8
@@ -91,5 +94,5 @@ def typed(vals: np.ndarray, first: int, count: int) -> list:
     """vals[first:first + count] as Writer.data takes them: int for integers, bool for bools."""
     out: list = []
     for code, v in zip(PLAN.codes[first:first + count].tolist(), vals[first:first + count].tolist()):
-        out.append(int(v) if code in (U64, U32) else bool(v) if code == BOOL else v)
+        out.append(int(v) if code in (U64, U32, U8) else bool(v) if code == BOOL else v)
     return out

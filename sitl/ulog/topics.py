@@ -85,9 +85,11 @@ estimator_okf (not PX4's) with vehicle_local_position. A topic is written at the
 least its interval after its last sample. vehicle_status is written when it changes and at least
 once per STATUS_REPEAT_US."""
 COMPILED = ("vehicle_local_position", "vehicle_local_position_groundtruth", "vehicle_attitude",
-            "vehicle_attitude_groundtruth", "vehicle_local_position_setpoint", "actuator_outputs", "estimator_okf")
-"""The topics sitl.ulog.packer packs each period in one compiled call, in this order (after
-vehicle_status and battery_status, which are rare and written from Python)."""
+            "vehicle_attitude_groundtruth", "vehicle_local_position_setpoint", "actuator_outputs", "estimator_okf",
+            "battery_status")
+"""The topics sitl.ulog.packer packs from a period's captured row, in this order (vehicle_status,
+on change, is written from Python). battery_status is last: its values are put into the row from
+Python (the battery's reading), the others are copied in compiled code."""
 STATUS_REPEAT_US = 1_000_000
 
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
