@@ -125,8 +125,8 @@ class Server:
         """Send the queued texts; a text longer than 50 bytes goes out in MAVLink 2 chunks
         (the same `id`, `chunk_seq` 0, 1, ...; a chunk shorter than 50 bytes ends it)."""
         flight_log = self.flight_log
-        if flight_log is not None:
-            flight_log.sync(self.v.armed, int(round(self.v.t * 1e6)), self.v.p)
+        if flight_log is not None and self.v.messages:  # a file that opens now (arming) gets the texts
+            flight_log.sync(self.v.armed, int(round(self.v.t * 1e6)), self.v.p, self.v.boots)
         while self.v.messages:
             severity, text = self.v.messages.popleft()
             if flight_log is not None:
@@ -177,12 +177,14 @@ class Server:
         due = self.schedule.due(self.v.last_sample_t)
         flight_log = self.flight_log
         if flight_log is not None:
-            flight_log.sync(self.v.armed, int(round(self.v.last_sample_t * 1e6)), self.v.p)
-            if not flight_log.active:
+            v = self.v
+            t_us, armed = int(round(v.last_sample_t * 1e6)), v.armed
+            flight_log.sync(armed, t_us, v.p, v.boots)
+            if flight_log.writer is None:
                 flight_log = None
         if due:
             snap, st = self.snapshot(), self.status()
-            parts = snapshot.ALL_PARTS if flight_log is not None else 0
+            parts = 0
             for name in due:
                 parts |= streams.NEEDS[name]
             snap.needs(parts)
@@ -208,16 +210,23 @@ class Server:
             if msgs:
                 self.link.send_all(msgs)
         if flight_log is not None:
-            snap = self.snapshot()
-            if not due:
-                snap.needs(snapshot.ALL_PARTS)
-            flight_log.record(snap, self.v.armed, self.v.mode)
+            flight_log.record(v, self.ident.home, t_us, armed)
         self.tick_missions()
         logs = self.handlers.ctx.logs
         if logs.servers:
             logs.tick(self.handlers.ctx)
         if self.v.messages:
             self.flush_statustext()
+
+    def log_period(self) -> None:
+        """The flight log's part of emit() alone (a fleet's vehicle with nothing else due this period;
+        a second call in the same period writes nothing new)."""
+        flight_log = self.flight_log
+        if flight_log is not None:
+            v = self.v
+            t_us, armed = int(round(v.last_sample_t * 1e6)), v.armed
+            flight_log.sync(armed, t_us, v.p, v.boots)
+            flight_log.record(v, self.ident.home, t_us, armed)
 
     def _send_compiled(self, compiled: list[int], snap: snapshot.Snapshot, st: streams.Status) -> dict[str, int]:
         """The streams that sitl.mav.wirespec frames, in one compiled call per numbering; should
