@@ -92,13 +92,21 @@ class Quit:
 
 @dataclass(frozen=True, slots=True)
 class Focus:
-    """Show (and command) the fleet table's row `index` (0 = lowest system id)."""
+    """Show (and command) the fleet table's row `index` (0 = the first row as the table is sorted and
+    filtered)."""
 
     index: int
     label = "FOCUS"
 
 
-Action = Arm | Disarm | Takeoff | Land | Hold | Return | Goto | SetParam | Quit | Focus
+@dataclass(frozen=True, slots=True)
+class NextModeFilter:
+    """The fleet table: show only the vehicles in the next flight mode the fleet is in (then all)."""
+
+    label = "MODE FILTER"
+
+
+Action = Arm | Disarm | Takeoff | Land | Hold | Return | Goto | SetParam | Quit | Focus | NextModeFilter
 
 
 def _number(word: str, what: str) -> float:
@@ -204,27 +212,37 @@ SINGLE_KEYS = {"a": Arm, "d": Disarm, "t": Takeoff, "l": Land, "h": Hold, "r": R
 """Keys that act at once, without the ':' command line."""
 
 
-def parse_fleet_goto(text: str, source: str) -> list[tuple[int, Goto]]:
-    """--fleet-goto FILE: one 'SYSID N E D [YAW_DEG]' per line ('#' starts a comment); InputError
-    naming the line."""
-    out: list[tuple[int, Goto]] = []
-    seen: set[int] = set()
+def _vehicle_key(word: str, where: str) -> tuple[int, int]:
+    """(link, system id) of 'SYSID' (link 0) or 'LINK:SYSID' (a network-qualified id)."""
+    link_text, colon, sysid_text = word.rpartition(":")
+    try:
+        link, sysid = (int(link_text) if colon else 0), int(sysid_text)
+    except ValueError:
+        raise InputError(f"{where}: expected an integer system id 1-254 or LINK:SYSID, got {word!r}") from None
+    if link < 0:
+        raise InputError(f"{where}: link index must be 0 or more, got {link}")
+    if not 1 <= sysid <= 254:
+        raise InputError(f"{where}: system id must be within 1-254, got {sysid}")
+    return (link, sysid)
+
+
+def parse_fleet_goto(text: str, source: str) -> list[tuple[tuple[int, int], Goto]]:
+    """--fleet-goto FILE: one 'SYSID N E D [YAW_DEG]' or 'LINK:SYSID N E D [YAW_DEG]' per line ('#'
+    starts a comment): ((link, system id), goto) pairs, a plain SYSID on link 0; InputError naming
+    the line."""
+    out: list[tuple[tuple[int, int], Goto]] = []
+    seen: set[tuple[int, int]] = set()
     for number, line in enumerate(text.splitlines(), 1):
         words = line.split("#", 1)[0].split()
         if not words:
             continue
         where = f"{source} line {number}"
+        key = _vehicle_key(words[0], where)
+        if key in seen:
+            raise InputError(f"{where}: vehicle {key[0]}:{key[1]} given twice")
+        seen.add(key)
         try:
-            sysid = int(words[0])
-        except ValueError:
-            raise InputError(f"{where}: system id must be an integer 1-254, got {words[0]!r}") from None
-        if not 1 <= sysid <= 254:
-            raise InputError(f"{where}: system id must be within 1-254, got {sysid}")
-        if sysid in seen:
-            raise InputError(f"{where}: system id {sysid} given twice")
-        seen.add(sysid)
-        try:
-            out.append((sysid, goto_from_words(words[1:])))
+            out.append((key, goto_from_words(words[1:])))
         except InputError as error:
             raise InputError(f"{where}: {error}") from None
     if not out:

@@ -21,6 +21,8 @@ log = logging.getLogger("gcs")
 
 URL_PREFIXES = ("udpin:", "udpout:", "udp:", "udpbcast:", "tcp:", "tcpin:", "/dev/", "COM")
 MAX_DURATION_S = 1e6
+MAX_LINKS = 64
+"""Most links one monitor watches (--connect, repeated or as port ranges)."""
 SEND_FLAGS = ("goto", "schedule", "fleet_goto", "mission", "param", "sitl", "forward", "tlog", "signing_key")
 
 
@@ -49,6 +51,21 @@ def _url(text: str) -> str:
     return text
 
 
+def _urls(text: str) -> list[str]:
+    """An argparse type: one pymavlink URL, or a udp/tcp URL with a port range FIRST-LAST (one link
+    per port, in order: udpin:0.0.0.0:14550-14553 is four links)."""
+    head, _, ports = text.rpartition(":")
+    first, dash, last = ports.partition("-")
+    if not (dash and text.startswith(("udp", "tcp"))):
+        return [_url(text)]
+    if not (first.isdigit() and last.isdigit() and 1 <= int(first) <= int(last) <= 65535):
+        raise argparse.ArgumentTypeError(f"expected a port range FIRST-LAST within 1-65535, FIRST <= LAST, "
+                                         f"got {text!r}")
+    if int(last) - int(first) >= MAX_LINKS:
+        raise argparse.ArgumentTypeError(f"at most {MAX_LINKS} links, got {int(last) - int(first) + 1} in {text!r}")
+    return [_url(f"{head}:{port}") for port in range(int(first), int(last) + 1)]
+
+
 def _signing_key(text: str) -> bytes:
     """An argparse type: the 32-byte signing key of a hex string or a passphrase."""
     try:
@@ -64,15 +81,17 @@ def _build_parser() -> argparse.ArgumentParser:
         "the simulator's truth.",
         epilog="Keys on the screen: a arm, d disarm, t takeoff, l land, h hold, r return, g goto, "
         "p param, : command line, ? help, q quit. See docs/gcs.md.")
-    p.add_argument("--connect", metavar="URL", type=_url,
-                   help=f"pymavlink URL of the vehicle link (default {DEFAULT_CONNECT})")
+    p.add_argument("--connect", metavar="URL", type=_urls, action="append",
+                   help=f"pymavlink URL of the vehicle link (default {DEFAULT_CONNECT}); repeatable, or a port "
+                   "range such as udpin:0.0.0.0:14550-14553, to watch several links (MAVLink networks) at once")
     p.add_argument("--target-system", type=_number(0, 255, "an integer 0-255", kind=int), default=0, metavar="N",
                    help="system id of the vehicle to follow, 1-255 (default 0: the first vehicle heard)")
     p.add_argument("--goto", nargs="+", metavar="N E D [YAW]",
                    help="fly to local NED N E D (m) [yaw deg]: stream setpoints, switch to OFFBOARD, arm if needed")
     p.add_argument("--schedule", metavar="FILE", help="timed setpoints, lines 'T_S N E D [YAW_DEG]'")
     p.add_argument("--fleet-goto", metavar="FILE",
-                   help="fly each vehicle of a fleet to its own point: lines 'SYSID N E D [YAW_DEG]'")
+                   help="fly each vehicle of a fleet to its own point: lines 'SYSID N E D [YAW_DEG]', or "
+                   "'LINK:SYSID N E D [YAW_DEG]' for a vehicle of the LINK-th --connect (from 0)")
     p.add_argument("--mission", metavar="FILE",
                    help="upload FILE (QGC .plan JSON or QGC WPL 110 text), arm, fly it in AUTO.MISSION and follow it")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a parameter (repeatable)")
@@ -150,6 +169,16 @@ def parse_args(argv: list[str] | None = None):
     """Checked arguments plus derived .start_actions, .schedule_entries, .headless."""
     parser = _build_parser()
     args = parser.parse_args(argv)
+    if args.connect is not None:
+        args.connect = [url for urls in args.connect for url in urls]
+        if len(args.connect) > MAX_LINKS:
+            parser.error(f"argument --connect: at most {MAX_LINKS} links, got {len(args.connect)}")
+        if len(set(args.connect)) < len(args.connect):
+            parser.error("argument --connect: a URL given twice")
+        if len(args.connect) > 1 and args.forward:
+            parser.error("argument --forward: bridges one link; it cannot be combined with several --connect")
+        if len(args.connect) > 1 and args.sitl is not None:
+            parser.error("argument --sitl: starts one simulator on one link; give one --connect at most")
     if args.replay:
         used = [f"--{name.replace('_', '-')}" for name in SEND_FLAGS if getattr(args, name) not in (None, [], False)]
         if args.connect is not None:
@@ -161,6 +190,11 @@ def parse_args(argv: list[str] | None = None):
             parser.error(f"argument --replay: no such file {args.replay!r}")
     args.start_actions, args.schedule_entries = _actions(parser, args)
     args.fleet_goto_entries = _fleet_goto(parser, args)
+    links = len(args.connect) if args.connect else 1
+    for (link, sysid), _ in args.fleet_goto_entries:
+        if link >= links:
+            parser.error(f"argument --fleet-goto: vehicle {link}:{sysid} is on link {link}, "
+                         f"but there {'is' if links == 1 else 'are'} {links} link{'s' * (links > 1)} (0-{links - 1})")
     args.headless = args.headless or args.duration is not None or args.summary_json is not None
     return args
 
@@ -194,7 +228,8 @@ def main(argv: list[str] | None = None) -> int:
                                  duration_s=args.duration, summary_path=args.summary_json,
                                  refresh_hz=args.refresh_hz, target_system=args.target_system,
                                  actions=args.start_actions, schedule=args.schedule_entries,
-                                 replay=bool(args.replay), fleet_goto=args.fleet_goto_entries)
+                                 replay=bool(args.replay), fleet_goto=args.fleet_goto_entries,
+                                 links=session.links)
             monitor = Monitor(session.source, options, on_turn=session.on_turn)
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, monitor.stop)

@@ -1,10 +1,16 @@
-"""The fleet on one link: a GcsState per vehicle system id, and system ids claimed twice.
+"""The fleet on one or several links: a GcsState per vehicle (link, system id), and ids claimed twice.
 
-Pure, as gcs.model: apply(fleet, msg, now_s, source) hands each valid message to the state of the
-system that sent it (created at that system's first vehicle HEARTBEAT, with target_system set so
-gcs.model keeps it on that vehicle). `source` is where the datagram came from (a UDP address, or
-None when unknown, as in a replay): one system id heard from two sources within CONFLICT_WINDOW_S
-is two vehicles with the same id, reported as a conflict instead of being merged into one.
+Pure, as gcs.model: apply(fleet, msg, now_s, source, link=0) hands each valid message to the state of
+the vehicle that sent it: the pair (index of the link it came in on, its system id), created at that
+vehicle's first vehicle HEARTBEAT, with target_system set so gcs.model keeps it on that vehicle. The
+same system id on two links is two vehicles (each link, a MAVLink network, has its own id space).
+`source` is where the datagram came from (a UDP address, or None when unknown, as in a replay): one
+system id heard on one link from two sources within CONFLICT_WINDOW_S is two vehicles with the same
+id, reported as a conflict instead of being merged into one.
+
+table(fleet, now_s, sort, filter, mode) is the fleet table's rows in the order the screen shows them:
+sorted (SORTS) and filtered (FILTERS, and a mode); the screen and the monitor's Enter (focus) both
+read it, so row i of the screen is the vehicle focused.
 """
 
 from dataclasses import dataclass, field
@@ -13,9 +19,15 @@ from typing import NamedTuple
 
 from gcs import linkstats, model
 from gcs.model import GcsState
+from sitl.mav.protocol import HEARTBEAT_TIMEOUT_S
 
 CONFLICT_WINDOW_S = 5.0
 """Two sources of one system id within this many seconds are a conflict."""
+STALE_LINK_S = HEARTBEAT_TIMEOUT_S
+"""A vehicle whose last HEARTBEAT is older than this (s) is stale (dim on the map, the 'stale' filter)."""
+
+VehicleKey = tuple[int, int]
+"""(link index, system id): one vehicle of the fleet."""
 
 
 class Row(NamedTuple):
@@ -33,51 +45,69 @@ class Row(NamedTuple):
     """The filter's 2-sigma of that distance (m): sqrt of the sum of the axes' (2 sigma)^2."""
     link_age_s: float | None
     conflict: bool
+    link: int = 0
+    """Index of the link (the --connect URL, in order) the vehicle is on."""
+
+    @property
+    def key(self) -> VehicleKey:
+        return (self.link, self.system_id)
+
+    @property
+    def outside_two_sigma(self) -> bool:
+        """|error| > 2-sigma, both known."""
+        return self.error_m > self.two_sigma_m
+
+    @property
+    def stale(self) -> bool:
+        """No HEARTBEAT yet, or none for longer than STALE_LINK_S."""
+        return self.link_age_s is None or self.link_age_s > STALE_LINK_S
 
 
 @dataclass(slots=True)
 class FleetView:
     started_s: float
-    states: dict[int, GcsState] = field(default_factory=dict)
-    """System id -> everything known about that vehicle."""
-    sources: dict[int, dict[object, float]] = field(default_factory=dict)
-    """System id -> {source: when last heard (s)}."""
-    conflicts: set[int] = field(default_factory=set)
-    """System ids heard from two sources at once (sticky: shown until the monitor restarts)."""
+    states: dict[VehicleKey, GcsState] = field(default_factory=dict)
+    """(link, system id) -> everything known about that vehicle."""
+    sources: dict[VehicleKey, dict[object, float]] = field(default_factory=dict)
+    """(link, system id) -> {source: when last heard (s)}."""
+    conflicts: set[VehicleKey] = field(default_factory=set)
+    """Vehicles heard from two sources at once on their link (sticky: shown until the monitor restarts)."""
 
 
-def apply(fleet: FleetView, msg, now_s: float, source=None, applied: GcsState | None = None) -> None:
+def apply(fleet: FleetView, msg, now_s: float, source=None, applied: GcsState | None = None,
+          link: int = 0) -> None:
     """`applied`: a GcsState that has already been given msg (the monitor's own view of the
-    vehicle it follows). It becomes the state of the system it follows, which is then not given
-    the message a second time (a one-vehicle link costs one model.apply per message, not two)."""
+    vehicle it follows, on this link). It becomes the state of the vehicle it follows, which is
+    then not given the message a second time (a one-vehicle link costs one model.apply per message,
+    not two)."""
     if model.is_bad(msg):
         return
-    system = msg.get_srcSystem()
-    state = fleet.states.get(system)
+    key = (link, msg.get_srcSystem())
+    state = fleet.states.get(key)
     if state is None:
         if not model.is_vehicle_heartbeat(msg):
             return
-        if applied is not None and applied.vehicle is not None and applied.vehicle.system_id == system \
+        if applied is not None and applied.vehicle is not None and applied.vehicle.system_id == key[1] \
                 and applied not in fleet.states.values():
             state = applied
         else:
-            state = GcsState(started_s=fleet.started_s, target_system=system)
-        fleet.states[system] = state
+            state = GcsState(started_s=fleet.started_s, target_system=key[1])
+        fleet.states[key] = state
     if source is not None:
-        _heard(fleet, system, source, now_s)
+        _heard(fleet, key, source, now_s)
     if state is not applied:
         model.apply(state, msg, now_s)
 
 
-def _heard(fleet: FleetView, system: int, source, now_s: float) -> None:
-    seen = fleet.sources.setdefault(system, {})
+def _heard(fleet: FleetView, key: VehicleKey, source, now_s: float) -> None:
+    seen = fleet.sources.setdefault(key, {})
     seen[source] = now_s
     if len(seen) > 1:
         for other, last_s in list(seen.items()):
             if now_s - last_s > CONFLICT_WINDOW_S:
                 del seen[other]
         if len(seen) > 1:
-            fleet.conflicts.add(system)
+            fleet.conflicts.add(key)
 
 
 def tick(fleet: FleetView, now_s: float) -> None:
@@ -89,18 +119,58 @@ def _norm(values) -> float:
     return math.sqrt(sum(v * v for v in values))
 
 
-def row(state: GcsState, now_s: float, conflict: bool = False) -> Row:
+def row(state: GcsState, now_s: float, conflict: bool = False, link: int = 0) -> Row:
     vehicle = state.vehicle
     errors = state.errors
     return Row(state.target_system, vehicle.mode if vehicle else "", bool(vehicle and vehicle.armed),
                *state.estimate[:3], _norm(errors.last_error[:3]), _norm(errors.last_two_sigma[:3]),
-               linkstats.heartbeat_age_s(state.link, now_s), conflict)
+               linkstats.heartbeat_age_s(state.link, now_s), conflict, link)
 
 
 def rows(fleet: FleetView, now_s: float) -> list[Row]:
-    """Every vehicle, by system id."""
-    return [row(fleet.states[s], now_s, s in fleet.conflicts) for s in sorted(fleet.states)]
+    """Every vehicle, by (link, system id)."""
+    return [row(fleet.states[k], now_s, k in fleet.conflicts, k[0]) for k in sorted(fleet.states)]
 
 
-def system_ids(fleet: FleetView) -> list[int]:
+def _error_order(r: Row) -> tuple:
+    """Largest |error| / 2-sigma first, rows where it is unknown last."""
+    ratio = r.error_m / r.two_sigma_m if r.two_sigma_m > 0.0 else math.nan
+    return (False, -ratio, r.key) if math.isfinite(ratio) else (True, 0.0, r.key)
+
+
+SORTS = {
+    "id": lambda r: r.key,
+    "mode": lambda r: (r.mode, r.key),
+    "armed": lambda r: (not r.armed, r.key),
+    "link age": lambda r: (-math.inf if r.link_age_s is None else -r.link_age_s, r.key),
+    "error/2σ": _error_order,
+}
+"""Sort name -> row key: by (link, id); mode name; armed first; oldest heartbeat first (never heard
+first of all); largest |error| / 2-sigma first (unknown last)."""
+FILTERS = {
+    "all": lambda r: True,
+    "armed": lambda r: r.armed,
+    "disarmed": lambda r: not r.armed,
+    "stale link": lambda r: r.stale,
+    "outside 2σ": lambda r: r.outside_two_sigma,
+}
+"""Filter name -> which rows it keeps."""
+
+
+def table(fleet: FleetView, now_s: float, sort: str = "id", keep: str = "all", mode: str = "") -> list[Row]:
+    """The fleet table's rows: every vehicle passing the filter `keep` (and in flight mode `mode`,
+    when given), ordered by `sort`."""
+    kept = FILTERS[keep]
+    out = [r for r in rows(fleet, now_s) if kept(r) and (not mode or r.mode == mode)]
+    if sort != "id":
+        out.sort(key=SORTS[sort])
+    return out
+
+
+def modes(fleet: FleetView) -> list[str]:
+    """The flight modes the fleet's vehicles are in now, sorted."""
+    return sorted({s.vehicle.mode for s in fleet.states.values() if s.vehicle is not None})
+
+
+def keys(fleet: FleetView) -> list[VehicleKey]:
     return sorted(fleet.states)

@@ -20,11 +20,18 @@ KEY_HELP = (
     ("a", "arm"), ("d", "disarm"), ("t", "takeoff"), ("l", "land"), ("h", "hold"), ("r", "return"),
     ("g", "goto N E D [YAW_DEG]"), ("p", "param NAME VALUE"), (":", "command line"), ("?", "help"), ("q", "quit"),
 )
-FLEET_KEY_HELP = (("Tab", "fleet table / focused vehicle"), ("j k ↑ ↓", "select"), ("Enter", "focus"))
-"""The fleet table's keys (when several vehicles share the link)."""
+FLEET_KEY_HELP = (("Tab", "fleet table / focused vehicle"), ("j k ↑ ↓", "select"), ("n b PgDn PgUp", "page"),
+                  ("Enter", "focus"), ("s", "sort"), ("f", "filter"), ("o", "mode filter"), ("m", "map"))
+"""The fleet table's keys (when several vehicles are watched)."""
 TAB = "\t"
 UP = ("k", ESC + "[A")
 DOWN = ("j", ESC + "[B")
+PAGE_DOWN = ("n", ESC + "[6~")
+PAGE_UP = ("b", ESC + "[5~")
+SORT_ORDER = ("id", "mode", "armed", "link age", "error/2σ")
+"""What 's' cycles through (gcs.fleet.SORTS)."""
+FILTER_ORDER = ("all", "armed", "disarmed", "stale link", "outside 2σ")
+"""What 'f' cycles through (gcs.fleet.FILTERS)."""
 """(key, what it does), in the order the footer shows them."""
 PREFILL = {"g": "goto ", "p": "param ", ":": ""}
 
@@ -47,6 +54,16 @@ class UiState:
     """Several vehicles on the link: show the fleet table (else the focused vehicle's view)."""
     selected: int = 0
     """The fleet table's selected row (clamped to the rows by the view and the monitor)."""
+    sort: str = "id"
+    """The fleet table's order (SORT_ORDER)."""
+    filter: str = "all"
+    """The fleet table's filter (FILTER_ORDER)."""
+    mode_filter: str = ""
+    """Only vehicles in this flight mode ("": any)."""
+    map: bool = False
+    """The map panel instead of the table (wide terminals show both)."""
+    page_rows: int = 20
+    """Rows on one page of the table (the screen sets it from the terminal's height): n / b move by it."""
 
 
 def on_key(ui: UiState, key: str) -> tuple[UiState, actions.Action | None]:
@@ -59,6 +76,20 @@ def on_key(ui: UiState, key: str) -> tuple[UiState, actions.Action | None]:
         return replace(ui, selected=max(0, ui.selected - 1)), None
     if ui.fleet_table and key in DOWN:
         return replace(ui, selected=ui.selected + 1), None
+    if ui.fleet_table and key in PAGE_DOWN:
+        return replace(ui, selected=ui.selected + ui.page_rows), None
+    if ui.fleet_table and key in PAGE_UP:
+        return replace(ui, selected=max(0, ui.selected - ui.page_rows)), None
+    if ui.fleet_table and key == "s":
+        sort = _next(SORT_ORDER, ui.sort)
+        return replace(ui, sort=sort, selected=0, notice=f"sorted by {sort}"), None
+    if ui.fleet_table and key == "f":
+        keep = _next(FILTER_ORDER, ui.filter)
+        return replace(ui, filter=keep, selected=0, notice=f"filter: {keep}"), None
+    if ui.fleet_table and key == "o":
+        return ui, actions.NextModeFilter()
+    if ui.fleet_table and key == "m":
+        return replace(ui, map=not ui.map), None
     if ui.fleet_table and key in ENTER:
         return replace(ui, fleet_table=False), actions.Focus(ui.selected)
     if key in PREFILL:
@@ -71,6 +102,10 @@ def on_key(ui: UiState, key: str) -> tuple[UiState, actions.Action | None]:
     if key.startswith(ESC) or key in ENTER or key == " ":
         return ui, None
     return replace(ui, notice=f"key {key!r} does nothing; press ? for the keys"), None
+
+
+def _next(order: tuple[str, ...], now: str) -> str:
+    return order[(order.index(now) + 1) % len(order)] if now in order else order[0]
 
 
 def _edit(ui: UiState, key: str) -> tuple[UiState, actions.Action | None]:

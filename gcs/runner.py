@@ -13,7 +13,9 @@ import sys
 
 from gcs import actions, commandlog, events, fleet, keys, model
 from gcs.keys import UiState
-from gcs.pilot import Pilot
+from gcs.mav import mavlink
+from gcs.outgoing import CommandLong, GcsHeartbeat
+from gcs.pilot import HEARTBEAT_PERIOD_S, Pilot
 from gcs.summary import build_summary, fleet_summary
 
 log = logging.getLogger(__name__)
@@ -22,6 +24,13 @@ WAIT_S = 0.01
 """Longest wait between turns (s): well under the setpoint period."""
 WAITING_REPORT_PERIOD_S = 5.0
 """How often the headless monitor repeats what it is waiting for while no vehicle has appeared."""
+HOME_SWEEP_PERIOD_S = 1.0
+"""How often the fleet's vehicles without a HOME_POSITION are asked for one (the truth position needs it;
+the fleet stream profile does not stream it)."""
+HOME_REQUESTS_PER_SWEEP = 250
+"""At most this many HOME_POSITION requests per sweep (a 1000-vehicle fleet is asked in 4 s)."""
+HOME_REQUEST_PERIOD_S = 5.0
+"""One vehicle is asked again after this long (s) if it has not answered."""
 
 
 @dataclass
@@ -39,7 +48,9 @@ class RunOptions:
     schedule: list = field(default_factory=list)
     replay: bool = False
     fleet_goto: list = field(default_factory=list)
-    """(system id, actions.Goto): each vehicle of a fleet flown to its own point (--fleet-goto)."""
+    """((link, system id), actions.Goto): each vehicle of a fleet flown to its own point (--fleet-goto)."""
+    links: list = field(default_factory=list)
+    """The URL of each link, in order (one link if empty: `connect`)."""
 
 
 def _stream_for_ui(stream) -> tuple | None:
@@ -64,11 +75,17 @@ class Monitor:
         self.state = model.GcsState(started_s=started_s, target_system=options.target_system,
                                     signing=bool(getattr(source, "signing", False)))
         self.fleet = fleet.FleetView(started_s)
-        """Every vehicle on the link, by system id (the fleet table, the summary's sections)."""
+        """Every vehicle on every link, by (link, system id) (the fleet table, the summary's sections)."""
         self.focused_in_fleet = False
         """self.state is one of self.fleet's states (focused from the fleet table)."""
-        self.fleet_pilots: dict[int, Pilot] = {}
-        """--fleet-goto: one pilot per system id, started when that vehicle appears."""
+        self.link_index = 0
+        """The link of the vehicle self.state follows: the operator's commands go out on it only."""
+        self.fleet_pilots: dict[fleet.VehicleKey, Pilot] = {}
+        """--fleet-goto: one pilot per (link, system id), started when that vehicle appears."""
+        self.links = len(options.links) or 1
+        self._next_heartbeat_s = started_s
+        self._next_home_sweep_s = started_s
+        self._home_asked_s: dict[fleet.VehicleKey, float] = {}
         self.pilot = Pilot(started_s) if source.can_send else None
         self.ui = UiState(fleet_table=options.target_system == 0)
         self.quit = False
@@ -86,6 +103,9 @@ class Monitor:
         if isinstance(action, actions.Focus):
             self.focus(action.index)
             return
+        if isinstance(action, actions.NextModeFilter):
+            self._next_mode_filter()
+            return
         if self.pilot is None:
             self.ui = replace(self.ui, notice="replay: commands are not sent")
             return
@@ -100,26 +120,55 @@ class Monitor:
         if action is not None:
             self.submit(action)
 
+    def table(self) -> list[fleet.Row]:
+        """The fleet table's rows as the screen shows them (sorted and filtered as the keys chose)."""
+        ui = self.ui
+        return fleet.table(self.fleet, self.source.clock(), ui.sort, ui.filter, ui.mode_filter)
+
     def focus(self, index: int) -> None:
         """Show and command the fleet table's row `index` (clamped); nothing with one vehicle."""
-        ids = fleet.system_ids(self.fleet)
-        if len(ids) < 2:
+        if len(self.fleet.states) < 2:
             self.ui = replace(self.ui, fleet_table=True, notice="one vehicle on the link: nothing to focus")
             return
-        sysid = ids[min(max(index, 0), len(ids) - 1)]
-        self.state = self.fleet.states[sysid]
+        shown = self.table()
+        if not shown:
+            self.ui = replace(self.ui, fleet_table=True, notice="no vehicle passes the filter: nothing to focus")
+            return
+        index = min(max(index, 0), len(shown) - 1)
+        link, sysid = key = shown[index].key
+        self.state = self.fleet.states[key]
         self.focused_in_fleet = True
-        self.ui = replace(self.ui, fleet_table=False, selected=ids.index(sysid), notice=f"focused on system {sysid}")
+        self.link_index = link
+        where = f" on link {link}" if self.links > 1 else ""
+        self.ui = replace(self.ui, fleet_table=False, selected=index, notice=f"focused on system {sysid}{where}")
+
+    def focused_key(self) -> fleet.VehicleKey | None:
+        """(link, system id) of the vehicle the monitor follows, None before one is heard."""
+        vehicle = self.state.vehicle
+        return None if vehicle is None else (self.link_index, vehicle.system_id)
+
+    def _next_mode_filter(self) -> None:
+        """The fleet table: only the next mode the fleet is in (by name), after the last one all again."""
+        choices = [""] + fleet.modes(self.fleet)
+        at = choices.index(self.ui.mode_filter) if self.ui.mode_filter in choices else 0
+        mode = choices[(at + 1) % len(choices)]
+        self.ui = replace(self.ui, mode_filter=mode, selected=0,
+                          notice=f"mode filter: {mode}" if mode else "mode filter off")
 
     def step(self) -> None:
         before = events.mark(self.state)
         state, apply, view = self.state, model.apply, self.fleet
         separate = not self.focused_in_fleet
         shared = state if separate else None
+        followed = self.link_index
         for time_s, msg in self.source.receive():
+            link = getattr(msg, "gcs_link", 0)
+            if link != followed:
+                fleet.apply(view, msg, time_s, getattr(msg, "gcs_source", None), None, link)
+                continue
             if separate:
                 apply(state, msg, time_s)
-            fleet.apply(view, msg, time_s, getattr(msg, "gcs_source", None), shared)
+            fleet.apply(view, msg, time_s, getattr(msg, "gcs_source", None), shared, link)
         now_s = self.source.clock()
         if separate:
             model.tick(state, now_s)
@@ -127,6 +176,8 @@ class Monitor:
         if self.pilot:
             self._fly(now_s)
             self._fly_fleet(now_s)
+            self._heartbeat_other_links(now_s)
+            self._ask_homes(now_s)
         for line in events.events(before, self.state):
             log.info("%s", line)
         self.on_turn(self)
@@ -136,7 +187,7 @@ class Monitor:
         vehicle = self.state.vehicle
         for message in out:
             target = (vehicle.system_id, vehicle.component_id) if vehicle else (0, 0)
-            self.source.send(message, *target)
+            self.source.send(message, *target, link=self.link_index)
         if self.pilot.notices:
             self.ui = replace(self.ui, notice=self.pilot.notices[-1])
             self.pilot.notices.clear()
@@ -146,19 +197,48 @@ class Monitor:
 
     def _fly_fleet(self, now_s: float) -> None:
         """--fleet-goto: each listed vehicle's own pilot, addressed to that vehicle only."""
-        for sysid, goto in self.options.fleet_goto:
-            state = self.fleet.states.get(sysid)
+        for key, goto in self.options.fleet_goto:
+            state = self.fleet.states.get(key)
             if state is None or state.vehicle is None:
                 continue
-            pilot = self.fleet_pilots.get(sysid)
+            link, sysid = key
+            pilot = self.fleet_pilots.get(key)
             if pilot is None:
-                pilot = self.fleet_pilots[sysid] = Pilot(now_s)
+                pilot = self.fleet_pilots[key] = Pilot(now_s)
                 pilot.submit(state, goto, now_s)
-                log.info("system %d: goto %g %g %g", sysid, goto.north_m, goto.east_m, goto.down_m)
+                where = f" on link {link}" if self.links > 1 else ""
+                log.info("system %d%s: goto %g %g %g", sysid, where, goto.north_m, goto.east_m, goto.down_m)
             state, out = pilot.step(state, now_s)
-            self.fleet.states[sysid] = state
+            self.fleet.states[key] = state
             for message in out:
-                self.source.send(message, sysid, state.vehicle.component_id)
+                self.source.send(message, sysid, state.vehicle.component_id, link=link)
+
+    def _heartbeat_other_links(self, now_s: float) -> None:
+        """Each link its own ground-station HEARTBEAT at 1 Hz (the pilot's goes out on the followed link)."""
+        if self.links < 2 or now_s < self._next_heartbeat_s:
+            return
+        self._next_heartbeat_s = now_s + HEARTBEAT_PERIOD_S
+        for link in range(self.links):
+            if link != self.link_index:
+                self.source.send(GcsHeartbeat(), 0, 0, link=link)
+
+    def _ask_homes(self, now_s: float) -> None:
+        """Ask the fleet's vehicles without a HOME_POSITION for one (REQUEST_MESSAGE), a few per sweep;
+        the followed vehicle's pilot asks for its own."""
+        if now_s < self._next_home_sweep_s or len(self.fleet.states) < 2:
+            return
+        self._next_home_sweep_s = now_s + HOME_SWEEP_PERIOD_S
+        asked, budget = self._home_asked_s, HOME_REQUESTS_PER_SWEEP
+        request = CommandLong(mavlink.MAV_CMD_REQUEST_MESSAGE, (mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0))
+        for key, state in self.fleet.states.items():
+            if state.home is not None or state.vehicle is None or state is self.state \
+                    or now_s < asked.get(key, -math.inf) + HOME_REQUEST_PERIOD_S:
+                continue
+            asked[key] = now_s
+            self.source.send(request, key[1], state.vehicle.component_id, link=key[0])
+            budget -= 1
+            if not budget:
+                break
 
     def elapsed_s(self) -> float:
         return self.source.clock() - self.state.started_s
@@ -181,9 +261,11 @@ class Monitor:
     def summary(self) -> dict:
         setpoints = self.pilot.setpoints_sent if self.pilot else 0
         summary = build_summary(self.state, self.source.clock(), setpoints, self.options.connect)
+        summary["links"] = self.options.links or [self.options.connect]
         summary["fleet"] = fleet_summary(self.fleet, self.source.clock(),
-                                         {s: p.setpoints_sent for s, p in self.fleet_pilots.items()})
-        summary["fleet_conflicts"] = sorted(self.fleet.conflicts)
+                                         {k: p.setpoints_sent for k, p in self.fleet_pilots.items()}, summary["links"])
+        summary["fleet_conflicts"] = [sysid for _, sysid in sorted(self.fleet.conflicts)] if self.links == 1 else \
+            [list(key) for key in sorted(self.fleet.conflicts)]
         return summary
 
     def exit_code(self) -> int:
@@ -231,7 +313,7 @@ def run_screen(monitor: Monitor) -> int:
     from rich.console import Console
     from rich.live import Live
 
-    from gcs.fleetview import render_fleet
+    from gcs.fleetview import per_page, render_fleet
     from gcs.terminal import cbreak, read_keys
     from gcs.view import render
 
@@ -242,8 +324,10 @@ def run_screen(monitor: Monitor) -> int:
     def draw():
         width, height = console.size
         if monitor.ui.fleet_table and len(monitor.fleet.states) > 1:
+            if monitor.ui.page_rows != per_page(height):
+                monitor.ui = replace(monitor.ui, page_rows=per_page(height))
             return render_fleet(monitor.fleet, monitor.ui, monitor.source.clock(), width, height,
-                                monitor.options.title)
+                                monitor.options.title, monitor.focused_key())
         return render(monitor.state, monitor.ui, monitor.source.clock(), width, height,
                       monitor.options.title, replay=monitor.options.replay)
 

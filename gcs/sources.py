@@ -1,7 +1,8 @@
 """Where messages come from: a live link, or a tlog being replayed. Both give (time_s, msg) pairs.
 
 A source has clock() (its current time in seconds), receive() (messages ready now, each with the time
-it arrived), fds() (descriptors to wait on), send() (live only) and finished (replay only).
+it arrived; with several links each message's `gcs_link` is its link's index, else there is none and
+the link is 0), fds() (descriptors to wait on), send() (live only) and finished (replay only).
 """
 
 import time
@@ -16,32 +17,47 @@ REPLAY_BATCH = 500
 
 
 class LiveSource:
-    """The vehicle link; times are time.monotonic() seconds."""
+    """The vehicle links (one per --connect URL, in order); times are time.monotonic() seconds.
+
+    Each message received carries `gcs_link`, the index of the link it came in on (gcs.fleet keys
+    vehicles by it); send() goes out on one link, with that link's own sequence numbers and signing.
+    """
 
     can_send = True
     finished = False
 
-    def __init__(self, link: Link):
-        self.link = link
-        self.signing = link.signing
+    def __init__(self, link: Link | list[Link]):
+        self.links = list(link) if isinstance(link, (list, tuple)) else [link]
+        self.link = self.links[0]
+        self.signing = self.link.signing
 
     @staticmethod
     def clock() -> float:
         return time.monotonic()
 
     def receive(self) -> list[tuple[float, object]]:
-        messages = self.link.receive()
-        now_s = self.clock()
-        return [(now_s, msg) for msg in messages]
+        if len(self.links) == 1:
+            messages = self.link.receive()
+            now_s = self.clock()
+            return [(now_s, msg) for msg in messages]
+        out = []
+        for index, link in enumerate(self.links):
+            messages = link.receive()
+            now_s = self.clock()
+            for msg in messages:
+                msg.gcs_link = index
+                out.append((now_s, msg))
+        return out
 
     def fds(self) -> list[int]:
-        return self.link.fds()
+        return [fd for link in self.links for fd in link.fds()]
 
-    def send(self, message: Outgoing, target_system: int, target_component: int) -> None:
-        self.link.send(message, target_system, target_component)
+    def send(self, message: Outgoing, target_system: int, target_component: int, link: int = 0) -> None:
+        self.links[link].send(message, target_system, target_component)
 
     def close(self) -> None:
-        self.link.close()
+        for link in self.links:
+            link.close()
 
 
 class ReplaySource:
@@ -84,7 +100,7 @@ class ReplaySource:
     def fds() -> list[int]:
         return []
 
-    def send(self, message: Outgoing, target_system: int, target_component: int) -> None:
+    def send(self, message: Outgoing, target_system: int, target_component: int, link: int = 0) -> None:
         raise RuntimeError("a replay sends nothing")
 
     def close(self) -> None:

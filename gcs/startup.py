@@ -22,8 +22,10 @@ class Session:
     """What a run needs: where messages come from, the screen title, the link's description (URL or
     replayed file) and a hook called every turn (tlog flushing, watching the simulator)."""
 
-    def __init__(self, source, title: str, connect: str, on_turn: Callable):
+    def __init__(self, source, title: str, connect: str, on_turn: Callable, links: list[str] = ()):
         self.source, self.title, self.connect, self.on_turn = source, title, connect, on_turn
+        self.links = list(links) or [connect]
+        """The URL of each link, in order (the link index of gcs.fleet's keys)."""
 
 
 def _fail(message: str) -> None:
@@ -39,7 +41,7 @@ def _sitl_connection(args) -> tuple[str, list[str]]:
     if port is None and args.connect is None:
         port = free_udp_port()
         sitl_args = ["--udp", str(port)] + sitl_args
-    connect = args.connect or f"udpin:127.0.0.1:{port}"
+    connect = args.connect[0] if args.connect else f"udpin:127.0.0.1:{port}"
     return connect, sitl_args
 
 
@@ -66,9 +68,11 @@ def open_session(args):
             yield Session(source, f"gcs-monitor · replay {args.replay}", args.replay, lambda monitor: None)
             return
         sitl_args = None
-        connect = args.connect or DEFAULT_CONNECT
+        urls = args.connect or [DEFAULT_CONNECT]
         if args.sitl is not None:
             connect, sitl_args = _sitl_connection(args)
+            urls = [connect]
+        connect = " ".join(urls)
         tlog = None
         if args.tlog:
             try:
@@ -76,13 +80,18 @@ def open_session(args):
             except OSError as error:
                 _fail(f"--tlog: cannot write {args.tlog}: {error.strerror}")
             stack.callback(tlog.close)
-        try:
-            link = Link(connect, args.forward, record=tlog.write if tlog else None, signing_key=args.signing_key)
-        except (OSError, ValueError) as error:
-            _fail(f"cannot open {connect}: {getattr(error, 'strerror', None) or error}")
-        source = LiveSource(link)
+        links = []
+        for url in urls:
+            try:
+                links.append(Link(url, args.forward, record=tlog.write if tlog else None,
+                                  signing_key=args.signing_key))
+            except (OSError, ValueError) as error:
+                for link in links:
+                    link.close()
+                _fail(f"cannot open {url}: {getattr(error, 'strerror', None) or error}")
+        source = LiveSource(links)
         stack.callback(source.close)
-        title = f"gcs-monitor · {connect}"
+        title = f"gcs-monitor · {connect}" if len(urls) == 1 else f"gcs-monitor · {len(urls)} links {connect}"
         watchers = [lambda monitor: tlog.flush_if_due()] if tlog else []
         if sitl_args is not None:
             child = SitlChild(sitl_command(args.sitl_command) + sitl_args)
@@ -97,4 +106,4 @@ def open_session(args):
         def on_turn(monitor) -> None:
             for watch in watchers:
                 watch(monitor)
-        yield Session(source, title, connect, on_turn)
+        yield Session(source, title, connect, on_turn, urls)

@@ -140,11 +140,14 @@ def build_summary(state: GcsState, now_s: float, setpoints_sent: int, connect: s
     }
 
 
-def fleet_summary(fleet: FleetView, now_s: float, setpoints_sent: dict[int, int]) -> list[dict]:
-    """A section per vehicle on the link (by system id): identity, error statistics, link, final."""
+def fleet_summary(fleet: FleetView, now_s: float, setpoints_sent: dict[tuple[int, int], int],
+                  links: list[str] = ()) -> list[dict]:
+    """A section per vehicle, by (link, system id): link_index and its URL (connect), identity, error
+    statistics, link statistics, final values."""
     out = []
-    for system_id in sorted(fleet.states):
-        state = fleet.states[system_id]
-        out.append({"system_id": system_id, "conflict": system_id in fleet.conflicts,
-                    **_section(state, now_s, setpoints_sent.get(system_id, 0))})
+    for key in sorted(fleet.states):
+        link, system_id = key
+        state = fleet.states[key]
+        out.append({"system_id": system_id, "link_index": link, "connect": links[link] if link < len(links) else None,
+                    "conflict": key in fleet.conflicts, **_section(state, now_s, setpoints_sent.get(key, 0))})
     return out

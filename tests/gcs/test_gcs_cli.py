@@ -18,6 +18,13 @@ from gcs import actions, cli
     (["--connect", "14550"], "argument --connect: expected a pymavlink URL"),
     (["--connect", "udpin:0.0.0.0:99999"], "argument --connect: expected HOST:PORT with PORT 1-65535"),
     (["--forward", "udpout:host"], "argument --forward: expected HOST:PORT"),
+    (["--connect", "udpin:0.0.0.0:14553-14550"], "argument --connect: expected a port range FIRST-LAST"),
+    (["--connect", "udpin:0.0.0.0:65535-65536"], "argument --connect: expected a port range FIRST-LAST within 1-65535"),
+    (["--connect", "udpin:0.0.0.0:1000-2000"], "argument --connect: at most 64 links, got 1001"),
+    (["--connect", "udpin:0.0.0.0:14550-14551", "--connect", "udpin:0.0.0.0:14551"],
+     "argument --connect: a URL given twice"),
+    (["--connect", "udpin:0.0.0.0:14550-14551", "--forward", "udpout:127.0.0.1:14560"],
+     "argument --forward: bridges one link"),
     (["--target-system", "300"], "argument --target-system: must be an integer 0-255, got 300"),
     (["--target-system", "1.5"], "argument --target-system: expected an integer 0-255, got '1.5'"),
     (["--refresh-hz", "100"], "argument --refresh-hz: must be a rate 1-30 Hz, got 100"),
@@ -57,3 +64,22 @@ def test_good_flags_become_actions(tmp_path):
                            "--sitl", "--speed", "2"])
     assert args.start_actions == [actions.SetParam("SMC_ETA1", 2.0), actions.Goto(0.8, 0.8, -0.8, None)]
     assert args.headless and args.sitl == ["--speed", "2"]
+
+
+def test_several_links_and_port_ranges_in_order(tmp_path):
+    args = cli.parse_args(["--connect", "udpin:0.0.0.0:14550-14552", "--connect", "tcp:127.0.0.1:5760"])
+    assert args.connect == ["udpin:0.0.0.0:14550", "udpin:0.0.0.0:14551", "udpin:0.0.0.0:14552",
+                            "tcp:127.0.0.1:5760"]
+    assert cli.parse_args(["--connect", "udpin:0.0.0.0:14550"]).connect == ["udpin:0.0.0.0:14550"]
+    goto = tmp_path / "fleet.goto"
+    goto.write_text("2:5 1 0 -1\n7 0 1 -1\n")
+    args = cli.parse_args(["--connect", "udpin:0.0.0.0:14550-14552", "--fleet-goto", str(goto)])
+    assert [key for key, _ in args.fleet_goto_entries] == [(2, 5), (0, 7)]
+
+
+def test_a_fleet_goto_vehicle_on_a_link_not_given_is_an_error(tmp_path, capsys):
+    goto = tmp_path / "fleet.goto"
+    goto.write_text("3:5 1 0 -1\n")
+    with pytest.raises(SystemExit):
+        cli.parse_args(["--connect", "udpin:0.0.0.0:14550-14551", "--fleet-goto", str(goto)])
+    assert "argument --fleet-goto: vehicle 3:5 is on link 3, but there are 2 links (0-1)" in capsys.readouterr().err
