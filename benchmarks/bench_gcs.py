@@ -19,6 +19,12 @@ default 5 Hz through rich Live onto a Console(file=io.StringIO()), 120 x 40) ove
 of simulated time. Every measurement is a fresh child process; variants run interleaved per round.
 --from-tlog measures a recorded log instead (e.g. `gcs-monitor --sitl --speed 10 --goto 0.8 0.8 -0.8
 --duration 26 --tlog real.tlog`: about 50k messages of the real sitl-quad).
+
+The fleet case (`--only fleet` runs it alone): 1000 vehicles over 4 links (system ids 1-250 on each)
+streaming sitl-quad's --streams fleet profile (about 35,000 messages/s), the monitor taking every
+datagram as gcs.link does (gcs.fastwire), every message applied, the fleet screen (the table sorted by
+error/2-sigma with the map beside it, 160 x 50) drawn at 5 Hz, over --fleet-s simulated seconds: its
+CPU share of one core beside pymavlink's bare parse_buffer of the same datagrams in the same round.
 """
 
 from __future__ import annotations
@@ -279,11 +285,184 @@ def child_screen(path: str, seconds: float) -> dict:
             "cpu_share": cpu_s / seconds}
 
 
-def _run_child(kind: str, path: str, root: Path | None, seconds: float) -> dict:
+FLEET_VEHICLES = 1000
+FLEET_LINKS = 4
+FLEET_RATES_HZ = {"HEARTBEAT": 1.0, "GLOBAL_POSITION_INT": 10.0, "ATTITUDE": 10.0, "LOCAL_POSITION_NED": 10.0,
+                  "SIM_STATE": 2.0, "HIL_STATE_QUATERNION": 2.0}
+"""sitl-quad's --streams fleet (sitl.mav.protocol.FLEET_STREAM_RATES_HZ; checked in fleet_datagrams)."""
+FLEET_SPACING_M = 5.0
+FLEET_SCREEN = (160, 50)
+"""Columns, lines of the fleet screen: the table with the map beside it."""
+
+
+def fleet_datagrams(seconds: float, vehicles: int = FLEET_VEHICLES, links: int = FLEET_LINKS) -> list[list[bytes]]:
+    """Per 10 ms tick, the datagrams that arrive in it: (link, frame) pairs of `vehicles` vehicles over
+    `links` links (system ids 1.. on each link, repeating across links), each streaming the fleet
+    profile, its home on a grid FLEET_SPACING_M apart, each vehicle's HOME_POSITION after its first HEARTBEAT."""
+    from sitl.mav.protocol import FLEET_STREAM_RATES_HZ
+    assert {k: v for k, v in FLEET_STREAM_RATES_HZ.items() if v} == FLEET_RATES_HZ
+    per_link = -(-vehicles // links)
+    side = math.ceil(math.sqrt(vehicles))
+    encoders = []
+    homes_sent: set[int] = set()
+    for index in range(vehicles):
+        link, sysid = divmod(index, per_link)
+        mav = mavlink.MAVLink(None, srcSystem=sysid + 1, srcComponent=1)
+        north0, east0 = FLEET_SPACING_M * (index // side), FLEET_SPACING_M * (index % side)
+        lat0 = HOME_LAT_DEG + math.degrees(north0 / EARTH_RADIUS_M)
+        lon0 = HOME_LON_DEG + math.degrees(east0 / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG))))
+        encoders.append((link, mav, lat0, lon0, index))
+    periods = {name: round(1.0 / (rate * TICK_S)) for name, rate in FLEET_RATES_HZ.items()}
+    ticks: list[list[tuple[int, bytes]]] = []
+    for tick in range(int(seconds / TICK_S) + 1):
+        t_s = 1.0 + tick * TICK_S
+        due = []
+        for link, mav, lat0, lon0, index in encoders:
+            phase = index % 10  # spread the vehicles' periods over the ticks, as the real fleet does
+            names = [n for n, p in periods.items() if (tick + phase) % p == 0]
+            if "HEARTBEAT" in names and index not in homes_sent:  # the answer to the station's request
+                names.append("HOME_POSITION")
+                homes_sent.add(index)
+            for name in names:
+                due.append((link, _frame(mav, _fleet_message(mav, name, t_s, lat0, lon0, index))))
+        ticks.append(due)
+    return ticks
+
+
+def _fleet_message(mav, name: str, t_s: float, lat0: float, lon0: float, index: int):
+    """One fleet-profile message of vehicle `index` at t_s since boot: circling its home, estimate =
+    truth + a wobble (1 in 50 vehicles with a 2 m offset)."""
+    ms, us = int(t_s * 1000), int(t_s * 1e6)
+    north, east, down = math.cos(0.1 * t_s + index), math.sin(0.1 * t_s + index), -1.0
+    wobble = 0.005 * math.sin(7.3 * t_s + index) + (2.0 if index % 50 == 0 else 0.0)
+    roll, pitch, yaw = 0.02 * math.sin(t_s), 0.02 * math.cos(t_s), (0.1 * t_s) % (2 * math.pi) - math.pi
+    lat = lat0 + math.degrees(north / EARTH_RADIUS_M)
+    lon = lon0 + math.degrees(east / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
+    alt = HOME_ALT_M - down
+    if name == "HEARTBEAT":
+        return mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 129 | 28,
+                                    (6 << 16) if index % 3 else (4 << 16) | (3 << 24), mavlink.MAV_STATE_ACTIVE)
+    if name == "GLOBAL_POSITION_INT":
+        return mav.global_position_int_encode(ms, int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 1000, 0, 0, 0, 0)
+    if name == "ATTITUDE":
+        return mav.attitude_encode(ms, roll, pitch, yaw, 0.01, 0.01, 0.1)
+    if name == "LOCAL_POSITION_NED":
+        return mav.local_position_ned_encode(ms, north + wobble, east, down, 0, 0, 0)
+    if name == "SIM_STATE":
+        return mav.sim_state_encode(*_quaternion(roll, pitch, yaw), roll, pitch, yaw, 0, 0, 0, 0, 0, 0,
+                                    lat, lon, alt, 0, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7))
+    if name == "HIL_STATE_QUATERNION":
+        return mav.hil_state_quaternion_encode(us, _quaternion(roll, pitch, yaw), 0, 0, 0, int(lat * 1e7),
+                                               int(lon * 1e7), int(alt * 1000), 0, 0, 0, 10, 10, 0, 0, 0)
+    if name == "HOME_POSITION":
+        return mav.home_position_encode(int(lat0 * 1e7), int(lon0 * 1e7), int(HOME_ALT_M * 1000), 0, 0, 0,
+                                        [1, 0, 0, 0], 0, 0, 0, us)
+    raise KeyError(name)
+
+
+def child_fleet_parse(seconds: float) -> dict:
+    """The baseline: pymavlink's parse_buffer of every datagram of the fleet case (a parser per link)."""
+    ticks = fleet_datagrams(seconds)
+    parsers = [mavlink.MAVLink(None) for _ in range(FLEET_LINKS)]
+    for parser in parsers:
+        parser.robust_parsing = True
+    count = 0
+    start = time.process_time()
+    for due in ticks:
+        for link, frame in due:
+            count += len(parsers[link].parse_buffer(frame) or [])
+    cpu_s = time.process_time() - start
+    return {"messages": count, "cpu_s": cpu_s, "seconds": seconds, "cpu_share": cpu_s / seconds}
+
+
+class _PacedFleetSource:
+    """The fleet case's datagrams, tick by tick on a simulated clock, decoded as gcs.link decodes a UDP
+    datagram (gcs.fastwire, pymavlink's parser of the link for the rest), each message tagged with its link."""
+
+    can_send = False
+    finished = False
+
+    def __init__(self, ticks: list):
+        from gcs.mav import mavlink as gcs_mavlink
+        self.parsers = [gcs_mavlink.MAVLink(None) for _ in range(FLEET_LINKS)]
+        for parser in self.parsers:
+            parser.robust_parsing = True
+        self.ticks, self.tick, self.now_s, self.messages = ticks, 0, 0.0, 0
+
+    def clock(self) -> float:
+        return self.now_s
+
+    def receive(self) -> list:
+        out = []
+        parsers = self.parsers
+        try:
+            from gcs.fastwire import AVAILABLE, decode_datagram
+        except ImportError:  # a revision before gcs.fastwire
+            AVAILABLE = False
+        while self.tick < len(self.ticks) and self.tick * TICK_S <= self.now_s:
+            for link, frame in self.ticks[self.tick]:
+                if AVAILABLE:  # gcs.link's path for a UDP datagram
+                    out += [(self.now_s, msg) for msg in
+                            decode_datagram(frame, link, ("127.0.0.1", 14600 + link), parsers[link].parse_buffer)]
+                    continue
+                for msg in parsers[link].parse_buffer(frame) or []:
+                    msg.gcs_link = link
+                    out.append((self.now_s, msg))
+            self.tick += 1
+        self.messages += len(out)
+        return out
+
+    @staticmethod
+    def fds() -> list:
+        return []
+
+
+def child_fleet_screen(seconds: float) -> dict:
+    """The monitor over the fleet case: every message applied, the fleet screen (table + map) drawn at
+    the default refresh through rich Live onto a Console(file=io.StringIO()) of FLEET_SCREEN."""
+    from rich.console import Console
+    from rich.live import Live
+    from gcs.runner import Monitor, RunOptions
+    from gcs.fleetview import render_fleet
+    from gcs.keys import UiState
+    source = _PacedFleetSource(fleet_datagrams(seconds))
+    links = [f"udpin:0.0.0.0:{14550 + k}" for k in range(FLEET_LINKS)]
+    monitor = Monitor(source, RunOptions(title="bench", connect=" ".join(links), links=links))
+    width, height = FLEET_SCREEN
+    console = Console(file=io.StringIO(), width=width, height=height, force_terminal=True, color_system="truecolor")
+    ui = UiState(map=True, sort="error/2σ")
+    draw = lambda: render_fleet(monitor.fleet, ui, source.clock(), width, height, "bench",  # noqa: E731
+                                monitor.focused_key())
+    turns, draws, next_draw_s = int(seconds / SCREEN_TURN_S), 0, 0.0
+    draw_cpu_s = 0.0
+    with Live(draw(), console=console, screen=True, auto_refresh=False, redirect_stderr=False,
+              redirect_stdout=False) as live:
+        start = time.process_time()
+        for turn in range(1, turns + 1):
+            source.now_s = turn * SCREEN_TURN_S
+            monitor.step()
+            if source.now_s >= next_draw_s:
+                drawing_s = time.process_time()
+                live.update(draw(), refresh=True)
+                draw_cpu_s += time.process_time() - drawing_s
+                draws += 1
+                next_draw_s = source.now_s + 1.0 / SCREEN_REFRESH_HZ
+            if console.file.tell() > 1 << 22:
+                console.file.seek(0)
+                console.file.truncate()
+        cpu_s = time.process_time() - start
+    placed = sum(1 for s in monitor.fleet.states.values() if s.home is not None)
+    return {"messages": source.messages, "cpu_s": cpu_s, "seconds": seconds, "draws": draws,
+            "cpu_share": cpu_s / seconds, "draw_share": draw_cpu_s / seconds,
+            "vehicles": len(monitor.fleet.states), "with_home": placed}
+
+
+def _run_child(kind: str, path: str, root: Path | None, seconds: float, fleet_s: float = 10.0) -> dict:
     env = dict(os.environ, MAVLINK20="1", OPENBLAS_NUM_THREADS="1")
     if root is not None:
         env["PYTHONPATH"] = str(root) + os.pathsep + env.get("PYTHONPATH", "")
-    args = [sys.executable, str(Path(__file__).resolve()), "--child", kind, "--tlog", path, "--screen-s", str(seconds)]
+    args = [sys.executable, str(Path(__file__).resolve()), "--child", kind, "--tlog", path, "--screen-s", str(seconds),
+            "--fleet-s", str(fleet_s)]
     done = subprocess.run(args, env=env, capture_output=True, text=True, check=True, cwd=tempfile.gettempdir())
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -308,12 +487,17 @@ def main() -> None:
     ap.add_argument("--screen-s", type=float, default=30.0, help="simulated seconds of the screen measurement")
     ap.add_argument("--baseline-rev", default="40510aa", help="git revision of the 'old' ground station ('' to skip)")
     ap.add_argument("--from-tlog", metavar="PATH", help="measure this tlog instead of a generated one")
+    ap.add_argument("--fleet-s", type=float, default=10.0,
+                    help="simulated seconds of the fleet case (1000 vehicles x the fleet streams over 4 links)")
+    ap.add_argument("--only", choices=("single", "fleet"), help="run only the one-vehicle cases or the fleet case")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--tlog", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         children = {"parse_buffer": child_parse_buffer, "pymavlink_reader": child_pymavlink_reader,
-                    "replay": child_replay, "screen": lambda p: child_screen(p, args.screen_s)}
+                    "replay": child_replay, "screen": lambda p: child_screen(p, args.screen_s),
+                    "fleet_parse": lambda p: child_fleet_parse(args.fleet_s),
+                    "fleet_screen": lambda p: child_fleet_screen(args.fleet_s)}
         print(json.dumps(children[args.child](args.tlog)))
         return
     with tempfile.TemporaryDirectory(prefix="bench-gcs-") as tmp:
@@ -325,20 +509,28 @@ def main() -> None:
         roots = {"new": REPO}
         if args.baseline_rev:
             roots = {"old": _extract(args.baseline_rev, Path(tmp) / "old"), **roots}
-        cases = {"pymavlink parse_buffer (all decoded)": ("parse_buffer", REPO),
-                 "pymavlink tlog reader (mavlink_connection)": ("pymavlink_reader", REPO)}
-        for name, root in roots.items():
-            cases[f"gcs-monitor --replay --headless, {name}"] = ("replay", root)
-        for name, root in roots.items():
-            cases[f"screen at 200 msg/s, 5 Hz refresh, {name}"] = ("screen", root)
+        cases = {}
+        if args.only != "fleet":
+            cases = {"pymavlink parse_buffer (all decoded)": ("parse_buffer", REPO),
+                     "pymavlink tlog reader (mavlink_connection)": ("pymavlink_reader", REPO)}
+            for name, root in roots.items():
+                cases[f"gcs-monitor --replay --headless, {name}"] = ("replay", root)
+            for name, root in roots.items():
+                cases[f"screen at 200 msg/s, 5 Hz refresh, {name}"] = ("screen", root)
+        if args.only != "single":
+            cases[FLEET_BASELINE] = ("fleet_parse", REPO)
+            cases[FLEET_CASE] = ("fleet_screen", REPO)
         results: dict[str, list[dict]] = {name: [] for name in cases}
         for _ in range(args.rounds):
             for name, (kind, root) in cases.items():
-                results[name].append(_run_child(kind, path, root, args.screen_s))
+                results[name].append(_run_child(kind, path, root, args.screen_s, args.fleet_s))
+    if args.only == "fleet":
+        _print_fleet(results, args.rounds)
+        return
     print(f"{count} records ({Path(path).name}), {args.rounds} interleaved rounds; medians (min .. max)")
     print(f"{'case':52s} {'messages per CPU second':>30s}")
     for name, runs in results.items():
-        if name.startswith("screen"):
+        if name.startswith(("screen", "fleet")):
             continue
         print(f"{name:52s} {_spread([r['messages'] / r['cpu_s'] for r in runs])}")
     print()
@@ -353,6 +545,34 @@ def main() -> None:
     print()
     print("replay summaries (north samples, RMS m):", "; ".join(f"{n.split(', ')[-1]} {v[0]}, {v[1]:.6f}"
                                                               for n, v in checks.items()))
+    if args.only != "single":
+        print()
+        _print_fleet(results, args.rounds)
+
+
+FLEET_BASELINE = "fleet: pymavlink parse_buffer of the datagrams"
+FLEET_CASE = "fleet: gcs-monitor, table + map at 5 Hz"
+
+
+def _print_fleet(results: dict, rounds: int) -> None:
+    """The fleet case: % of one core of the monitor and of pymavlink's bare parse of the same datagrams,
+    and their ratio per round."""
+    base, case = results[FLEET_BASELINE], results[FLEET_CASE]
+    first = case[0]
+    print(f"fleet case: {first['vehicles']} vehicles over {FLEET_LINKS} links x the fleet streams, "
+          f"{first['messages'] / first['seconds']:.0f} messages/s, {first['seconds']:g} simulated s, "
+          f"{first['draws']} draws ({FLEET_SCREEN[0]} x {FLEET_SCREEN[1]}); {rounds} interleaved rounds, "
+          f"medians (min .. max)")
+    print(f"{'case':52s} {'% of one core':>30s}")
+    for name, runs in ((FLEET_BASELINE, base), (FLEET_CASE, case)):
+        share = [100.0 * r["cpu_share"] for r in runs]
+        print(f"{name:52s} {statistics.median(share):9.2f}  ({min(share):.2f} .. {max(share):.2f})")
+    drawing = [100.0 * r["draw_share"] for r in case]
+    print(f"{'  of which drawing the screen':52s} {statistics.median(drawing):9.2f}  "
+          f"({min(drawing):.2f} .. {max(drawing):.2f})")
+    ratio = [c["cpu_share"] / b["cpu_share"] for b, c in zip(base, case)]
+    print(f"{'monitor / bare pymavlink parse, same round':52s} {statistics.median(ratio):9.2f}  "
+          f"({min(ratio):.2f} .. {max(ratio):.2f})")
 
 
 if __name__ == "__main__":

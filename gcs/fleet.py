@@ -5,8 +5,10 @@ the vehicle that sent it: the pair (index of the link it came in on, its system 
 vehicle's first vehicle HEARTBEAT, with target_system set so gcs.model keeps it on that vehicle. The
 same system id on two links is two vehicles (each link, a MAVLink network, has its own id space).
 `source` is where the datagram came from (a UDP address, or None when unknown, as in a replay): one
-system id heard on one link from two sources within CONFLICT_WINDOW_S is two vehicles with the same
-id, reported as a conflict instead of being merged into one.
+system id whose HEARTBEATs come on one link from two sources within CONFLICT_WINDOW_S is two vehicles
+with the same id, reported as a conflict instead of being merged into one (only HEARTBEATs are
+looked at: every vehicle sends one a second, and the other 34 messages a second of a fleet
+vehicle then cost nothing here).
 
 table(fleet, now_s, sort, filter, mode) is the fleet table's rows in the order the screen shows them:
 sorted (SORTS) and filtered (FILTERS, and a mode); the screen and the monitor's Enter (focus) both
@@ -72,6 +74,8 @@ class FleetView:
     """(link, system id) -> {source: when last heard (s)}."""
     conflicts: set[VehicleKey] = field(default_factory=set)
     """Vehicles heard from two sources at once on their link (sticky: shown until the monitor restarts)."""
+    next_tick_s: float = -math.inf
+    """When tick() next ticks the states."""
 
 
 def apply(fleet: FleetView, msg, now_s: float, source=None, applied: GcsState | None = None,
@@ -93,7 +97,7 @@ def apply(fleet: FleetView, msg, now_s: float, source=None, applied: GcsState | 
         else:
             state = GcsState(started_s=fleet.started_s, target_system=key[1])
         fleet.states[key] = state
-    if source is not None:
+    if source is not None and msg.get_type() == "HEARTBEAT":
         _heard(fleet, key, source, now_s)
     if state is not applied:
         model.apply(state, msg, now_s)
@@ -110,7 +114,16 @@ def _heard(fleet: FleetView, key: VehicleKey, source, now_s: float) -> None:
             fleet.conflicts.add(key)
 
 
+TICK_PERIOD_S = 0.1
+"""The fleet's states are ticked (rates, link loss, command time-outs) at most this often (s): ticking
+1000 states every 10 ms turn cost more than the screen."""
+
+
 def tick(fleet: FleetView, now_s: float) -> None:
+    """Advance every vehicle's time, at most once per TICK_PERIOD_S."""
+    if now_s < fleet.next_tick_s:
+        return
+    fleet.next_tick_s = now_s + TICK_PERIOD_S
     for state in fleet.states.values():
         model.tick(state, now_s)
 

@@ -13,11 +13,13 @@ link is signed again on its way to the vehicle (as MAVProxy's mavfwd_signing), s
 behind the monitor can command a signing vehicle without knowing the key.
 """
 
+import errno
 import logging
 import math
+import time
 from typing import Callable
 
-from gcs import outgoing
+from gcs import fastwire, outgoing
 from gcs.mav import mavlink, mavutil
 from gcs.model import is_bad
 from gcs.sanitize import safe_text
@@ -29,6 +31,7 @@ DEFAULT_CONNECT = f"udpin:0.0.0.0:{GCS_PORT}"
 """Where sitl-quad --udp 14550 (and PX4 SITL) sends: listen on the ground-station port."""
 MAX_MESSAGES_PER_POLL = 1000
 """Messages taken from one link in one poll, so the screen and the setpoint stream keep their rate."""
+UDP_MAX_DATAGRAM = 65535
 
 
 def open_connection(url: str):
@@ -54,16 +57,61 @@ def _drain(connection, name: str) -> list:
     return messages
 
 
+def _drain_datagrams(connection, name: str, link: int) -> list:
+    """Every message of the datagrams waiting on a UDP connection, decoded by gcs.fastwire (the
+    frequent telemetry) or by the connection's pymavlink parser (the rest, and anything odd), each
+    tagged with its link and the address it came from. The connection's clients are kept as
+    pymavlink's own receive keeps them (a udpin link answers every address it heard)."""
+    port, mav = connection.port, connection.mav
+    server = connection.udp_server
+    messages: list = []
+
+    def slow(data: bytes) -> list:
+        decoded = mav.parse_buffer(data) or []
+        for msg in decoded:
+            msg.gcs_link, msg.gcs_source = link, address
+        return decoded
+
+    while len(messages) < MAX_MESSAGES_PER_POLL:
+        try:
+            data, address = port.recvfrom(UDP_MAX_DATAGRAM)
+        except BlockingIOError:
+            break
+        except OSError as error:
+            if error.errno != errno.ECONNREFUSED:
+                log.warning("%s: receive failed: %s", name, safe_text(str(error)))
+            break
+        if server:
+            if address not in connection.clients:
+                connection.clients.add(address)
+            connection.clients_last_alive[address] = time.time()
+        elif connection.broadcast:
+            connection.last_address = address
+        try:
+            messages += fastwire.decode_datagram(data, link, address, slow)
+        except mavlink.MAVError as error:
+            log.warning("%s: receive failed: %s", name, safe_text(str(error)))
+    return messages
+
+
 class Link:
-    """The vehicle connection plus forward connections. Not thread-safe; poll from one loop."""
+    """The vehicle connection plus forward connections. Not thread-safe; poll from one loop.
+
+    `index`: the link's place among the monitor's links (each message received carries it as
+    gcs_link). An unsigned UDP link is read datagram by datagram through gcs.fastwire; a signed one,
+    and every other kind, through pymavlink's recv_msg."""
 
     def __init__(self, url: str, forward_urls: list[str] = (),
-                 record: Callable[[bytes], None] | None = None, signing_key: bytes | None = None):
+                 record: Callable[[bytes], None] | None = None, signing_key: bytes | None = None,
+                 index: int = 0):
         self.url = url
+        self.index = index
         self.connection = open_connection(url)
         self.signing = signing_key is not None
         if signing_key is not None:
             self.connection.setup_signing(signing_key, sign_outgoing=True)
+        self.fast = fastwire.AVAILABLE and not self.signing and isinstance(self.connection, mavutil.mavudp)
+        """Datagrams decoded by gcs.fastwire (else by pymavlink's recv_msg)."""
         self.forwards = [(forward_url, open_connection(forward_url)) for forward_url in forward_urls]
         self.record = record or (lambda frame: None)
         self.forwarded_out = 0
@@ -78,7 +126,13 @@ class Link:
 
     def receive(self) -> list:
         """Messages from the vehicle link, after forwarding them; frames from forward links go on to the vehicle."""
-        messages = _drain(self.connection, self.url)
+        if self.fast:
+            messages = _drain_datagrams(self.connection, self.url, self.index)
+        else:
+            messages = _drain(self.connection, self.url)
+            if self.index:
+                for msg in messages:
+                    msg.gcs_link = self.index
         for msg in messages:
             if is_bad(msg):
                 continue

@@ -206,8 +206,11 @@ def tick(state: GcsState, now_s: float) -> GcsState:
 def _heartbeat(state: GcsState, msg, now_s: float) -> None:
     if msg.get_srcComponent() != state.vehicle.component_id or not is_vehicle_heartbeat(msg):
         return
-    state.vehicle = replace(state.vehicle, mav_type=msg.type, autopilot=msg.autopilot, base_mode=msg.base_mode,
-                            custom_mode=msg.custom_mode, system_status=msg.system_status, mode=mode_name(msg))
+    vehicle = state.vehicle
+    if (vehicle.mav_type, vehicle.autopilot, vehicle.base_mode, vehicle.custom_mode, vehicle.system_status) != \
+            (msg.type, msg.autopilot, msg.base_mode, msg.custom_mode, msg.system_status) or not vehicle.mode:
+        state.vehicle = replace(vehicle, mav_type=msg.type, autopilot=msg.autopilot, base_mode=msg.base_mode,
+                                custom_mode=msg.custom_mode, system_status=msg.system_status, mode=mode_name(msg))
     linkstats.count_heartbeat(state.link, now_s)
 
 
@@ -236,13 +239,29 @@ def _estimate(state: GcsState, group: int, sample: Sample, source: str, now_s: f
     state.estimate_source = source
 
 
+def _estimate_without_sigma(state: GcsState, group: int, time_s: float, values: tuple[float, float, float],
+                            source: str, now_s: float) -> None:
+    """_estimate of a sample that carries no covariance (LOCAL_POSITION_NED, ATTITUDE), its Sample
+    built once with the last 2-sigma known (the fleet's most frequent messages: 20 a second per
+    vehicle)."""
+    a, b, c = estimation.GROUPS[group]
+    estimate, sigma = state.estimate, state.estimate_two_sigma
+    estimate[a], estimate[b], estimate[c] = values
+    if state.estimate_source == "ODOMETRY" and source != "ODOMETRY":
+        return
+    estimation.add_sample(state.errors, group, Sample(time_s, values, (sigma[a], sigma[b], sigma[c])),
+                          is_truth=False, now_s=now_s)
+    state.estimate_source = source
+
+
 def _local_position_ned(state, msg, now_s):
-    _estimate(state, 0, Sample(msg.time_boot_ms / 1e3, (msg.x, msg.y, msg.z)), "LOCAL_POSITION_NED+ATTITUDE", now_s)
+    _estimate_without_sigma(state, 0, msg.time_boot_ms / 1e3, (msg.x, msg.y, msg.z), "LOCAL_POSITION_NED+ATTITUDE",
+                            now_s)
 
 
 def _attitude(state, msg, now_s):
-    _estimate(state, 1, Sample(msg.time_boot_ms / 1e3, (msg.roll, msg.pitch, msg.yaw)),
-              "LOCAL_POSITION_NED+ATTITUDE", now_s)
+    _estimate_without_sigma(state, 1, msg.time_boot_ms / 1e3, (msg.roll, msg.pitch, msg.yaw),
+                            "LOCAL_POSITION_NED+ATTITUDE", now_s)
 
 
 def _odometry(state, msg, now_s):

@@ -20,7 +20,7 @@ class LiveSource:
     """The vehicle links (one per --connect URL, in order); times are time.monotonic() seconds.
 
     Each message received carries `gcs_link`, the index of the link it came in on (gcs.fleet keys
-    vehicles by it); send() goes out on one link, with that link's own sequence numbers and signing.
+    vehicles by it; gcs.link.Link tags them); send() goes out on one link, with that link's own sequence numbers and signing.
     """
 
     can_send = True
@@ -36,17 +36,11 @@ class LiveSource:
         return time.monotonic()
 
     def receive(self) -> list[tuple[float, object]]:
-        if len(self.links) == 1:
-            messages = self.link.receive()
-            now_s = self.clock()
-            return [(now_s, msg) for msg in messages]
         out = []
-        for index, link in enumerate(self.links):
+        for link in self.links:
             messages = link.receive()
             now_s = self.clock()
-            for msg in messages:
-                msg.gcs_link = index
-                out.append((now_s, msg))
+            out += [(now_s, msg) for msg in messages]
         return out
 
     def fds(self) -> list[int]:

@@ -81,10 +81,10 @@ def open_session(args):
                 _fail(f"--tlog: cannot write {args.tlog}: {error.strerror}")
             stack.callback(tlog.close)
         links = []
-        for url in urls:
+        for index, url in enumerate(urls):
             try:
                 links.append(Link(url, args.forward, record=tlog.write if tlog else None,
-                                  signing_key=args.signing_key))
+                                  signing_key=args.signing_key, index=index))
             except (OSError, ValueError) as error:
                 for link in links:
                     link.close()
