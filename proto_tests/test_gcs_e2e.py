@@ -288,3 +288,43 @@ def test_headless_monitor_follows_a_fleet_of_three_and_flies_two_of_them(process
         else:
             assert not section["vehicle"]["armed"] and section["commands"] == []
             assert math.hypot(*truth[0:2]) < 0.3 and abs(truth[2]) < 0.05
+
+
+TWO_LINK_FLIGHT_S = 16.0
+TWO_LINK_COUNT = 3
+TWO_LINK_GOTO = (1, 2, (0.8, 0.0, -1.0))
+"""(link, system id, NED point m): the one vehicle of the two fleets that is flown."""
+
+
+def test_headless_monitor_over_two_links_reports_every_vehicle_and_flies_one_by_link_and_id(processes, tmp_path):
+    """Two sitl-quad fleets with the same system ids (1-3), each on its own ground-station port: one
+    gcs-monitor on both links has six vehicles, no conflict, and `1:2` flies link 1's system 2 only."""
+    ports = [free_port(), free_port()]
+    for port in ports:
+        processes.sitl(port, "--count", str(TWO_LINK_COUNT), "--streams", "fleet", "--api-port-base", str(free_port()))
+    link, sysid, target = TWO_LINK_GOTO
+    goto_file = tmp_path / "fleet.goto"
+    goto_file.write_text(f"{link}:{sysid} {target[0]} {target[1]} {target[2]}\n")
+    summary_path = tmp_path / "summary.json"
+    monitor = processes.monitor(*[a for port in ports for a in ("--connect", f"udpin:127.0.0.1:{port}")],
+                                "--fleet-goto", str(goto_file), "--duration", str(TWO_LINK_FLIGHT_S),
+                                "--summary-json", str(summary_path))
+    code = monitor.wait_exit(TWO_LINK_FLIGHT_S + 30)
+    summary = read_summary(summary_path)
+    assert code == 0, monitor.output()[-2000:]
+    assert summary["links"] == [f"udpin:127.0.0.1:{port}" for port in ports]
+    sections = {(s["link_index"], s["system_id"]): s for s in summary["fleet"]}
+    assert sorted(sections) == [(k, s) for k in (0, 1) for s in range(1, TWO_LINK_COUNT + 1)]
+    assert summary["fleet_conflicts"] == []
+    for key, section in sections.items():
+        assert section["connect"] == f"udpin:127.0.0.1:{ports[key[0]]}"
+        assert section["link"]["heartbeats"] >= TWO_LINK_FLIGHT_S - 5, key
+        assert section["link"]["messages_per_type"].get("LOCAL_POSITION_NED", 0) > 50, key
+        assert section["error"]["north"]["samples"] > 5, f"{key}: its home was asked for and the truth paired"
+        truth = section["final"]["truth_ned_m"]
+        if key == (link, sysid):
+            assert section["vehicle"]["mode"] == "OFFBOARD" and section["vehicle"]["armed"]
+            assert math.dist(truth, target) < 0.2, truth
+        else:
+            assert not section["vehicle"]["armed"] and section["setpoints_sent"] == 0, key
+            assert math.hypot(*truth[0:2]) < 0.3 and abs(truth[2]) < 0.05, (key, truth)
