@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import math
 from typing import NamedTuple
 
-from gcs import linkstats, model
+from gcs import model
 from gcs.model import GcsState
 from sitl.mav.protocol import HEARTBEAT_TIMEOUT_S
 
@@ -128,16 +128,15 @@ def tick(fleet: FleetView, now_s: float) -> None:
         model.tick(state, now_s)
 
 
-def _norm(values) -> float:
-    return math.sqrt(sum(v * v for v in values))
-
-
 def row(state: GcsState, now_s: float, conflict: bool = False, link: int = 0) -> Row:
     vehicle = state.vehicle
     errors = state.errors
+    error, sigma, estimate = errors.last_error, errors.last_two_sigma, state.estimate
+    last_s = state.link.last_heartbeat_s
     return Row(state.target_system, vehicle.mode if vehicle else "", bool(vehicle and vehicle.armed),
-               *state.estimate[:3], _norm(errors.last_error[:3]), _norm(errors.last_two_sigma[:3]),
-               linkstats.heartbeat_age_s(state.link, now_s), conflict, link)
+               estimate[0], estimate[1], estimate[2], math.hypot(error[0], error[1], error[2]),
+               math.hypot(sigma[0], sigma[1], sigma[2]), None if last_s is None else max(0.0, now_s - last_s),
+               conflict, link)
 
 
 def rows(fleet: FleetView, now_s: float) -> list[Row]:

@@ -2,7 +2,7 @@
 
 Pure: no terminal, no clock. Every vehicle of the fleet is placed at its estimated north/east
 position (LOCAL_POSITION_NED, or ODOMETRY) shifted by its home's offset from a common origin: the
-first HOME_POSITION heard (gcs.fleet's first vehicle, by key, with a home). A vehicle's local NED
+HOME_POSITION of the first vehicle (by (link, system id)) that has one. A vehicle's local NED
 frame has its origin where HOME_POSITION's x, y say home is, so the vehicle is at
 origin->home (flat earth, gcs.geo) + (estimate - home's local x, y). A vehicle with no home yet, or
 no estimate yet, is counted as not placed.
@@ -45,25 +45,36 @@ def _offset_m(home: Home, origin: Home) -> tuple[float, float]:
     return north, east
 
 
+_OFFSETS: dict[tuple[Home, Home], tuple[float, float]] = {}
+"""(home, origin) -> the home's offset from the origin (m): homes seldom change, so each is worked out once."""
+_OFFSETS_KEEP = 100_000
+
+
 def placements(fleet: FleetView, now_s: float) -> tuple[list[Placed], int]:
     """(the vehicles placed on the common origin's north/east, how many could not be placed)."""
     states = fleet.states
-    origin = next((states[k].home for k in sorted(states) if states[k].home is not None), None)
+    first = min((k for k, s in states.items() if s.home is not None), default=None)
+    origin = None if first is None else states[first].home
     placed, missing = [], 0
+    offsets = _OFFSETS
+    if len(offsets) > _OFFSETS_KEEP:
+        offsets.clear()
     for key, state in states.items():
         home, estimate = state.home, state.estimate
         north, east = estimate[0], estimate[1]
         if home is None or origin is None or north != north or east != east:
             missing += 1
             continue
-        home_north, home_east = _offset_m(home, origin)
+        offset = offsets.get((home, origin))
+        if offset is None:
+            offset = offsets[(home, origin)] = _offset_m(home, origin)
         errors = state.errors
         error = errors.last_error
         sigma = errors.last_two_sigma
         error_sq = error[0] * error[0] + error[1] * error[1] + error[2] * error[2]
         sigma_sq = sigma[0] * sigma[0] + sigma[1] * sigma[1] + sigma[2] * sigma[2]
         last_s = state.link.last_heartbeat_s
-        placed.append(Placed(key, home_north + north - home.north_m, home_east + east - home.east_m,
+        placed.append(Placed(key, offset[0] + north - home.north_m, offset[1] + east - home.east_m,
                              error_sq > sigma_sq, last_s is None or now_s - last_s > STALE_LINK_S))
     return placed, missing
 
@@ -91,40 +102,38 @@ def fleet_map(fleet: FleetView, focused: VehicleKey | None, now_s: float, width:
             [Text(" " * columns)] * rows
     per_column, top, left = _scale(placed, columns, rows)
     per_row = per_column * CELL_ASPECT
-    count = [0] * (columns * rows)
-    bad = [False] * (columns * rows)
-    fresh = [False] * (columns * rows)
-    focus_cell = -1
+    cells: dict[int, list] = {}
+    """Occupied cell (row * columns + column) -> [vehicles, any outside 2-sigma, any fresh, focused]."""
     for p in placed:
         column = min(columns - 1, max(0, round((p.east_m - left) / per_column)))
         row = min(rows - 1, max(0, round((top - p.north_m) / per_row)))
-        cell = row * columns + column
-        count[cell] += 1
-        bad[cell] = bad[cell] or p.outside_two_sigma
-        fresh[cell] = fresh[cell] or not p.stale
-        if p.key == focused:
-            focus_cell = cell
+        cell = cells.get(row * columns + column)
+        if cell is None:
+            cells[row * columns + column] = [1, p.outside_two_sigma, not p.stale, p.key == focused]
+        else:
+            cell[0] += 1
+            cell[1] = cell[1] or p.outside_two_sigma
+            cell[2] = cell[2] or not p.stale
+            cell[3] = cell[3] or p.key == focused
     outside = sum(p.outside_two_sigma for p in placed)
     caption = (f"map: north ↑ east → · 1 column = {per_column:.3g} m · {len(placed)} placed"
                f" · {outside} outside 2σ (red){not_placed}")
+    grid = [[" "] * columns for _ in range(rows)]
+    styled: list[list[tuple[int, str]]] = [[] for _ in range(rows)]
+    for at, (count, bad, fresh, has_focus) in cells.items():
+        row, column = divmod(at, columns)
+        if has_focus:
+            char, style = "@", FOCUS
+        else:
+            char = "•" if count == 1 else (str(count) if count < 10 else "+")
+            style = RED if bad else ("" if fresh else DIM)
+        grid[row][column] = char
+        if style:
+            styled[row].append((column, style))
     lines = [Text(caption[:columns], style="dim", no_wrap=True)]
-    for row in range(rows):
-        line = Text(no_wrap=True)
-        run, run_style = [], ""
-        for cell in range(row * columns, (row + 1) * columns):
-            n = count[cell]
-            if not n:
-                char, style = " ", ""
-            elif cell == focus_cell:
-                char, style = "@", FOCUS
-            else:
-                char = "•" if n == 1 else (str(n) if n < 10 else "+")
-                style = RED if bad[cell] else ("" if fresh[cell] else DIM)
-            if style != run_style and run:
-                line.append("".join(run), run_style)
-                run = []
-            run_style = style
-            run.append(char)
-        line.append("".join(run), run_style)
+    for chars, styles in zip(grid, styled):
+        line = Text("".join(chars), no_wrap=True)
+        for column, style in styles:
+            line.stylize(style, column, column + 1)
         lines.append(line)
     return lines
