@@ -128,12 +128,14 @@ def tick(fleet: FleetView, now_s: float) -> None:
         model.tick(state, now_s)
 
 
-def row(state: GcsState, now_s: float, conflict: bool = False, link: int = 0) -> Row:
+def row(state: GcsState, now_s: float, conflict: bool = False, link: int = 0, system_id: int | None = None) -> Row:
+    """The table's line of one vehicle. `system_id`: its key's (the monitor's own state of the vehicle it
+    follows has target_system 0 when it locked onto the first vehicle heard)."""
     vehicle = state.vehicle
     errors = state.errors
     error, sigma, estimate = errors.last_error, errors.last_two_sigma, state.estimate
     last_s = state.link.last_heartbeat_s
-    return Row(state.target_system, vehicle.mode if vehicle else "", bool(vehicle and vehicle.armed),
+    return Row(state.target_system if system_id is None else system_id, vehicle.mode if vehicle else "", bool(vehicle and vehicle.armed),
                estimate[0], estimate[1], estimate[2], math.hypot(error[0], error[1], error[2]),
                math.hypot(sigma[0], sigma[1], sigma[2]), None if last_s is None else max(0.0, now_s - last_s),
                conflict, link)
@@ -141,7 +143,7 @@ def row(state: GcsState, now_s: float, conflict: bool = False, link: int = 0) ->
 
 def rows(fleet: FleetView, now_s: float) -> list[Row]:
     """Every vehicle, by (link, system id)."""
-    return [row(fleet.states[k], now_s, k in fleet.conflicts, k[0]) for k in sorted(fleet.states)]
+    return [row(fleet.states[k], now_s, k in fleet.conflicts, k[0], k[1]) for k in sorted(fleet.states)]
 
 
 def _error_order(r: Row) -> tuple:

@@ -317,6 +317,8 @@ def test_commands_go_out_on_the_focused_vehicles_link_only_and_each_link_gets_a_
     assert sorted(monitor.fleet.states) == [(0, 1), (0, 2), (1, 1), (1, 2)]
     beats = {link for link, _, kind, _ in source.sent if kind == "GcsHeartbeat"}
     assert beats == {0, 1}
+    ids = [r.system_id for r in monitor.table()]
+    assert ids == [1, 2, 1, 2], "the followed vehicle's row shows its own id (its state follows 'the first heard')"
     monitor.on_key("s")
     monitor.on_key("s")  # sorted by armed: (1, 2) first
     monitor.on_key("\r")
