@@ -135,7 +135,8 @@ def row(state: GcsState, now_s: float, conflict: bool = False, link: int = 0, sy
     errors = state.errors
     error, sigma, estimate = errors.last_error, errors.last_two_sigma, state.estimate
     last_s = state.link.last_heartbeat_s
-    return Row(state.target_system if system_id is None else system_id, vehicle.mode if vehicle else "", bool(vehicle and vehicle.armed),
+    return Row(state.target_system if system_id is None else system_id, vehicle.mode if vehicle else "",
+               bool(vehicle and vehicle.armed),
                estimate[0], estimate[1], estimate[2], math.hypot(error[0], error[1], error[2]),
                math.hypot(sigma[0], sigma[1], sigma[2]), None if last_s is None else max(0.0, now_s - last_s),
                conflict, link)

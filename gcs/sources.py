@@ -20,7 +20,9 @@ class LiveSource:
     """The vehicle links (one per --connect URL, in order); times are time.monotonic() seconds.
 
     Each message received carries `gcs_link`, the index of the link it came in on (gcs.fleet keys
-    vehicles by it; gcs.link.Link tags them); send() goes out on one link, with that link's own sequence numbers and signing.
+    vehicles by it; gcs.link.Link tags them, and a pymavlink message of link 0 may carry none:
+    0); send() goes out on one link, with that link's own
+    sequence numbers and signing.
     """
 
     can_send = True
