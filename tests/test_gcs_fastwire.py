@@ -86,3 +86,38 @@ def test_other_types_bad_checksums_signed_and_cut_frames_go_to_pymavlink_in_orde
     assert not isinstance(got[0], tuple)
     got = fastwire.decode_datagram(heartbeat[:-3], 0, None, _slow(parser))
     assert not any(isinstance(m, tuple) for m in got)
+
+
+def test_a_udp_link_reads_datagrams_tags_link_and_source_and_answers_the_sender():
+    import socket
+    import time
+
+    from gcs.link import Link
+    from gcs.outgoing import GcsHeartbeat
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    link = Link(f"udpin:127.0.0.1:{port}", index=2)
+    vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    vehicle.bind(("127.0.0.1", 0))
+    vehicle.settimeout(5.0)
+    try:
+        assert link.fast
+        mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+        heartbeat = _frame(mav, mavlink.MAVLink_heartbeat_message)
+        text = bytes(mav.statustext_encode(6, b"two in one", 0, 0).pack(mav))
+        vehicle.sendto(heartbeat + text, ("127.0.0.1", port))
+        deadline, got = time.monotonic() + 5.0, []
+        while len(got) < 2 and time.monotonic() < deadline:
+            got += link.receive()
+            time.sleep(0.01)
+        assert [m.get_type() for m in got] == ["HEARTBEAT", "STATUSTEXT"]
+        assert {m.gcs_link for m in got} == {2} and {m.gcs_source for m in got} == {vehicle.getsockname()}
+        link.send(GcsHeartbeat(), 7, 1)
+        reply, _ = vehicle.recvfrom(1024)
+        answer = mavlink.MAVLink(None).parse_buffer(reply)[0]
+        assert answer.get_type() == "HEARTBEAT" and answer.type == mavlink.MAV_TYPE_GCS
+    finally:
+        vehicle.close()
+        link.close()
