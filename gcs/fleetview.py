@@ -65,14 +65,15 @@ def render_fleet(fleet: FleetView, ui: UiState, now_s: float, width: int = 120, 
     """The fleet screen: the table (or the map, or both side by side) for width x height characters.
     `focused`: the vehicle the monitor follows (marked on the map)."""
     rows = table(fleet, now_s, ui.sort, ui.filter, ui.mode_filter)
-    links = len({key[0] for key in fleet.states}) > 1
+    link_count = len({key[0] for key in fleet.states})
+    links = link_count > 1
     beside = ui.map and width >= SIDE_BY_SIDE_COLUMNS
     page_size = per_page(height)
     selected = min(max(ui.selected, 0), len(rows) - 1) if rows else 0
     page = selected // page_size
     pages = max(1, (len(rows) + page_size - 1) // page_size)
     conflicts = f" · {len(fleet.conflicts)} system id conflict(s)" if fleet.conflicts else ""
-    networks = f" on {len({key[0] for key in fleet.states})} links" if links else ""
+    networks = f" on {link_count} links" if links else ""
     title_line = _line(f"{title} · fleet of {len(fleet.states)} vehicles{networks}{conflicts} · "
                        f"{_shown_as(ui, len(fleet.states), len(rows))}", "bold")
     keys_line = _line(" · ".join(f"{key} {what}" for key, what in FLEET_KEY_HELP) + " · q quit", "dim")

@@ -165,6 +165,8 @@ def is_vehicle_heartbeat(msg) -> bool:
 def is_bad(msg) -> bool:
     """A frame that did not decode: bad CRC, garbage bytes, or an id this dialect does not know."""
     msg_type = msg.get_type()
+    if msg_type in USED_TYPES:  # decoded as one of the types the model reads: good (the common case)
+        return False
     return msg_type == "BAD_DATA" or msg.get_msgId() < 0 or msg_type.startswith("UNKNOWN")
 
 
