@@ -80,7 +80,8 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Terminal MAVLink ground station: flies the vehicle and shows its onboard estimate against "
         "the simulator's truth.",
         epilog="Keys on the screen: a arm, d disarm, t takeoff, l land, h hold, r return, g goto, "
-        "p param, : command line, ? help, q quit. See docs/gcs.md.")
+        "p param, : command line, ? help, q quit; on the fleet table j/k select, n/b page, s sort, f filter, "
+        "o mode filter, m map, Enter focus, Tab back. See docs/gcs.md.")
     p.add_argument("--connect", metavar="URL", type=_urls, action="append",
                    help=f"pymavlink URL of the vehicle link (default {DEFAULT_CONNECT}); repeatable, or a port "
                    "range such as udpin:0.0.0.0:14550-14553, to watch several links (MAVLink networks) at once")
