@@ -130,9 +130,8 @@ class Link:
             messages = _drain_datagrams(self.connection, self.url, self.index)
         else:
             messages = _drain(self.connection, self.url)
-            if self.index:
-                for msg in messages:
-                    msg.gcs_link = self.index
+            for msg in messages:
+                msg.gcs_link = self.index
         for msg in messages:
             if is_bad(msg):
                 continue

@@ -160,9 +160,9 @@ class Monitor:
         state, apply, view = self.state, model.apply, self.fleet
         separate = not self.focused_in_fleet
         shared = state if separate else None
-        followed = self.link_index
+        followed, several = self.link_index, self.links > 1
         for time_s, msg in self.source.receive():
-            link = getattr(msg, "gcs_link", 0)
+            link = msg.gcs_link if several else 0
             if link != followed:
                 fleet.apply(view, msg, time_s, getattr(msg, "gcs_source", None), None, link)
                 continue

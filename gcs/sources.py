@@ -1,8 +1,8 @@
 """Where messages come from: a live link, or a tlog being replayed. Both give (time_s, msg) pairs.
 
 A source has clock() (its current time in seconds), receive() (messages ready now, each with the time
-it arrived; with several links each message's `gcs_link` is its link's index, else there is none and
-the link is 0), fds() (descriptors to wait on), send() (live only) and finished (replay only).
+it arrived; a live link's messages carry `gcs_link`, their link's index, which the monitor reads
+when it has several links), fds() (descriptors to wait on), send() (live only) and finished (replay only).
 """
 
 import time
@@ -20,8 +20,7 @@ class LiveSource:
     """The vehicle links (one per --connect URL, in order); times are time.monotonic() seconds.
 
     Each message received carries `gcs_link`, the index of the link it came in on (gcs.fleet keys
-    vehicles by it; gcs.link.Link tags them, and a pymavlink message of link 0 may carry none:
-    0); send() goes out on one link, with that link's own
+    vehicles by it; gcs.link.Link tags them); send() goes out on one link, with that link's own
     sequence numbers and signing.
     """
 

@@ -268,7 +268,7 @@ def test_map_dims_stale_vehicles_and_sits_beside_the_table_on_a_wide_terminal():
 
 
 class TwoLinkSource:
-    """In memory: messages handed in per link (tagged with gcs_link as gcs.sources.LiveSource does),
+    """In memory: messages handed in per link (tagged with gcs_link as gcs.link.Link does),
     and every send recorded with its link."""
 
     can_send = True
