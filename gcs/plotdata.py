@@ -125,10 +125,14 @@ def track_from_history(system_id: int, history: estimation.PairHistory, origin_s
 
 
 def flight_from_fleet(view: fleet.FleetView, origin_s: float, source: str) -> Flight:
-    """The tracks of every vehicle of a FleetView made with history=True (empty ones left out)."""
+    """The tracks of every vehicle of the first link of a FleetView made with history=True (empty
+    ones left out), by system id (a tlog is one link; gcs-monitor --plot over several links draws
+    its first link's vehicles)."""
     tracks = {}
-    for system_id in fleet.system_ids(view):
-        history = view.states[system_id].errors.history
+    for link, system_id in fleet.keys(view):
+        if link != 0:
+            continue
+        history = view.states[(link, system_id)].errors.history
         if history is not None and len(history):
             tracks[system_id] = track_from_history(system_id, history, origin_s)
     return Flight(source, tracks, "2σ: the covariance of ODOMETRY or LOCAL_POSITION_NED_COV")
