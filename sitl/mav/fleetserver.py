@@ -23,12 +23,13 @@ import time
 
 import numpy as np
 
-from sitl import frames
+from sitl import frames, jit
 from sitl.flight.types import Mode
 from sitl.flight.rows import Fleet
-from sitl.mav import protocol
+from sitl.mav import framing, protocol, streams, wirespec
 from sitl.mav.context import Identity
 from sitl.mav.link import Endpoint, Link, LinkError, UdpEndpoint
+from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
 from sitl.mav.server import Server
 from sitl.mav.snapshot import kinematics_rows
@@ -42,12 +43,68 @@ PHASE_PERIODS = 50
 over the periods instead of all vehicles sending in the same one."""
 
 
+class ChannelTable:
+    """Per shared endpoint: the MAVLink counters of every vehicle's channel on it, as arrays (one
+    slot per channel, in the order they were made): the next sequence number, packets and bytes
+    sent, system and component id. The channels' encoders read and write their slot
+    (_ChannelMAV), and the fleet's batch (sitl.mav.wirespec.fleet_frames_into) advances the
+    slots of all the vehicles it frames at once: one set of numbers whichever path frames."""
+
+    def __init__(self, capacity: int = 16):
+        self.n = 0
+        self.seq = np.zeros(capacity, dtype=np.int64)
+        self.packets = np.zeros(capacity, dtype=np.int64)
+        self.sent_bytes = np.zeros(capacity, dtype=np.int64)
+        self.sysid = np.zeros(capacity, dtype=np.int64)
+        self.compid = np.zeros(capacity, dtype=np.int64)
+
+    def add(self, sysid: int, compid: int) -> int:
+        """A new channel's slot (counters zero)."""
+        if self.n == self.seq.shape[0]:
+            for name in ("seq", "packets", "sent_bytes", "sysid", "compid"):
+                old = getattr(self, name)
+                grown = np.zeros(2 * old.shape[0], dtype=np.int64)
+                grown[:old.shape[0]] = old
+                setattr(self, name, grown)
+        slot, self.n = self.n, self.n + 1
+        self.sysid[slot], self.compid[slot] = sysid, compid
+        return slot
+
+
+def _slot_property(column: str) -> property:
+    def get(self) -> int:
+        return int(getattr(self._table, column)[self._slot])
+
+    def put(self, value: int) -> None:
+        getattr(self._table, column)[self._slot] = value
+    return property(get, put, doc=f"This channel's {column} in its ChannelTable.")
+
+
+class _ChannelMAV(mavlink.MAVLink):
+    """A channel's encoder: pymavlink's, with its sequence number, counters and ids kept in the
+    shared endpoint's ChannelTable (pymavlink reads and writes them as attributes)."""
+
+    seq = _slot_property("seq")
+    total_packets_sent = _slot_property("packets")
+    total_bytes_sent = _slot_property("sent_bytes")
+    srcSystem = _slot_property("sysid")
+    srcComponent = _slot_property("compid")
+
+    def __init__(self, file, table: ChannelTable, sysid: int, compid: int):
+        self._table, self._slot = table, table.add(sysid, compid)
+        super().__init__(file, srcSystem=sysid, srcComponent=compid)
+
+
 class SharedChannel(Endpoint):
     """One vehicle's side of a socket the fleet shares: its own encoder (system id, sequence
-    numbers); the frames go into the shared endpoint's datagrams. Receiving is the fleet's job."""
+    numbers, kept in `table`: ChannelTable); the frames go into the shared endpoint's datagrams.
+    Receiving is the fleet's job."""
 
-    def __init__(self, shared: UdpEndpoint, sysid: int, compid: int):
+    def __init__(self, shared: UdpEndpoint, sysid: int, compid: int, table: ChannelTable | None = None):
         super().__init__(sysid, compid)
+        self.table = ChannelTable() if table is None else table
+        self.mav = _ChannelMAV(self, self.table, sysid, compid)
+        self.slot = self.mav._slot
         self.shared = shared
         self.description = shared.description
 
@@ -101,6 +158,28 @@ class FleetServer:
         self._mission_busy = [False] * len(servers)
         self._touched: set[int] = set()
         """id() of the Servers whose handlers ran since the last period (their mission may have changed)."""
+        self._channels_of = [tuple(ep for ep in s.link.endpoints if isinstance(ep, SharedChannel)) for s in servers]
+        self._others = [tuple(ep for ep in s.link.endpoints if not isinstance(ep, SharedChannel)) for s in servers]
+        """Per vehicle: its channels on the shared endpoints, and its other endpoints (its API port)."""
+        self._slots: dict[UdpEndpoint, tuple[ChannelTable, np.ndarray]] = {}
+        """Per shared endpoint: its ChannelTable and each vehicle's slot in it (-1: no channel there)."""
+        for i, channels in enumerate(self._channels_of):
+            for ch in channels:
+                if ch.shared not in self._slots:
+                    self._slots[ch.shared] = (ch.table, np.full(len(servers), -1, dtype=np.int64))
+                table, slot_of = self._slots[ch.shared]
+                if ch.table is not table:
+                    raise ValueError(f"the channels on {ch.shared.description} keep their counters in different tables")
+                slot_of[i] = ch.slot
+        self.batching = len(servers) > 1
+        """Frame the vehicles whose due streams are all compiled ones in one call per shared endpoint
+        (_frame_batch); off for a fleet of one (its rows are views of its own: Fleet._step_one),
+        and after the batch failed once."""
+        self._plans: dict[tuple[str, ...], tuple[list[int], int]] = {}
+        """Due streams (in the schedule's order) -> their wirespec rows and the snapshot parts they read."""
+        self._out = np.empty(0, dtype=np.uint8)
+        self.batched = np.zeros(len(servers), dtype=np.int64)
+        """Per vehicle: the periods whose streams the batch framed (the rest went through its Server)."""
 
     def sockets(self) -> tuple:
         """The sockets to wait on (the same tuple object while none has closed)."""
@@ -149,21 +228,51 @@ class FleetServer:
         self._sockets = tuple(key.fileobj for key in self._selector.get_map().values())
 
     def period(self, send: bool = True) -> None:
-        """One step of the whole fleet, then what each vehicle has due; not `send`: as Server.period."""
+        """One step of the whole fleet, then what each vehicle has due; not `send`: as Server.period.
+
+        A vehicle whose due streams are all framed in compiled code (sitl.mav.wirespec), with
+        nothing else to send (no STATUSTEXT queued, no log transfer, no flight log) on channels
+        that take frames built elsewhere (none signs) and no other endpoint that would take them
+        (its API port quiet), is framed with the others like it in one compiled call per shared
+        endpoint (_frame_batch); every other due vehicle goes through its Server (Server.emit)."""
         self.handle_incoming(send)
         self.fleet.step()
         t = (self.fleet.k - 1) * self.fleet.dt + 1e-9
         modes, touched, mission_due, busy = self._modes, self._touched, self._mission_due, self._mission_busy
         servers = self.servers
-        due = {i for i, server in enumerate(servers) if t >= server.schedule.next_due_s}
-        fresh = [i for i in sorted(due) if servers[i].v.has_sample]  # a vehicle just reset reports its state
+        batching = self.batching and not jit.interpreting()
+        singles: dict[int, list[str] | None] = {}
+        batch: list[int] = []
+        plans: list[tuple[list[int], int]] = []
+        dues: list[list[str]] = []
+        for i, server in enumerate(servers):
+            if t < server.schedule.next_due_s:
+                continue
+            if not (batching and server.v.has_sample):  # a vehicle just reset reports its state: its Server
+                singles[i] = None
+                continue
+            due = server.schedule.due(server.v.last_sample_t)
+            plan = self._plan(i, server, due)
+            if plan is None:
+                singles[i] = due
+            else:
+                batch.append(i)
+                plans.append(plan)
+                dues.append(due)
+        if batch and not self._frame_batch(batch, plans):
+            singles.update(zip(batch, dues))  # the batch failed: each Server frames its own
+            batch = []
+        fresh = [i for i in sorted(singles) if servers[i].v.has_sample]
         estimates = dict(zip(fresh, kinematics_rows(fresh, self.fleet.record["est"], self.fleet.current.acc_cmd,
                                                     self._homes))) if fresh else {}
+        batched = set(batch)
+        t_next = self.fleet.k * self.fleet.dt + 1e-9  # the vehicles' clock (Vehicle.t), which Server.emit ticks at
         for i, server in enumerate(servers):  # most vehicles have nothing due in a given period
             v = server.v
-            if i in due or v.messages:
-                server.emit(estimates.get(i))
-            elif t >= mission_due[i] or busy[i] or v.mode is not modes[i] or id(server) in touched:
+            if i in singles or v.messages:
+                server.emit(estimates.get(i), singles.get(i))
+            elif (t_next if i in batched else t) >= mission_due[i] or busy[i] or v.mode is not modes[i] \
+                    or id(server) in touched:
                 server.tick_missions()  # what MISSION_CURRENT reports may have changed (see below)
             else:
                 continue
@@ -179,6 +288,90 @@ class FleetServer:
                 ep.flush()
         if send:
             self.send_pending()
+
+    def _plan(self, i: int, server: Server, due: list[str]) -> tuple[list[int], int] | None:
+        """(wirespec rows, snapshot parts) of vehicle i's due streams when the batch can frame
+        them (see period), else None: its Server sends them."""
+        if not due or server.v.messages or server.flight_log is not None or server.handlers.ctx.logs.servers:
+            return None
+        for ep in self._others[i]:
+            if not (ep.closed or (ep.quiet and not ep.spoken)):
+                return None
+        if not framing.can_take_frames(self._channels_of[i]):
+            return None
+        key = tuple(due)
+        plan = self._plans.get(key)
+        if plan is None:
+            if not all(name in wirespec.INDEX for name in due):
+                return None
+            parts = 0
+            for name in due:
+                parts |= streams.NEEDS[name]
+            plan = self._plans[key] = ([wirespec.INDEX[name] for name in due], parts)
+        framed = server._framed
+        if len(framed) != len(wirespec.INDEX):  # its compiled framing failed once: it encodes them itself
+            return None
+        return plan
+
+    def _frame_batch(self, batch: list[int], plans: list[tuple[list[int], int]]) -> bool:
+        """Frame vehicles `batch` (fleet rows, ascending) with their plans (_plan), one compiled
+        call per shared endpoint (wirespec.fleet_frames_into) from the fleet's arrays, and write
+        each vehicle's frames into that endpoint's datagrams as its Server would (one write of its
+        run of frames). False when the compiled call failed: nothing was written, the counters are
+        as they were, batching is off from now on (logged) and the Servers frame their own."""
+        f = self.fleet
+        first, msgs = [0], []
+        for rows, _ in plans:
+            msgs.extend(rows)
+            first.append(len(msgs))
+        rows_all = np.array(batch, dtype=np.int64)
+        parts_all = np.array([parts for _, parts in plans], dtype=np.int64)
+        first_all = np.array(first, dtype=np.int64)
+        msgs_all = np.array(msgs, dtype=np.int64)
+        usec = int(round((f.k - 1) * f.dt * 1e6))  # Snapshot.time_usec of this period's sample
+        need = wirespec.MAX_FRAME_BYTES * len(msgs)
+        if self._out.shape[0] < need:
+            self._out = np.empty(2 * need, dtype=np.uint8)
+        est, acc_cmd, truth, truth_acc, P = f.record["est"], f.current.acc_cmd, f.previous.x, f.record["truth_acc"], \
+            f.current.P
+        homes = self._homes
+        writes = []
+        saved = []
+        try:
+            for ep, (table, slot_of) in self._slots.items():
+                if ep.closed:
+                    continue
+                slots = slot_of[rows_all]
+                on = slots >= 0
+                if on.all():
+                    rows, parts, firsts, sel = rows_all, parts_all, first_all, msgs_all
+                else:  # with several networks, a shared endpoint carries only some of the vehicles
+                    if not on.any():
+                        continue
+                    slots, rows, parts = slots[on], rows_all[on], parts_all[on]
+                    counts = np.diff(first_all)[on]
+                    firsts = np.concatenate(([0], np.cumsum(counts)))
+                    sel = np.concatenate([msgs_all[first_all[j]:first_all[j + 1]] for j in np.flatnonzero(on)])
+                saved.append((table, table.seq.copy(), table.packets.copy(), table.sent_bytes.copy()))
+                ends = np.empty(rows.shape[0], dtype=np.int64)
+                n = wirespec.fleet_frames_into(rows, firsts, sel, parts, est, acc_cmd, truth, truth_acc, P,
+                                               homes[0], homes[1], homes[2], wirespec.TABLE, wirespec.SPEC,
+                                               usec // 1000, usec, slots, table.seq, table.packets,
+                                               table.sent_bytes, table.sysid, table.compid, self._out, ends)
+                writes.append((ep, self._out[:n].tobytes(), ends.tolist()))
+        except Exception:  # noqa: BLE001 - the fleet flies on with each vehicle's own framing
+            log.exception("the fleet's compiled framing failed; each vehicle frames its own streams from now on")
+            for table, seq, packets, sent_bytes in saved:
+                table.seq[:], table.packets[:], table.sent_bytes[:] = seq, packets, sent_bytes
+            self.batching = False
+            return False
+        self.batched[rows_all] += 1
+        for ep, data, ends in writes:
+            start = 0
+            for end in ends:
+                ep.write(data[start:end])
+                start = end
+        return True
 
     def send_pending(self) -> None:
         for ep in self.shared:
@@ -199,9 +392,12 @@ class FleetServer:
         self._selector.close()
 
 
-def vehicle_link(shared: list[UdpEndpoint], api: Endpoint, sysid: int, compid: int) -> Link:
-    """One vehicle's link: its channel on every shared socket, then its own API endpoint."""
-    return Link([SharedChannel(ep, sysid, compid) for ep in shared] + [api])
+def vehicle_link(shared: list[UdpEndpoint], api: Endpoint, sysid: int, compid: int,
+                 tables: list[ChannelTable] | None = None) -> Link:
+    """One vehicle's link: its channel on every shared socket (its counters in that socket's
+    table of `tables`), then its own API endpoint."""
+    tables = [ChannelTable() for _ in shared] if tables is None else tables
+    return Link([SharedChannel(ep, sysid, compid, table) for ep, table in zip(shared, tables)] + [api])
 
 
 def open_fleet(fleet: Fleet, idents: list[Identity], shared_ports: list[tuple[int, int]], api_base: int,
@@ -228,9 +424,10 @@ def open_fleet(fleet: Fleet, idents: list[Identity], shared_ports: list[tuple[in
             ep.close()
         raise
     servers = []
+    tables = [ChannelTable(len(idents)) for _ in shared]
     for i, (v, ident, api) in enumerate(zip(fleet.vehicles, idents, apis)):
         schedule = StreamScheduler(rates_hz, phase_s=(i % PHASE_PERIODS) * fleet.dt)
-        servers.append(Server(v, vehicle_link(shared, api, ident.sysid, ident.compid), ident, schedule))
+        servers.append(Server(v, vehicle_link(shared, api, ident.sysid, ident.compid, tables), ident, schedule))
     return FleetServer(fleet, servers, shared, apis)
 
 

@@ -169,12 +169,14 @@ class Server:
         """Put every queued frame on the wire."""
         self.link.send_pending()
 
-    def emit(self, estimate: tuple | None = None) -> None:
+    def emit(self, estimate: tuple | None = None, due: list[str] | None = None) -> None:
         """After the vehicle advanced: queue the streams due and the texts waiting (a fleet calls
         this for each of its vehicles after its one step, then sends the datagrams; `estimate`:
-        this period's estimate already converted: an entry of snapshot.kinematics_rows)."""
+        this period's estimate already converted: an entry of snapshot.kinematics_rows; `due`:
+        this period's due streams when the fleet already asked the schedule for them)."""
         self._snap = None
-        due = self.schedule.due(self.v.last_sample_t)
+        if due is None:
+            due = self.schedule.due(self.v.last_sample_t)
         flight_log = self.flight_log
         if flight_log is not None:
             flight_log.sync(self.v.armed, int(round(self.v.last_sample_t * 1e6)), self.v.p)

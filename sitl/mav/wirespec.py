@@ -17,7 +17,7 @@ import numpy as np
 from numba import njit
 
 from sitl.mav.mavlink import mavlink
-from sitl.mav.snapshot import _F_COV, _F_TRUTH, _N_INTS
+from sitl.mav.snapshot import _COV_LAYOUT, _F_COV, _F_TRUTH, _N_FLOATS, _N_INTS, _wire_parts
 
 FLOATS, INTS, BOOT_MS, USEC, CONST = range(5)
 """Where a field's value comes from: the wire floats, the wire integers, time_boot_ms,
@@ -29,6 +29,7 @@ _SIZES = (4, 1, 1, 2, 2, 4, 4, 8)
 
 _E, _T, _C, _EN, _TN = 0, _F_TRUTH, _F_COV, 0, _N_INTS
 """Offsets of the estimate, truth and covariance floats and of the estimate and truth integers."""
+_COV_SIZE = _COV_LAYOUT["size"]
 
 
 def _f(offset: int, *indices: int) -> list[tuple[int, int]]:
@@ -143,3 +144,31 @@ def frames(names_index: np.ndarray, floats: np.ndarray, ints: np.ndarray, boot_m
     out = np.empty(MAX_FRAME_BYTES * len(names_index), dtype=np.uint8)
     n = frames_into(names_index, TABLE, SPEC, floats, ints, boot_ms, usec, seq, sysid, compid, out)
     return out[:n].tobytes()
+
+
+@njit(cache=True, nogil=True)
+def fleet_frames_into(rows, first_msg, msgs, parts, est, acc_cmd, truth, truth_acc, P, lat0, lon0, alt0, table, spec,
+                      boot_ms, usec, slots, seq, packets, sent_bytes, sysid, compid, out, ends):
+    """Every due vehicle's frames on one shared endpoint, in one call. Vehicle j of the batch is
+    fleet row rows[j] (states est, truth (n, 12), accelerations acc_cmd, truth_acc (n, 6),
+    covariances P (n, 6, 2, 2), homes lat0, lon0 (deg), alt0 (m) (n,)) and channel slots[j] of
+    the endpoint's table (seq, packets, sent_bytes, sysid, compid, per slot; seq, packets and
+    sent_bytes are advanced here); its messages are msgs[first_msg[j]:first_msg[j + 1]] (rows of
+    `table`), converted from the snapshot parts parts[j] (snapshot.Part bits), stamped boot_ms /
+    usec. Writes the frames one vehicle after the other into out (uint8), where vehicle j's end
+    in bytes into ends[j]; returns the bytes written. Each vehicle's frames are the bytes
+    frames_into gives from its snapshot's wire_arrays (the per-vehicle path: Server.emit)."""
+    f = np.empty(2 * _N_FLOATS + _COV_SIZE)
+    n = np.empty(2 * _N_INTS, dtype=np.int64)
+    pos = 0
+    for j in range(rows.shape[0]):
+        i, s = rows[j], slots[j]
+        _wire_parts(parts[j], est[i], acc_cmd[i], truth[i], truth_acc[i], P[i], lat0[i], lon0[i], alt0[i], f, n)
+        m = msgs[first_msg[j]:first_msg[j + 1]]
+        written = frames_into(m, table, spec, f, n, boot_ms, usec, seq[s], sysid[s], compid[s], out[pos:])
+        seq[s] = (seq[s] + m.shape[0]) & 0xFF
+        packets[s] += m.shape[0]
+        sent_bytes[s] += written
+        pos += written
+        ends[j] = pos
+    return pos
