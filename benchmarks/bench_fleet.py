@@ -12,7 +12,20 @@ Baseline in the same run: one vehicle's Server.period() (the single-vehicle path
 so the per-vehicle cost of the fleet is printed as a ratio to it. Then the real process:
 `sitl-quad --count 100 --lockstep` timed over `step` lines (simulated seconds per wall second).
 
+The real process (benchmarks/fleet_process.py), watched by a listener on every network port
+(vehicle i in network i // 254, network k's ground-station port the --udp port + k):
+
+- `--process N [--seconds S]`: `sitl-quad --count N --streams fleet` in real time; over S wall
+  seconds (60) after a warm-up, the wall ratio of every vehicle's ATTITUDE clock (time_boot_ms
+  advance / wall time between its first and last ATTITUDE; first and last vehicle, the slowest,
+  the median), and the process's CPU % of one core (/proc/PID/stat). Real time: every ratio >= 0.97.
+- `--lockstep N [--seconds S]`: `sitl-quad --count N --streams fleet --lockstep` stepped 1 s at a
+  time for S simulated seconds (20): simulated seconds per wall second, and the cost per
+  vehicle-period that implies.
+
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_fleet.py [--quick]
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_fleet.py --process 254 --seconds 60
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_fleet.py --lockstep 5000 --seconds 20
 """
 
 from __future__ import annotations
@@ -40,6 +53,9 @@ from sitl.mav.link import open_link  # noqa: E402
 from sitl.mav.scheduler import StreamScheduler  # noqa: E402
 from sitl.mav.server import Server, home_from_text  # noqa: E402
 from sitl.flight.vehicle import Vehicle  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import fleet_process  # noqa: E402
 
 T = 0.02
 HOME = home_from_text("47.397742,8.545594,488.0")
@@ -153,10 +169,88 @@ def lockstep_speed(n: int, steps: int) -> float:
     return steps * T / wall
 
 
+def process_real_time(n: int, seconds: float, warmup_s: float = 10.0) -> dict:
+    """`sitl-quad --count n --streams fleet` in real time, a listener on every network port:
+    per-vehicle ATTITUDE wall ratios over `seconds` after `warmup_s`, the process's CPU %."""
+    fleet = fleet_process.Fleet(n)
+    try:
+        time.sleep(warmup_s)
+        fleet.listener.mark()
+        cpu0, wall0 = fleet_process.cpu_seconds(fleet.proc.pid), time.monotonic()
+        time.sleep(seconds)
+        cpu1, wall1 = fleet_process.cpu_seconds(fleet.proc.pid), time.monotonic()
+        ratios = fleet.listener.ratios()
+        rss = fleet_process.rss_mb(fleet.proc.pid)
+        errors = fleet.error_lines()
+    finally:
+        fleet.close()
+    expected = fleet_process.expected_vehicles(n)
+    got = [ratios[key] for key in expected if key in ratios]
+    return {"n": n, "networks": fleet.networks, "ready_s": fleet.ready_s, "heard": len(got),
+            "first": ratios.get(expected[0], float("nan")), "last": ratios.get(expected[-1], float("nan")),
+            "min": min(got) if got else float("nan"), "median": statistics.median(got) if got else float("nan"),
+            "cpu_pct": 100.0 * (cpu1 - cpu0) / (wall1 - wall0), "rss_mb": rss, "errors": errors,
+            "bad_datagrams": fleet.listener.bad, "cmd": " ".join(fleet.cmd[1:])}
+
+
+def process_lockstep(n: int, sim_seconds: float) -> dict:
+    """`sitl-quad --count n --streams fleet --lockstep` stepped one simulated second at a time."""
+    fleet = fleet_process.Fleet(n, lockstep=True)
+    per_s = round(1.0 / T)
+    try:
+        fleet.step(per_s)  # the first second: first due times, caches
+        walls = []
+        for _ in range(max(1, round(sim_seconds))):
+            t0 = time.perf_counter()
+            fleet.step(per_s)
+            walls.append(time.perf_counter() - t0)
+        time.sleep(0.5)
+        heard = len(fleet.listener.latest)
+        errors = fleet.error_lines()
+    finally:
+        fleet.close()
+    speeds = sorted(1.0 / w for w in walls)
+    return {"n": n, "networks": fleet.networks, "speed": statistics.median(speeds), "lo": speeds[0],
+            "hi": speeds[-1], "overall": len(walls) / sum(walls), "heard": heard, "errors": errors,
+            "cmd": " ".join(fleet.cmd[1:])}
+
+
+def report_process(r: dict) -> None:
+    print(f"\nthe real process, real time: {r['cmd']}\n  {r['n']} vehicles on {r['networks']} network(s), "
+          f"ready after {r['ready_s']:.1f} s; ATTITUDE heard from {r['heard']} vehicles")
+    print(f"  wall ratio of the ATTITUDE clock: first vehicle {r['first']:.4f}, last {r['last']:.4f}, "
+          f"slowest {r['min']:.4f}, median {r['median']:.4f} (real time: >= 0.97)")
+    print(f"  CPU {r['cpu_pct']:.1f} % of one core (/proc/PID/stat): {r['cpu_pct'] / 100 * T / r['n'] * 1e6:.2f} us "
+          f"per vehicle-period; RSS {r['rss_mb']:.0f} MB; error lines {len(r['errors'])}; "
+          f"bad datagrams {r['bad_datagrams']}")
+    for line in r["errors"][:5]:
+        print(f"    {line}")
+
+
+def report_lockstep(r: dict) -> None:
+    print(f"\nthe real process, lock-step: {r['cmd']}\n  {r['n']} vehicles on {r['networks']} network(s): "
+          f"{r['speed']:.2f} simulated s per wall s (median of 1 s steps; {r['lo']:.2f}..{r['hi']:.2f}; overall "
+          f"{r['overall']:.2f}), {T / r['n'] / r['speed'] * 1e6:.2f} us per vehicle-period; ATTITUDE heard from "
+          f"{r['heard']} vehicles; error lines {len(r['errors'])}")
+    for line in r["errors"][:5]:
+        print(f"    {line}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer sizes and rounds")
+    ap.add_argument("--process", type=int, metavar="N", help="the real sitl-quad --count N in real time")
+    ap.add_argument("--lockstep", type=int, metavar="N", help="the real sitl-quad --count N --lockstep")
+    ap.add_argument("--seconds", type=float, help="wall seconds measured (--process, 60) or simulated "
+                                                  "seconds stepped (--lockstep, 20)")
     args = ap.parse_args()
+    if args.process or args.lockstep:
+        print(f"load average {os.getloadavg()[0]:.2f} (2 shared cores)")
+        if args.process:
+            report_process(process_real_time(args.process, args.seconds or 60.0))
+        if args.lockstep:
+            report_lockstep(process_lockstep(args.lockstep, args.seconds or 20.0))
+        return
     rounds, periods = (3, 50) if args.quick else (5, 100)
     gcs = _listener()
     port = gcs.getsockname()[1]

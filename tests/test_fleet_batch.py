@@ -26,10 +26,14 @@ COMMANDED = (0, 3, 6, 7)
 """The vehicles the ground station commands over the wire (network 0 in the two-network fleet)."""
 
 
-def _listener() -> socket.socket:
+def _listener(port: int = 0) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-    s.bind(("127.0.0.1", 0))
+    try:
+        s.bind(("127.0.0.1", port))
+    except OSError:
+        s.close()
+        raise
     s.setblocking(False)
     return s
 
@@ -41,12 +45,27 @@ def _fleet(n: int):
     return fleet, [Identity(1 + i, protocol.VEHICLE_COMPID, M.MAV_AUTOPILOT_PX4, homes[i]) for i in range(n)]
 
 
-def _open(gcs_ports: list[int], networks: bool) -> FleetServer:
+def _api_listeners() -> list["Gcs"]:
+    """N ground stations on consecutive ports (a fleet's API ports: base + i)."""
+    for base in range(47000, 60000, 97):
+        out = []
+        try:
+            for i in range(N):
+                out.append(Gcs(base + i))
+        except OSError:
+            for g in out:
+                g.sock.close()
+            continue
+        return out
+    raise RuntimeError("no free consecutive ports")
+
+
+def _open(gcs_ports: list[int], networks: bool, api_base: int = 45000) -> FleetServer:
     """A fleet on the shared endpoints of gcs_ports: every vehicle on all of them, or (networks)
     the commanded vehicles on the first endpoint and the others on the second, as networks."""
     fleet, idents = _fleet(N)
     if not networks:
-        return open_fleet(fleet, idents, [(port, 0) for port in gcs_ports], 45000, "127.0.0.1",
+        return open_fleet(fleet, idents, [(port, 0) for port in gcs_ports], api_base, "127.0.0.1",
                           protocol.STREAM_PROFILES["fleet"])
     shared = [UdpEndpoint(("127.0.0.1", port), 0, 1, 1) for port in gcs_ports]
     tables = [ChannelTable() for _ in shared]
@@ -81,8 +100,8 @@ def _msg_id(frame: bytes) -> int:
 class Gcs:
     """A ground station on one real UDP socket: reads every datagram, sends to a fleet's socket."""
 
-    def __init__(self):
-        self.sock = _listener()
+    def __init__(self, port: int = 0):
+        self.sock = _listener(port)
         self.port = self.sock.getsockname()[1]
         self.mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
         self.by_sysid: dict[int, list[bytes]] = {}
@@ -145,8 +164,9 @@ def frames_offset(seq: int) -> tuple[int, int]:
 @pytest.mark.parametrize("networks", [False, True], ids=["every-vehicle-on-two-sockets", "two-networks"])
 def test_the_batch_writes_the_bytes_of_each_vehicles_server(networks):
     gcs_batched, gcs_single = [Gcs(), Gcs()], [Gcs(), Gcs()]
-    batched = _open([g.port for g in gcs_batched], networks)
-    single = _open([g.port for g in gcs_single], networks)
+    api_batched, api_single = _api_listeners(), _api_listeners()  # the API ports' quiet HEARTBEATs
+    batched = _open([g.port for g in gcs_batched], networks, api_batched[0].port)
+    single = _open([g.port for g in gcs_single], networks, api_single[0].port)
     single.batching = False
     try:
         for k in range(PERIODS):
@@ -157,9 +177,9 @@ def test_the_batch_writes_the_bytes_of_each_vehicles_server(networks):
                     _script(k, fs, g, ep.local[1], not networks)
             for fs in (batched, single):
                 fs.period()
-            for g in gcs_batched + gcs_single:
+            for g in gcs_batched + gcs_single + api_batched + api_single:
                 g.read()
-        for g in gcs_batched + gcs_single:
+        for g in gcs_batched + gcs_single + api_batched + api_single:
             g.read()
         vs = batched.fleet.vehicles
         assert vs[3].mode.name == "MISSION" and vs[3].state.x[2] > 1.0
@@ -173,6 +193,10 @@ def test_the_batch_writes_the_bytes_of_each_vehicles_server(networks):
             kinds = {_msg_id(frame) for frames in gs.by_sysid.values() for frame in frames}
             assert {M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SIM_STATE} <= kinds
         if not networks:
+            for gb, gs in zip(api_batched, api_single):
+                assert gb.by_sysid == gs.by_sysid
+                assert {_msg_id(f) for frames in gs.by_sysid.values() for f in frames} == {M.MAVLINK_MSG_ID_HEARTBEAT}
+                assert len(gs.by_sysid[next(iter(gs.by_sysid))]) >= PERIODS // 50 - 1
             assert M.MAVLINK_MSG_ID_ODOMETRY in {_msg_id(f) for f in gcs_single[0].by_sysid[7]}
             assert M.MAVLINK_MSG_ID_VFR_HUD in {_msg_id(f) for f in gcs_single[0].by_sysid[8]}
             assert M.MAVLINK_MSG_ID_MISSION_CURRENT in {_msg_id(f) for f in gcs_single[0].by_sysid[4]}
@@ -186,5 +210,5 @@ def test_the_batch_writes_the_bytes_of_each_vehicles_server(networks):
     finally:
         for fs in (batched, single):
             fs.close()
-        for g in gcs_batched + gcs_single:
+        for g in gcs_batched + gcs_single + api_batched + api_single:
             g.sock.close()

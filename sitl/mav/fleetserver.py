@@ -148,16 +148,23 @@ class FleetServer:
         self._homes = np.array([list(s.ident.home) for s in servers], dtype=np.float64).T.copy()
         """(3, n): each vehicle's home (lat0, lon0 deg, alt0 m), for the estimates converted at once."""
         self._periods = 0
+        self._vehicles = [s.v for s in servers]
         self._modes = [s.v.mode for s in servers]
         """Each vehicle's mode when its mission protocol last ticked. An idle vehicle's mission
         protocol (Server.tick_missions) is not looked at every period: only when MISSION_CURRENT
         is due (_mission_due), a transfer is in progress or it is in AUTO.MISSION (_mission_busy),
         its mode changed, or a message was handled for it (_touched), which are the only ways
         what MISSION_CURRENT reports can change."""
-        self._mission_due = [0.0] * len(servers)
-        self._mission_busy = [False] * len(servers)
+        self._mission_due = np.zeros(len(servers))
+        self._mission_busy = np.zeros(len(servers), dtype=bool)
         self._touched: set[int] = set()
-        """id() of the Servers whose handlers ran since the last period (their mission may have changed)."""
+        """id() of the Servers whose handlers ran since the last period (their mission or their
+        stream rates may have changed)."""
+        self._index = {id(s): i for i, s in enumerate(servers)}
+        self._next_due = np.array([s.schedule.next_due_s for s in servers], dtype=np.float64)
+        """Each vehicle's schedule.next_due_s, read again after its schedule was asked (due) or a
+        message was handled for it (SET_MESSAGE_INTERVAL changes rates): only the vehicles with a
+        stream due are looked at in a period."""
         self._channels_of = [tuple(ep for ep in s.link.endpoints if isinstance(ep, SharedChannel)) for s in servers]
         self._others = [tuple(ep for ep in s.link.endpoints if not isinstance(ep, SharedChannel)) for s in servers]
         """Per vehicle: its channels on the shared endpoints, and its other endpoints (its API port)."""
@@ -171,6 +178,7 @@ class FleetServer:
                 if ch.table is not table:
                     raise ValueError(f"the channels on {ch.shared.description} keep their counters in different tables")
                 slot_of[i] = ch.slot
+        self._api_table, self._api_slots = _api_slots(self._others)
         self.batching = len(servers) > 1
         """Frame the vehicles whose due streams are all compiled ones in one call per shared endpoint
         (_frame_batch); off for a fleet of one (its rows are views of its own: Fleet._step_one),
@@ -239,15 +247,18 @@ class FleetServer:
         self.fleet.step()
         t = (self.fleet.k - 1) * self.fleet.dt + 1e-9
         modes, touched, mission_due, busy = self._modes, self._touched, self._mission_due, self._mission_busy
-        servers = self.servers
+        servers, next_due = self.servers, self._next_due
+        touched_rows = [self._index[key] for key in touched]
+        for i in touched_rows:
+            next_due[i] = servers[i].schedule.next_due_s
+        candidates = np.flatnonzero(next_due <= t).tolist()
         batching = self.batching and not jit.interpreting()
         singles: dict[int, list[str] | None] = {}
         batch: list[int] = []
         plans: list[tuple[list[int], int]] = []
         dues: list[list[str]] = []
-        for i, server in enumerate(servers):
-            if t < server.schedule.next_due_s:
-                continue
+        for i in candidates:
+            server = servers[i]
             if not (batching and server.v.has_sample):  # a vehicle just reset reports its state: its Server
                 singles[i] = None
                 continue
@@ -267,7 +278,12 @@ class FleetServer:
                                                     self._homes))) if fresh else {}
         batched = set(batch)
         t_next = self.fleet.k * self.fleet.dt + 1e-9  # the vehicles' clock (Vehicle.t), which Server.emit ticks at
-        for i, server in enumerate(servers):  # most vehicles have nothing due in a given period
+        looked = set(candidates)  # the vehicles whose mission protocol may have something to do (see below)
+        looked.update(touched_rows)
+        looked.update(np.flatnonzero((mission_due <= t_next) | busy).tolist())
+        looked.update(i for i, v in enumerate(self._vehicles) if v.messages or v.mode is not modes[i])
+        for i in sorted(looked):
+            server = servers[i]
             v = server.v
             if i in singles or v.messages:
                 server.emit(estimates.get(i), singles.get(i))
@@ -279,6 +295,8 @@ class FleetServer:
             missions = server.handlers.ctx.missions
             modes[i], mission_due[i] = v.mode, missions.next_current_s
             busy[i] = missions.transferring or v.mode is Mode.MISSION
+        for i in candidates:
+            next_due[i] = servers[i].schedule.next_due_s
         touched.clear()
         self._periods += 1
         if self._periods % PEER_CHECK_PERIODS == 0:
@@ -289,54 +307,72 @@ class FleetServer:
         if send:
             self.send_pending()
 
-    def _plan(self, i: int, server: Server, due: list[str]) -> tuple[list[int], int] | None:
-        """(wirespec rows, snapshot parts) of vehicle i's due streams when the batch can frame
-        them (see period), else None: its Server sends them."""
+    def _plan(self, i: int, server: Server, due: list[str]) -> tuple[list[int], int, bool] | None:
+        """(wirespec rows, snapshot parts, HEARTBEAT among them) of vehicle i's due streams when
+        the batch can frame them (see period), else None: its Server sends them."""
         if not due or server.v.messages or server.flight_log is not None or server.handlers.ctx.logs.servers:
             return None
-        for ep in self._others[i]:
-            if not (ep.closed or (ep.quiet and not ep.spoken)):
-                return None
         if not framing.can_take_frames(self._channels_of[i]):
             return None
         key = tuple(due)
         plan = self._plans.get(key)
         if plan is None:
-            if not all(name in wirespec.INDEX for name in due):
+            if not all(name in wirespec.FLEET_INDEX for name in due):
                 return None
             parts = 0
             for name in due:
                 parts |= streams.NEEDS[name]
-            plan = self._plans[key] = ([wirespec.INDEX[name] for name in due], parts)
-        framed = server._framed
-        if len(framed) != len(wirespec.INDEX):  # its compiled framing failed once: it encodes them itself
+            plan = self._plans[key] = ([wirespec.FLEET_INDEX[name] for name in due], parts, "HEARTBEAT" in key)
+        for ep in self._others[i]:  # an API port takes only a HEARTBEAT until spoken to
+            if ep.closed:
+                continue
+            if not (ep.quiet and not ep.spoken) or (plan[2] and self._api_slots[i] < 0):
+                return None
+        if len(server._framed) != len(wirespec.INDEX):  # its compiled framing failed once: it encodes them itself
             return None
         return plan
 
-    def _frame_batch(self, batch: list[int], plans: list[tuple[list[int], int]]) -> bool:
+    def _frame_batch(self, batch: list[int], plans: list[tuple[list[int], int, bool]]) -> bool:
         """Frame vehicles `batch` (fleet rows, ascending) with their plans (_plan), one compiled
         call per shared endpoint (wirespec.fleet_frames_into) from the fleet's arrays, and write
         each vehicle's frames into that endpoint's datagrams as its Server would (one write of its
-        run of frames). False when the compiled call failed: nothing was written, the counters are
-        as they were, batching is off from now on (logged) and the Servers frame their own."""
+        run of frames); the HEARTBEATs due go to the quiet API ports too (one more call). False
+        when a compiled call failed: nothing was written, the counters are as they were, batching
+        is off from now on (logged) and the Servers frame their own."""
         f = self.fleet
         first, msgs = [0], []
-        for rows, _ in plans:
+        status = np.zeros((len(batch), wirespec.N_STATUS), dtype=np.int64)
+        beats = []
+        for j, (rows, _, heartbeat) in enumerate(plans):
             msgs.extend(rows)
             first.append(len(msgs))
+            if heartbeat:
+                i = batch[j]
+                server = self.servers[i]
+                base, custom, system_status, _, _ = server.heartbeat_fields()
+                status[j] = custom, base, system_status, server.ident.autopilot
+                if not self._others[i][0].closed:
+                    beats.append(j)
         rows_all = np.array(batch, dtype=np.int64)
-        parts_all = np.array([parts for _, parts in plans], dtype=np.int64)
+        parts_all = np.array([plan[1] for plan in plans], dtype=np.int64)
         first_all = np.array(first, dtype=np.int64)
         msgs_all = np.array(msgs, dtype=np.int64)
         usec = int(round((f.k - 1) * f.dt * 1e6))  # Snapshot.time_usec of this period's sample
         need = wirespec.MAX_FRAME_BYTES * len(msgs)
         if self._out.shape[0] < need:
             self._out = np.empty(2 * need, dtype=np.uint8)
-        est, acc_cmd, truth, truth_acc, P = f.record["est"], f.current.acc_cmd, f.previous.x, f.record["truth_acc"], \
-            f.current.P
-        homes = self._homes
+        arrays = (f.record["est"], f.current.acc_cmd, f.previous.x, f.record["truth_acc"], f.current.P,
+                  self._homes[0], self._homes[1], self._homes[2], wirespec.TABLE, wirespec.SPEC, usec // 1000, usec)
         writes = []
         saved = []
+
+        def frame(table, rows, firsts, sel, parts, stat, slots):
+            saved.append((table, table.seq.copy(), table.packets.copy(), table.sent_bytes.copy()))
+            ends = np.empty(rows.shape[0], dtype=np.int64)
+            n = wirespec.fleet_frames_into(rows, firsts, sel, parts, stat, *arrays, slots, table.seq, table.packets,
+                                           table.sent_bytes, table.sysid, table.compid, self._out, ends)
+            return self._out[:n].tobytes(), ends.tolist()
+
         try:
             for ep, (table, slot_of) in self._slots.items():
                 if ep.closed:
@@ -344,21 +380,21 @@ class FleetServer:
                 slots = slot_of[rows_all]
                 on = slots >= 0
                 if on.all():
-                    rows, parts, firsts, sel = rows_all, parts_all, first_all, msgs_all
+                    rows, parts, firsts, sel, stat = rows_all, parts_all, first_all, msgs_all, status
                 else:  # with several networks, a shared endpoint carries only some of the vehicles
                     if not on.any():
                         continue
-                    slots, rows, parts = slots[on], rows_all[on], parts_all[on]
-                    counts = np.diff(first_all)[on]
-                    firsts = np.concatenate(([0], np.cumsum(counts)))
+                    slots, rows, parts, stat = slots[on], rows_all[on], parts_all[on], status[on]
+                    firsts = np.concatenate(([0], np.cumsum(np.diff(first_all)[on])))
                     sel = np.concatenate([msgs_all[first_all[j]:first_all[j + 1]] for j in np.flatnonzero(on)])
-                saved.append((table, table.seq.copy(), table.packets.copy(), table.sent_bytes.copy()))
-                ends = np.empty(rows.shape[0], dtype=np.int64)
-                n = wirespec.fleet_frames_into(rows, firsts, sel, parts, est, acc_cmd, truth, truth_acc, P,
-                                               homes[0], homes[1], homes[2], wirespec.TABLE, wirespec.SPEC,
-                                               usec // 1000, usec, slots, table.seq, table.packets,
-                                               table.sent_bytes, table.sysid, table.compid, self._out, ends)
-                writes.append((ep, self._out[:n].tobytes(), ends.tolist()))
+                data, ends = frame(table, rows, firsts, sel, parts, stat, slots)
+                writes.append(([ep] * len(ends), data, ends))
+            if beats:
+                rows = rows_all[beats]
+                data, ends = frame(self._api_table, rows, np.arange(len(beats) + 1, dtype=np.int64),
+                                   np.full(len(beats), wirespec.FLEET_INDEX["HEARTBEAT"], dtype=np.int64),
+                                   np.zeros(len(beats), dtype=np.int64), status[beats], self._api_slots[rows])
+                writes.append(([self._others[i][0] for i in rows.tolist()], data, ends))
         except Exception:  # noqa: BLE001 - the fleet flies on with each vehicle's own framing
             log.exception("the fleet's compiled framing failed; each vehicle frames its own streams from now on")
             for table, seq, packets, sent_bytes in saved:
@@ -366,9 +402,9 @@ class FleetServer:
             self.batching = False
             return False
         self.batched[rows_all] += 1
-        for ep, data, ends in writes:
+        for eps, data, ends in writes:
             start = 0
-            for end in ends:
+            for ep, end in zip(eps, ends):
                 ep.write(data[start:end])
                 start = end
         return True
@@ -392,6 +428,19 @@ class FleetServer:
         self._selector.close()
 
 
+def _api_slots(others: list[tuple[Endpoint, ...]]) -> tuple[ChannelTable | None, np.ndarray]:
+    """The table of the vehicles' API ports and each vehicle's slot in it (-1: its other endpoints
+    are not one API port whose counters are in that table: its HEARTBEATs go through its Server)."""
+    tables = {id(eps[0].mav._table): eps[0].mav._table for eps in others
+              if len(eps) == 1 and isinstance(eps[0].mav, _ChannelMAV)}
+    table = next(iter(tables.values())) if len(tables) == 1 else None
+    slots = np.full(len(others), -1, dtype=np.int64)
+    for i, eps in enumerate(others):
+        if table is not None and len(eps) == 1 and isinstance(eps[0].mav, _ChannelMAV) and eps[0].mav._table is table:
+            slots[i] = eps[0].mav._slot
+    return table, slots
+
+
 def vehicle_link(shared: list[UdpEndpoint], api: Endpoint, sysid: int, compid: int,
                  tables: list[ChannelTable] | None = None) -> Link:
     """One vehicle's link: its channel on every shared socket (its counters in that socket's
@@ -413,9 +462,11 @@ def open_fleet(fleet: Fleet, idents: list[Identity], shared_ports: list[tuple[in
             shared.append(UdpEndpoint((target_host, remote), local, idents[0].sysid, idents[0].compid, clock=clock))
             opened.append(shared[-1])
         apis = []
+        api_table = ChannelTable(len(idents))
         for i, ident in enumerate(idents):
             api = UdpEndpoint((target_host, api_base + i * protocol.FLEET_API_PORT_STEP), 0, ident.sysid,
                               ident.compid, clock=clock)
+            api.mav = _ChannelMAV(api, api_table, ident.sysid, ident.compid)  # its counters in the fleet's arrays
             api.quiet = True
             apis.append(api)
             opened.append(api)

@@ -68,21 +68,27 @@ class Server:
             framing.send_to_all(msg, [endpoint])
 
     def status(self) -> streams.Status:
+        base, custom, system_status, fault, crashed = self.heartbeat_fields()
+        return streams.Status(base, custom, system_status, M.MAV_TYPE_QUADROTOR, self.ident.autopilot,
+                              self.landed_state(), self.snapshot().time_usec // 1000, crashed, fault,
+                              self.handlers.dropped_frames)
+
+    def heartbeat_fields(self) -> tuple[int, int, int, bool, bool]:
+        """(base_mode, custom_mode, system_status, controller fault, crashed): what HEARTBEAT
+        reports besides the constants (a fleet frames its vehicles' HEARTBEATs from these)."""
         v = self.v
-        px4 = self.ident.autopilot == M.MAV_AUTOPILOT_PX4
-        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0)
-        custom = (modes.PX4_MODES if px4 else modes.GENERIC_MODES)[v.mode]
+        armed = v.armed
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (M.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+        custom = (modes.PX4_MODES if self.ident.autopilot == M.MAV_AUTOPILOT_PX4 else modes.GENERIC_MODES)[v.mode]
         fault, crashed = v.controller_fault, bool(v.crashed)
-        system_status = M.MAV_STATE_ACTIVE if v.armed else M.MAV_STATE_STANDBY
+        system_status = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
         if fault:
             system_status = M.MAV_STATE_CRITICAL
         if crashed:
             system_status = M.MAV_STATE_EMERGENCY
         elif v.terminated:
             system_status = M.MAV_STATE_FLIGHT_TERMINATION  # as PX4 after a geofence termination
-        return streams.Status(base, custom, system_status, M.MAV_TYPE_QUADROTOR, self.ident.autopilot,
-                              self.landed_state(), self.snapshot().time_usec // 1000, crashed, fault,
-                              self.handlers.dropped_frames)
+        return base, custom, system_status, fault, crashed
 
     def landed_state(self) -> int:
         v = self.v

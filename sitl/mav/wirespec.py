@@ -63,12 +63,22 @@ SOURCES: dict[str, list[tuple[int, int]]] = {
 }
 """Per message, the source of every wire field in pymavlink's wire order (arrays expanded)."""
 
+_STATUS = 2 * _N_INTS
+"""fleet_frames_into's integers after the snapshot's: custom_mode, base_mode, system_status,
+autopilot of the vehicle (sitl.mav.server.Server.heartbeat_fields)."""
+N_STATUS = 4
+FLEET_SOURCES: dict[str, list[tuple[int, int]]] = {
+    "HEARTBEAT": _n(_STATUS, 0) + _k(mavlink.MAV_TYPE_QUADROTOR) + _n(_STATUS, 3, 1, 2) + _k(3),
+}
+"""Messages only a fleet's batch frames here (fleet_frames_into): they need the vehicle's status,
+which a single vehicle's Server sends through the stream functions."""
+
 
 def _tables() -> tuple[dict[str, int], np.ndarray, np.ndarray]:
     """(name -> row of the message table, the message table (msg_id, crc_extra, first spec row,
     end spec row), the spec rows (source, index, wire type code))."""
     index, table, spec = {}, [], []
-    for name, sources in SOURCES.items():
+    for name, sources in (SOURCES | FLEET_SOURCES).items():
         cls = getattr(mavlink, f"MAVLink_{name.lower()}_message")
         codes = [c for c, length in zip(cls.native_format[1:].decode(), cls.array_lengths) for _ in range(max(length, 1))]
         if len(codes) != len(sources):
@@ -79,7 +89,10 @@ def _tables() -> tuple[dict[str, int], np.ndarray, np.ndarray]:
     return index, np.array(table, dtype=np.int64), np.array(spec, dtype=np.int64)
 
 
-INDEX, TABLE, SPEC = _tables()
+FLEET_INDEX, TABLE, SPEC = _tables()
+"""Every message framed here -> its row of TABLE (a fleet's batch frames all of them)."""
+INDEX = {name: FLEET_INDEX[name] for name in SOURCES}
+"""The messages a Server frames here (sitl.mav.server.Server.emit) -> their row of TABLE."""
 MAX_FRAME_BYTES = 12 + 255
 """A MAVLink 2 frame without signature: 10 header bytes, at most 255 of payload, 2 of checksum."""
 
@@ -147,22 +160,24 @@ def frames(names_index: np.ndarray, floats: np.ndarray, ints: np.ndarray, boot_m
 
 
 @njit(cache=True, nogil=True)
-def fleet_frames_into(rows, first_msg, msgs, parts, est, acc_cmd, truth, truth_acc, P, lat0, lon0, alt0, table, spec,
-                      boot_ms, usec, slots, seq, packets, sent_bytes, sysid, compid, out, ends):
+def fleet_frames_into(rows, first_msg, msgs, parts, status, est, acc_cmd, truth, truth_acc, P, lat0, lon0, alt0, table,
+                      spec, boot_ms, usec, slots, seq, packets, sent_bytes, sysid, compid, out, ends):
     """Every due vehicle's frames on one shared endpoint, in one call. Vehicle j of the batch is
     fleet row rows[j] (states est, truth (n, 12), accelerations acc_cmd, truth_acc (n, 6),
     covariances P (n, 6, 2, 2), homes lat0, lon0 (deg), alt0 (m) (n,)) and channel slots[j] of
     the endpoint's table (seq, packets, sent_bytes, sysid, compid, per slot; seq, packets and
     sent_bytes are advanced here); its messages are msgs[first_msg[j]:first_msg[j + 1]] (rows of
-    `table`), converted from the snapshot parts parts[j] (snapshot.Part bits), stamped boot_ms /
-    usec. Writes the frames one vehicle after the other into out (uint8), where vehicle j's end
+    `table`), converted from the snapshot parts parts[j] (snapshot.Part bits), with its status
+    status[j] (N_STATUS: see _STATUS), stamped boot_ms / usec. Writes the frames one vehicle after the other into out (uint8), where vehicle j's end
     in bytes into ends[j]; returns the bytes written. Each vehicle's frames are the bytes
     frames_into gives from its snapshot's wire_arrays (the per-vehicle path: Server.emit)."""
     f = np.empty(2 * _N_FLOATS + _COV_SIZE)
-    n = np.empty(2 * _N_INTS, dtype=np.int64)
+    n = np.empty(_STATUS + N_STATUS, dtype=np.int64)
     pos = 0
     for j in range(rows.shape[0]):
         i, s = rows[j], slots[j]
+        for c in range(N_STATUS):
+            n[_STATUS + c] = status[j, c]
         _wire_parts(parts[j], est[i], acc_cmd[i], truth[i], truth_acc[i], P[i], lat0[i], lon0[i], alt0[i], f, n)
         m = msgs[first_msg[j]:first_msg[j + 1]]
         written = frames_into(m, table, spec, f, n, boot_ms, usec, seq[s], sysid[s], compid[s], out[pos:])
