@@ -123,6 +123,13 @@ class Gcs:
         self.sock.sendto(msg.pack(self.mav), ("127.0.0.1", port))
 
 
+def _speak(k: int, fleet_server: FleetServer, api: list["Gcs"]) -> None:
+    """A client speaks to vehicle 1's API port (from then on it streams there: its own Server's path)."""
+    if k == 50:
+        api[1].send(api[1].mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0),
+                    fleet_server.apis[1].local[1])
+
+
 def _script(k: int, fleet_server: FleetServer, gcs: Gcs, port: int, broadcast: bool) -> None:
     """The same commands for both twins: hovering, on the ground, a mission, stream rates changed."""
     vs = fleet_server.fleet.vehicles
@@ -175,6 +182,9 @@ def test_the_batch_writes_the_bytes_of_each_vehicles_server(networks):
                     if networks and ep is fs.shared[1]:
                         continue  # the commands go to network 0's vehicles (COMMANDED)
                     _script(k, fs, g, ep.local[1], not networks)
+            if not networks:
+                _speak(k, batched, api_batched)
+                _speak(k, single, api_single)
             for fs in (batched, single):
                 fs.period()
             for g in gcs_batched + gcs_single + api_batched + api_single:
@@ -193,10 +203,14 @@ def test_the_batch_writes_the_bytes_of_each_vehicles_server(networks):
             kinds = {_msg_id(frame) for frames in gs.by_sysid.values() for frame in frames}
             assert {M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SIM_STATE} <= kinds
         if not networks:
-            for gb, gs in zip(api_batched, api_single):
+            for i, (gb, gs) in enumerate(zip(api_batched, api_single)):
                 assert gb.by_sysid == gs.by_sysid
-                assert {_msg_id(f) for frames in gs.by_sysid.values() for f in frames} == {M.MAVLINK_MSG_ID_HEARTBEAT}
-                assert len(gs.by_sysid[next(iter(gs.by_sysid))]) >= PERIODS // 50 - 1
+                kinds = {_msg_id(f) for frames in gs.by_sysid.values() for f in frames}
+                if i == 1:  # spoken to: everything it streams
+                    assert {M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_ATTITUDE} <= kinds
+                else:  # quiet: HEARTBEAT only
+                    assert kinds == {M.MAVLINK_MSG_ID_HEARTBEAT}
+                    assert len(gs.by_sysid[next(iter(gs.by_sysid))]) >= PERIODS // 50 - 1
             assert M.MAVLINK_MSG_ID_ODOMETRY in {_msg_id(f) for f in gcs_single[0].by_sysid[7]}
             assert M.MAVLINK_MSG_ID_VFR_HUD in {_msg_id(f) for f in gcs_single[0].by_sysid[8]}
             assert M.MAVLINK_MSG_ID_MISSION_CURRENT in {_msg_id(f) for f in gcs_single[0].by_sysid[4]}

@@ -179,6 +179,10 @@ class FleetServer:
                     raise ValueError(f"the channels on {ch.shared.description} keep their counters in different tables")
                 slot_of[i] = ch.slot
         self._api_table, self._api_slots = _api_slots(self._others)
+        self._eligible = np.zeros(len(servers), dtype=bool)
+        self._beats = np.zeros(len(servers), dtype=bool)
+        """Per vehicle: _check's verdicts (batched at all; its HEARTBEATs too), checked again for the
+        vehicles a message was handled for and for all every PEER_CHECK_PERIODS periods."""
         self.batching = len(servers) > 1
         """Frame the vehicles whose due streams are all compiled ones in one call per shared endpoint
         (_frame_batch); off for a fleet of one (its rows are views of its own: Fleet._step_one),
@@ -203,6 +207,8 @@ class FleetServer:
             received = ep.receive()
             if ep.closed:
                 self._forget(key.fileobj)
+            if server is not None:
+                touched[id(server)] = server  # its API port may have been spoken to: _check it again
             count += len(received)
             for msg in received:
                 if server is not None:
@@ -251,6 +257,8 @@ class FleetServer:
         touched_rows = [self._index[key] for key in touched]
         for i in touched_rows:
             next_due[i] = servers[i].schedule.next_due_s
+        for i in (range(len(servers)) if self._periods % PEER_CHECK_PERIODS == 0 else touched_rows):
+            self._check(i)
         candidates = np.flatnonzero(next_due <= t).tolist()
         batching = self.batching and not jit.interpreting()
         singles: dict[int, list[str] | None] = {}
@@ -307,12 +315,27 @@ class FleetServer:
         if send:
             self.send_pending()
 
+    def _check(self, i: int) -> None:
+        """Whether vehicle i's due streams may be batched, as far as what changes only when a
+        message is handled for it (or its API port falls silent) goes: no flight log, no log
+        transfer, channels that take frames built elsewhere (none signs), its other endpoints
+        closed or quiet (an API port nobody spoke to takes only HEARTBEATs, which the batch frames
+        only where the port's counters are in the fleet's table), its compiled framing working."""
+        server = self.servers[i]
+        quiet, beats = True, True
+        for ep in self._others[i]:
+            if ep.closed:
+                continue
+            quiet = quiet and ep.quiet and not ep.spoken
+            beats = beats and self._api_slots[i] >= 0
+        self._eligible[i] = quiet and server.flight_log is None and not server.handlers.ctx.logs.servers \
+            and framing.can_take_frames(self._channels_of[i]) and len(server._framed) == len(wirespec.INDEX)
+        self._beats[i] = beats
+
     def _plan(self, i: int, server: Server, due: list[str]) -> tuple[list[int], int, bool] | None:
         """(wirespec rows, snapshot parts, HEARTBEAT among them) of vehicle i's due streams when
-        the batch can frame them (see period), else None: its Server sends them."""
-        if not due or server.v.messages or server.flight_log is not None or server.handlers.ctx.logs.servers:
-            return None
-        if not framing.can_take_frames(self._channels_of[i]):
+        the batch can frame them (see period and _check), else None: its Server sends them."""
+        if not due or server.v.messages or not self._eligible[i]:
             return None
         key = tuple(due)
         plan = self._plans.get(key)
@@ -323,12 +346,7 @@ class FleetServer:
             for name in due:
                 parts |= streams.NEEDS[name]
             plan = self._plans[key] = ([wirespec.FLEET_INDEX[name] for name in due], parts, "HEARTBEAT" in key)
-        for ep in self._others[i]:  # an API port takes only a HEARTBEAT until spoken to
-            if ep.closed:
-                continue
-            if not (ep.quiet and not ep.spoken) or (plan[2] and self._api_slots[i] < 0):
-                return None
-        if len(server._framed) != len(wirespec.INDEX):  # its compiled framing failed once: it encodes them itself
+        if plan[2] and not self._beats[i]:
             return None
         return plan
 
