@@ -73,12 +73,13 @@ def _fly(v: Vehicle) -> None:
     v.takeoff(2.0)
 
 
-def build_fleet(n: int, profile: str, gcs_port: int, api_base: int):
+def build_fleet(n: int, profile: str, gcs_port: int, api_base: int, batching: bool = True):
     p = params.with_overrides(params.defaults(), {"dt": T, "ground": 1})
     fleet = fleet_of([dict(p) for _ in range(n)], [np.random.default_rng(i) for i in range(n)])
     homes = grid_homes(HOME, n, 5.0)
     idents = [Identity(1 + i % 254, protocol.VEHICLE_COMPID, 12, homes[i]) for i in range(n)]  # 12: PX4
     server = open_fleet(fleet, idents, [(gcs_port, 0)], api_base, "127.0.0.1", protocol.STREAM_PROFILES[profile])
+    server.batching = batching
     for v in fleet.vehicles:
         _fly(v)
     return server
@@ -101,13 +102,15 @@ def time_periods(server, periods: int) -> float:
     return (time.perf_counter() - t0) / periods
 
 
-def measure(ns: list[int], profile: str, rounds: int, periods: int, gcs_port: int) -> dict[int, float]:
-    """Median seconds per period for each fleet size (interleaved rounds), and the single baseline (key 0)."""
+def measure(ns: list[int], profile: str, rounds: int, periods: int, gcs_port: int,
+            unbatched: tuple[int, ...] = ()) -> dict[int, float]:
+    """Median seconds per period for each fleet size (interleaved rounds), and the single baseline
+    (key 0); the sizes in `unbatched` also with every vehicle framed by its own Server (key -n)."""
     servers = {0: build_single(profile, gcs_port, 1)}
     base = 30000
-    for n in ns:
-        servers[n] = build_fleet(n, profile, gcs_port, base)
-        base += n
+    for n in list(ns) + [-n for n in unbatched]:
+        servers[n] = build_fleet(abs(n), profile, gcs_port, base, batching=n > 0)
+        base += abs(n)
     for s in servers.values():
         for _ in range(150):  # takeoff done, streams in their steady state
             s.period()
@@ -131,11 +134,12 @@ def report(title: str, result: dict[int, float]) -> int:
     print(f"  {'N':>6} {'ms/period':>10} {'x real time':>12} {'vehicle-periods/s':>18} {'us/vehicle':>11} "
           f"{'vs single':>10}")
     best = 0
-    for n, sec in sorted(result.items()):
-        per = sec / n
-        print(f"  {n:>6} {sec * 1e3:>10.2f} {T / sec:>12.2f} {n / sec:>18.0f} {per * 1e6:>11.1f} "
+    for n, sec in sorted(result.items(), key=lambda kv: (abs(kv[0]), kv[0] < 0)):
+        per = sec / abs(n)
+        label = f"{abs(n)}" if n > 0 else f"{-n} (each vehicle's Server frames)"
+        print(f"  {label:>6} {sec * 1e3:>10.2f} {T / sec:>12.2f} {abs(n) / sec:>18.0f} {per * 1e6:>11.1f} "
               f"{single / per:>9.1f}x")
-        if sec < T:
+        if sec < T and n > 0:
             best = n
     print(f"  largest N in real time (T = {T} s): {best}")
     return best
@@ -169,10 +173,10 @@ def lockstep_speed(n: int, steps: int) -> float:
     return steps * T / wall
 
 
-def process_real_time(n: int, seconds: float, warmup_s: float = 10.0) -> dict:
+def process_real_time(n: int, seconds: float, warmup_s: float = 10.0, tree: Path = REPO) -> dict:
     """`sitl-quad --count n --streams fleet` in real time, a listener on every network port:
     per-vehicle ATTITUDE wall ratios over `seconds` after `warmup_s`, the process's CPU %."""
-    fleet = fleet_process.Fleet(n)
+    fleet = fleet_process.Fleet(n, tree=tree)
     try:
         time.sleep(warmup_s)
         fleet.listener.mark()
@@ -190,20 +194,22 @@ def process_real_time(n: int, seconds: float, warmup_s: float = 10.0) -> dict:
             "first": ratios.get(expected[0], float("nan")), "last": ratios.get(expected[-1], float("nan")),
             "min": min(got) if got else float("nan"), "median": statistics.median(got) if got else float("nan"),
             "cpu_pct": 100.0 * (cpu1 - cpu0) / (wall1 - wall0), "rss_mb": rss, "errors": errors,
-            "bad_datagrams": fleet.listener.bad, "cmd": " ".join(fleet.cmd[1:])}
+            "bad_datagrams": fleet.listener.bad, "cmd": " ".join(fleet.cmd[1:]), "tree": str(tree)}
 
 
-def process_lockstep(n: int, sim_seconds: float) -> dict:
+def process_lockstep(n: int, sim_seconds: float, tree: Path = REPO) -> dict:
     """`sitl-quad --count n --streams fleet --lockstep` stepped one simulated second at a time."""
-    fleet = fleet_process.Fleet(n, lockstep=True)
+    fleet = fleet_process.Fleet(n, lockstep=True, tree=tree)
     per_s = round(1.0 / T)
     try:
         fleet.step(per_s)  # the first second: first due times, caches
         walls = []
+        cpu0 = fleet_process.cpu_seconds(fleet.proc.pid)
         for _ in range(max(1, round(sim_seconds))):
             t0 = time.perf_counter()
             fleet.step(per_s)
             walls.append(time.perf_counter() - t0)
+        cpu = fleet_process.cpu_seconds(fleet.proc.pid) - cpu0
         time.sleep(0.5)
         heard = len(fleet.listener.latest)
         errors = fleet.error_lines()
@@ -212,11 +218,12 @@ def process_lockstep(n: int, sim_seconds: float) -> dict:
     speeds = sorted(1.0 / w for w in walls)
     return {"n": n, "networks": fleet.networks, "speed": statistics.median(speeds), "lo": speeds[0],
             "hi": speeds[-1], "overall": len(walls) / sum(walls), "heard": heard, "errors": errors,
-            "cmd": " ".join(fleet.cmd[1:])}
+            "cpu_per_sim_s": cpu / len(walls),
+            "cmd": " ".join(fleet.cmd[1:]), "tree": str(tree)}
 
 
 def report_process(r: dict) -> None:
-    print(f"\nthe real process, real time: {r['cmd']}\n  {r['n']} vehicles on {r['networks']} network(s), "
+    print(f"\nthe real process, real time ({r['tree']}): {r['cmd']}\n  {r['n']} vehicles on {r['networks']} network(s), "
           f"ready after {r['ready_s']:.1f} s; ATTITUDE heard from {r['heard']} vehicles")
     print(f"  wall ratio of the ATTITUDE clock: first vehicle {r['first']:.4f}, last {r['last']:.4f}, "
           f"slowest {r['min']:.4f}, median {r['median']:.4f} (real time: >= 0.97)")
@@ -228,10 +235,12 @@ def report_process(r: dict) -> None:
 
 
 def report_lockstep(r: dict) -> None:
-    print(f"\nthe real process, lock-step: {r['cmd']}\n  {r['n']} vehicles on {r['networks']} network(s): "
+    print(f"\nthe real process, lock-step ({r['tree']}): {r['cmd']}\n  {r['n']} vehicles on {r['networks']} network(s): "
           f"{r['speed']:.2f} simulated s per wall s (median of 1 s steps; {r['lo']:.2f}..{r['hi']:.2f}; overall "
-          f"{r['overall']:.2f}), {T / r['n'] / r['speed'] * 1e6:.2f} us per vehicle-period; ATTITUDE heard from "
-          f"{r['heard']} vehicles; error lines {len(r['errors'])}")
+          f"{r['overall']:.2f}), {T / r['n'] / r['speed'] * 1e6:.2f} us of wall time per vehicle-period;\n"
+          f"  CPU {r['cpu_per_sim_s']:.3f} s per simulated s (/proc/PID/stat): {r['cpu_per_sim_s'] * T / r['n'] * 1e6:.2f} "
+          f"us per vehicle-period, {1.0 / r['cpu_per_sim_s']:.2f} simulated s per CPU s (what a core of its own "
+          f"would give); ATTITUDE heard from {r['heard']} vehicles; error lines {len(r['errors'])}")
     for line in r["errors"][:5]:
         print(f"    {line}")
 
@@ -243,22 +252,30 @@ def main() -> None:
     ap.add_argument("--lockstep", type=int, metavar="N", help="the real sitl-quad --count N --lockstep")
     ap.add_argument("--seconds", type=float, help="wall seconds measured (--process, 60) or simulated "
                                                   "seconds stepped (--lockstep, 20)")
+    ap.add_argument("--baseline-tree", type=Path, metavar="DIR",
+                    help="with --process / --lockstep: also run DIR's sitl-quad (another checkout, e.g. main), "
+                         "interleaved with this tree's, --rounds times each")
+    ap.add_argument("--rounds", type=int, default=1, help="interleaved rounds of --process / --lockstep")
     args = ap.parse_args()
     if args.process or args.lockstep:
         print(f"load average {os.getloadavg()[0]:.2f} (2 shared cores)")
-        if args.process:
-            report_process(process_real_time(args.process, args.seconds or 60.0))
-        if args.lockstep:
-            report_lockstep(process_lockstep(args.lockstep, args.seconds or 20.0))
+        trees = [REPO] + ([args.baseline_tree.resolve()] if args.baseline_tree else [])
+        for _ in range(args.rounds):
+            for tree in trees:
+                if args.process:
+                    report_process(process_real_time(args.process, args.seconds or 60.0, tree=tree))
+                if args.lockstep:
+                    report_lockstep(process_lockstep(args.lockstep, args.seconds or 20.0, tree=tree))
+                print(f"  (load average {os.getloadavg()[0]:.2f})", flush=True)
         return
     rounds, periods = (3, 50) if args.quick else (5, 100)
     gcs = _listener()
     port = gcs.getsockname()[1]
     print(f"load average {os.getloadavg()[0]:.2f} (2 shared cores); frames go to a live UDP listener on "
           f"127.0.0.1:{port}, API ports to unbound ports (HEARTBEAT only)")
-    fleet_ns = [250, 1000] if args.quick else [250, 500, 1000, 1250, 1500, 2000]
+    fleet_ns = [250, 1000] if args.quick else [250, 500, 1000, 1250, 1500, 2000, 5000]
     report("--streams fleet (HEARTBEAT 1 Hz; GLOBAL_POSITION_INT, ATTITUDE, LOCAL_POSITION_NED 10 Hz; truth 2 Hz)",
-           measure(fleet_ns, "fleet", rounds, periods, port))
+           measure(fleet_ns, "fleet", rounds, periods, port, unbatched=(1000,)))
     default_ns = [50, 100] if args.quick else [50, 100, 150, 200]
     report("--streams default (17 messages, 190 per second per vehicle)",
            measure(default_ns, "default", rounds, periods, port))

@@ -151,7 +151,8 @@ class Fleet:
     """`sitl-quad --count n --streams fleet` (real time, or lock-step) with a Listener on every
     network port; its stderr goes to a file (error_lines() reads it)."""
 
-    def __init__(self, n: int, lockstep: bool = False, extra: list[str] | None = None):
+    def __init__(self, n: int, lockstep: bool = False, extra: list[str] | None = None, tree: Path = REPO):
+        """tree: the source tree whose sitl-quad runs (another checkout: a baseline in the same run)."""
         self.n = n
         self.networks = network_count(n)
         self.port, socks = free_port_run(self.networks)
@@ -165,8 +166,9 @@ class Fleet:
                "--api-port-base", str(api_base), *(["--lockstep"] if lockstep else []), *(extra or [])]
         self.cmd = cmd
         self.lockstep = lockstep
+        env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1")
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.stderr,
-                                     text=True, cwd=REPO)
+                                     text=True, cwd=tree, env=env)
         self.started = time.monotonic()
         while True:
             line = self.proc.stdout.readline()

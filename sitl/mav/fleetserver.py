@@ -289,7 +289,7 @@ class FleetServer:
         looked = set(candidates)  # the vehicles whose mission protocol may have something to do (see below)
         looked.update(touched_rows)
         looked.update(np.flatnonzero((mission_due <= t_next) | busy).tolist())
-        looked.update(i for i, v in enumerate(self._vehicles) if v.messages or v.mode is not modes[i])
+        looked.update(i for i, v in enumerate(self._vehicles) if v.messages or v.commander.mode is not modes[i])
         for i in sorted(looked):
             server = servers[i]
             v = server.v
