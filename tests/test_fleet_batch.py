@@ -12,7 +12,7 @@ from sitl import params
 from sitl.flight.vehicle import fleet_of
 from sitl.mav import protocol
 from sitl.mav.context import Identity
-from sitl.mav.fleetserver import FleetServer, grid_homes, open_fleet, vehicle_link, ChannelTable
+from sitl.mav.fleetserver import FleetServer, grid_homes, open_fleet, vehicle_link
 from sitl.mav.link import UdpEndpoint
 from sitl.mav.mavlink import mavlink
 from sitl.mav.scheduler import StreamScheduler
@@ -68,14 +68,13 @@ def _open(gcs_ports: list[int], networks: bool, api_base: int = 45000) -> FleetS
         return open_fleet(fleet, idents, [(port, 0) for port in gcs_ports], api_base, "127.0.0.1",
                           protocol.STREAM_PROFILES["fleet"])
     shared = [UdpEndpoint(("127.0.0.1", port), 0, 1, 1) for port in gcs_ports]
-    tables = [ChannelTable() for _ in shared]
     apis, servers = [], []
     for i, (v, ident) in enumerate(zip(fleet.vehicles, idents)):
         api = UdpEndpoint(("127.0.0.1", 45000 + i), 0, ident.sysid, ident.compid)
         api.quiet = True
         apis.append(api)
         k = 0 if i in COMMANDED else 1
-        link = vehicle_link([shared[k]], api, ident.sysid, ident.compid, [tables[k]])
+        link = vehicle_link([shared[k]], api, ident.sysid, ident.compid)
         schedule = StreamScheduler(protocol.STREAM_PROFILES["fleet"], phase_s=(i % 50) * fleet.dt)
         servers.append(Server(v, link, ident, schedule))
     return FleetServer(fleet, servers, shared, apis)

@@ -71,6 +71,14 @@ class ChannelTable:
         return slot
 
 
+def channel_table(shared: Endpoint, capacity: int = 16) -> ChannelTable:
+    """The ChannelTable of the channels on a shared endpoint (made with its first channel)."""
+    table = getattr(shared, "channel_table", None)
+    if table is None:
+        table = shared.channel_table = ChannelTable(capacity)
+    return table
+
+
 def _slot_property(column: str) -> property:
     def get(self) -> int:
         return int(getattr(self._table, column)[self._slot])
@@ -97,12 +105,12 @@ class _ChannelMAV(mavlink.MAVLink):
 
 class SharedChannel(Endpoint):
     """One vehicle's side of a socket the fleet shares: its own encoder (system id, sequence
-    numbers, kept in `table`: ChannelTable); the frames go into the shared endpoint's datagrams.
-    Receiving is the fleet's job."""
+    numbers, kept in the shared endpoint's ChannelTable, `table`); the frames go into the shared
+    endpoint's datagrams. Receiving is the fleet's job."""
 
-    def __init__(self, shared: UdpEndpoint, sysid: int, compid: int, table: ChannelTable | None = None):
+    def __init__(self, shared: UdpEndpoint, sysid: int, compid: int):
         super().__init__(sysid, compid)
-        self.table = ChannelTable() if table is None else table
+        self.table = channel_table(shared)
         self.mav = _ChannelMAV(self, self.table, sysid, compid)
         self.slot = self.mav._slot
         self.shared = shared
@@ -174,9 +182,7 @@ class FleetServer:
             for ch in channels:
                 if ch.shared not in self._slots:
                     self._slots[ch.shared] = (ch.table, np.full(len(servers), -1, dtype=np.int64))
-                table, slot_of = self._slots[ch.shared]
-                if ch.table is not table:
-                    raise ValueError(f"the channels on {ch.shared.description} keep their counters in different tables")
+                slot_of = self._slots[ch.shared][1]
                 slot_of[i] = ch.slot
         self._api_table, self._api_slots = _api_slots(self._others)
         self._eligible = np.zeros(len(servers), dtype=bool)
@@ -369,7 +375,7 @@ class FleetServer:
                 server = self.servers[i]
                 base, custom, system_status, _, _ = server.heartbeat_fields()
                 status[j] = custom, base, system_status, server.ident.autopilot
-                if not self._others[i][0].closed:
+                if self._api_slots[i] >= 0 and not self._others[i][0].closed:
                     beats.append(j)
         rows_all = np.array(batch, dtype=np.int64)
         parts_all = np.array([plan[1] for plan in plans], dtype=np.int64)
@@ -459,12 +465,9 @@ def _api_slots(others: list[tuple[Endpoint, ...]]) -> tuple[ChannelTable | None,
     return table, slots
 
 
-def vehicle_link(shared: list[UdpEndpoint], api: Endpoint, sysid: int, compid: int,
-                 tables: list[ChannelTable] | None = None) -> Link:
-    """One vehicle's link: its channel on every shared socket (its counters in that socket's
-    table of `tables`), then its own API endpoint."""
-    tables = [ChannelTable() for _ in shared] if tables is None else tables
-    return Link([SharedChannel(ep, sysid, compid, table) for ep, table in zip(shared, tables)] + [api])
+def vehicle_link(shared: list[UdpEndpoint], api: Endpoint, sysid: int, compid: int) -> Link:
+    """One vehicle's link: its channel on every shared socket, then its own API endpoint."""
+    return Link([SharedChannel(ep, sysid, compid) for ep in shared] + [api])
 
 
 def open_fleet(fleet: Fleet, idents: list[Identity], shared_ports: list[tuple[int, int]], api_base: int,
@@ -493,10 +496,11 @@ def open_fleet(fleet: Fleet, idents: list[Identity], shared_ports: list[tuple[in
             ep.close()
         raise
     servers = []
-    tables = [ChannelTable(len(idents)) for _ in shared]
+    for ep in shared:
+        channel_table(ep, len(idents))
     for i, (v, ident, api) in enumerate(zip(fleet.vehicles, idents, apis)):
         schedule = StreamScheduler(rates_hz, phase_s=(i % PHASE_PERIODS) * fleet.dt)
-        servers.append(Server(v, vehicle_link(shared, api, ident.sysid, ident.compid, tables), ident, schedule))
+        servers.append(Server(v, vehicle_link(shared, api, ident.sysid, ident.compid), ident, schedule))
     return FleetServer(fleet, servers, shared, apis)
 
 
