@@ -94,12 +94,12 @@ def build_single(profile: str, gcs_port: int, api_port: int):
     return server
 
 
-def time_periods(server, periods: int) -> float:
-    """Wall seconds per period, back to back."""
-    t0 = time.perf_counter()
+def time_periods(server, periods: int) -> tuple[float, float]:
+    """Wall and CPU (this process's) seconds per period, back to back."""
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(periods):
         server.period()
-    return (time.perf_counter() - t0) / periods
+    return (time.perf_counter() - t0) / periods, (time.process_time() - c0) / periods
 
 
 def measure(ns: list[int], profile: str, rounds: int, periods: int, gcs_port: int,
@@ -116,29 +116,46 @@ def measure(ns: list[int], profile: str, rounds: int, periods: int, gcs_port: in
             s.period()
     freeze_heap()  # as sitl-quad --count does before its first period
     samples: dict[int, list[float]] = {n: [] for n in servers}
+    cpu: dict[int, list[float]] = {n: [] for n in servers}
     for _ in range(rounds):
         for n, s in servers.items():
-            samples[n].append(time_periods(s, periods if n else periods * 20))
+            wall, used = time_periods(s, periods if n else periods * 20)
+            samples[n].append(wall)
+            cpu[n].append(used)
     for s in servers.values():
         if hasattr(s, "close"):
             s.close()
         else:
             s.link.close()
+    CPU_MEDIANS[profile] = {n: statistics.median(v) for n, v in cpu.items()}
     return {n: statistics.median(v) for n, v in samples.items()}
 
 
-def report(title: str, result: dict[int, float]) -> int:
+CPU_MEDIANS: dict[str, dict[int, float]] = {}
+"""Per profile, the CPU seconds per period of the last measure() (medians, same keys)."""
+
+
+def report(title: str, result: dict[int, float], cpu: dict[int, float] | None = None) -> int:
+    """The table of measure()'s wall medians; with `cpu` (CPU_MEDIANS[profile]) the CPU us per
+    vehicle-period and its ratio to the single vehicle's CPU too (less moved by other work)."""
     single = result.pop(0)
+    cpu = dict(cpu or {})
+    single_cpu = cpu.pop(0, None)
     print(f"\n{title}")
-    print(f"  single vehicle (Server.period): {single * 1e6:8.1f} us per period (baseline)")
+    print(f"  single vehicle (Server.period): {single * 1e6:8.1f} us per period (baseline)"
+          + (f", {single_cpu * 1e6:.1f} us CPU" if single_cpu else ""))
     print(f"  {'N':>6} {'ms/period':>10} {'x real time':>12} {'vehicle-periods/s':>18} {'us/vehicle':>11} "
-          f"{'vs single':>10}")
+          f"{'vs single':>10}" + (f" {'CPU us/vehicle':>15} {'vs single':>10}" if single_cpu else ""))
     best = 0
     for n, sec in sorted(result.items(), key=lambda kv: (abs(kv[0]), kv[0] < 0)):
         per = sec / abs(n)
         label = f"{abs(n)}" if n > 0 else f"{-n} (each vehicle's Server frames)"
+        extra = ""
+        if single_cpu and n in cpu:
+            per_cpu = cpu[n] / abs(n)
+            extra = f" {per_cpu * 1e6:>15.1f} {single_cpu / per_cpu:>9.1f}x"
         print(f"  {label:>6} {sec * 1e3:>10.2f} {T / sec:>12.2f} {abs(n) / sec:>18.0f} {per * 1e6:>11.1f} "
-              f"{single / per:>9.1f}x")
+              f"{single / per:>9.1f}x" + extra)
         if sec < T and n > 0:
             best = n
     print(f"  largest N in real time (T = {T} s): {best}")
@@ -227,8 +244,9 @@ def report_process(r: dict) -> None:
           f"ready after {r['ready_s']:.1f} s; ATTITUDE heard from {r['heard']} vehicles")
     print(f"  wall ratio of the ATTITUDE clock: first vehicle {r['first']:.4f}, last {r['last']:.4f}, "
           f"slowest {r['min']:.4f}, median {r['median']:.4f} (real time: >= 0.97)")
-    print(f"  CPU {r['cpu_pct']:.1f} % of one core (/proc/PID/stat): {r['cpu_pct'] / 100 * T / r['n'] * 1e6:.2f} us "
-          f"per vehicle-period; RSS {r['rss_mb']:.0f} MB; error lines {len(r['errors'])}; "
+    print(f"  CPU {r['cpu_pct']:.1f} % of one core (/proc/PID/stat): "
+          f"{r['cpu_pct'] / 100 * T / r['n'] / r['median'] * 1e6:.2f} us per simulated vehicle-period; "
+          f"RSS {r['rss_mb']:.0f} MB; error lines {len(r['errors'])}; "
           f"bad datagrams {r['bad_datagrams']}")
     for line in r["errors"][:5]:
         print(f"    {line}")
@@ -275,10 +293,10 @@ def main() -> None:
           f"127.0.0.1:{port}, API ports to unbound ports (HEARTBEAT only)")
     fleet_ns = [250, 1000] if args.quick else [250, 500, 1000, 1250, 1500, 2000, 5000]
     report("--streams fleet (HEARTBEAT 1 Hz; GLOBAL_POSITION_INT, ATTITUDE, LOCAL_POSITION_NED 10 Hz; truth 2 Hz)",
-           measure(fleet_ns, "fleet", rounds, periods, port, unbatched=(1000,)))
+           measure(fleet_ns, "fleet", rounds, periods, port, unbatched=(1000,)), CPU_MEDIANS.get("fleet"))
     default_ns = [50, 100] if args.quick else [50, 100, 150, 200]
     report("--streams default (17 messages, 190 per second per vehicle)",
-           measure(default_ns, "default", rounds, periods, port))
+           measure(default_ns, "default", rounds, periods, port), CPU_MEDIANS.get("default"))
     gcs.close()
     speed = lockstep_speed(100, 250 if args.quick else 1000)
     print(f"\nlock-step, the real process: sitl-quad --count 100 --lockstep --streams fleet: "

@@ -292,7 +292,7 @@ class FleetServer:
                                                     self._homes))) if fresh else {}
         batched = set(batch)
         t_next = self.fleet.k * self.fleet.dt + 1e-9  # the vehicles' clock (Vehicle.t), which Server.emit ticks at
-        looked = set(candidates)  # the vehicles whose mission protocol may have something to do (see below)
+        looked = set(singles)  # and the vehicles whose mission protocol may have something to do (see below)
         looked.update(touched_rows)
         looked.update(np.flatnonzero((mission_due <= t_next) | busy).tolist())
         looked.update(i for i, v in enumerate(self._vehicles) if v.messages or v.commander.mode is not modes[i])
