@@ -175,3 +175,20 @@ def geofence(v: Watched, mode: Mode, armed: bool) -> Trigger | None:
 
 DETECTORS: tuple[Callable[[Watched, Mode, bool], Trigger | None], ...] = (offboard_loss, link_loss, battery_level, geofence)
 """Every failsafe, in the order they are checked each period (not in PAPER)."""
+
+
+def quiet(v: Watched, mode: Mode, armed: bool) -> bool:
+    """True when every detector of DETECTORS would return None and change nothing this period
+    (each one's first test, as written above, fails): Vehicle.prepare then calls none of them,
+    which is most periods of most vehicles of a fleet. False does not mean one fires.
+    tests/test_failsafe_quiet.py checks it against the detectors over random states."""
+    fs = v.failsafe
+    if mode is Mode.OFFBOARD and not fs.offboard_lost:
+        return False  # offboard_loss
+    if armed and fs.gcs_heartbeat_t is not None and not fs.gcs_lost:
+        return False  # link_loss
+    if v.battery_warning > fs.battery_announced:
+        return False  # battery_level
+    if fs.fence_breached or (armed and (v.p["gf_max_hor"] > 0.0 or v.p["gf_max_ver"] > 0.0)):
+        return False  # geofence
+    return True

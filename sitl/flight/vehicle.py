@@ -218,13 +218,14 @@ class Vehicle(Row):
         action), not through the properties."""
         commander = self.commander
         if commander.mode is not Mode.PAPER:
-            for detect in failsafe.DETECTORS:
-                trigger = detect(self, commander.mode, commander.armed)
-                if trigger is not None:
-                    done = "" if trigger.action is None else f", {commander.act(trigger.action)}"
-                    if trigger.inside is not None:
-                        self.nav.keep_inside(*trigger.inside)
-                    self.say(trigger.severity, trigger.text + done)
+            if not failsafe.quiet(self, commander.mode, commander.armed):
+                for detect in failsafe.DETECTORS:
+                    trigger = detect(self, commander.mode, commander.armed)
+                    if trigger is not None:
+                        done = "" if trigger.action is None else f", {commander.act(trigger.action)}"
+                        if trigger.inside is not None:
+                            self.nav.keep_inside(*trigger.inside)
+                        self.say(trigger.severity, trigger.text + done)
             if commander.mode in _FLYING:
                 commander.navigate()
             self._position(commander.mode, commander.armed)
