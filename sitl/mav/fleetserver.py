@@ -193,8 +193,9 @@ class FleetServer:
         """Frame the vehicles whose due streams are all compiled ones in one call per shared endpoint
         (_frame_batch); off for a fleet of one (its rows are views of its own: Fleet._step_one),
         and after the batch failed once."""
-        self._plans: dict[tuple[str, ...], tuple[list[int], int]] = {}
-        """Due streams (in the schedule's order) -> their wirespec rows and the snapshot parts they read."""
+        self._plans: dict[tuple[str, ...], tuple[list[int], int, bool]] = {}
+        """Due streams (in the schedule's order) -> their wirespec rows, the snapshot parts they
+        read, and whether HEARTBEAT is among them."""
         self._out = np.empty(0, dtype=np.uint8)
         self.batched = np.zeros(len(servers), dtype=np.int64)
         """Per vehicle: the periods whose streams the batch framed (the rest went through its Server)."""
