@@ -240,7 +240,8 @@ def process_lockstep(n: int, sim_seconds: float, tree: Path = REPO) -> dict:
 
 
 def report_process(r: dict) -> None:
-    print(f"\nthe real process, real time ({r['tree']}): {r['cmd']}\n  {r['n']} vehicles on {r['networks']} network(s), "
+    print(f"\nthe real process, real time ({r['tree']}): {r['cmd']}\n"
+          f"  {r['n']} vehicles on {r['networks']} network(s), "
           f"ready after {r['ready_s']:.1f} s; ATTITUDE heard from {r['heard']} vehicles")
     print(f"  wall ratio of the ATTITUDE clock: first vehicle {r['first']:.4f}, last {r['last']:.4f}, "
           f"slowest {r['min']:.4f}, median {r['median']:.4f} (real time: >= 0.97)")
@@ -253,10 +254,12 @@ def report_process(r: dict) -> None:
 
 
 def report_lockstep(r: dict) -> None:
-    print(f"\nthe real process, lock-step ({r['tree']}): {r['cmd']}\n  {r['n']} vehicles on {r['networks']} network(s): "
+    print(f"\nthe real process, lock-step ({r['tree']}): {r['cmd']}\n"
+          f"  {r['n']} vehicles on {r['networks']} network(s): "
           f"{r['speed']:.2f} simulated s per wall s (median of 1 s steps; {r['lo']:.2f}..{r['hi']:.2f}; overall "
           f"{r['overall']:.2f}), {T / r['n'] / r['speed'] * 1e6:.2f} us of wall time per vehicle-period;\n"
-          f"  CPU {r['cpu_per_sim_s']:.3f} s per simulated s (/proc/PID/stat): {r['cpu_per_sim_s'] * T / r['n'] * 1e6:.2f} "
+          f"  CPU {r['cpu_per_sim_s']:.3f} s per simulated s (/proc/PID/stat): "
+          f"{r['cpu_per_sim_s'] * T / r['n'] * 1e6:.2f} "
           f"us per vehicle-period, {1.0 / r['cpu_per_sim_s']:.2f} simulated s per CPU s (what a core of its own "
           f"would give); ATTITUDE heard from {r['heard']} vehicles; error lines {len(r['errors'])}")
     for line in r["errors"][:5]:

@@ -173,7 +173,8 @@ class Fleet:
         while True:
             line = self.proc.stdout.readline()
             if not line:
-                raise RuntimeError(f"sitl-quad exited before ready: {' '.join(cmd)}\n{self.error_lines(all_lines=True)}")
+                raise RuntimeError(f"sitl-quad exited before ready: {' '.join(cmd)}\n"
+                                   f"{self.error_lines(all_lines=True)}")
             if line.strip() == "ready":
                 break
         self.ready_s = time.monotonic() - self.started

@@ -168,9 +168,10 @@ def fleet_frames_into(rows, first_msg, msgs, parts, status, est, acc_cmd, truth,
     the endpoint's table (seq, packets, sent_bytes, sysid, compid, per slot; seq, packets and
     sent_bytes are advanced here); its messages are msgs[first_msg[j]:first_msg[j + 1]] (rows of
     `table`), converted from the snapshot parts parts[j] (snapshot.Part bits), with its status
-    status[j] (N_STATUS: see _STATUS), stamped boot_ms / usec. Writes the frames one vehicle after the other into out (uint8), where vehicle j's end
-    in bytes into ends[j]; returns the bytes written. Each vehicle's frames are the bytes
-    frames_into gives from its snapshot's wire_arrays (the per-vehicle path: Server.emit)."""
+    status[j] (N_STATUS: see _STATUS), stamped boot_ms / usec. Writes the frames one vehicle
+    after the other into out (uint8), vehicle j's end (bytes) into ends[j]; returns the bytes
+    written. Each vehicle's frames are the bytes frames_into gives from its snapshot's
+    wire_arrays (the per-vehicle path: Server.emit)."""
     f = np.empty(2 * _N_FLOATS + _COV_SIZE)
     n = np.empty(_STATUS + N_STATUS, dtype=np.int64)
     pos = 0
