@@ -17,6 +17,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import pytest  # noqa: E402
 
 import interop_helpers  # noqa: E402
+from fleet_client import Fleet  # noqa: E402
 import vehicle_client  # noqa: E402
 
 
@@ -72,3 +73,19 @@ def pytest_sessionfinish(session, exitstatus):
     if not _REPO_LOG_BEFORE and _REPO_LOG.exists():
         session.exitstatus = 1
         sys.stderr.write(f"\nA test wrote flight logs into the repository: {_REPO_LOG}\n")
+
+
+@pytest.fixture
+def start_fleet():
+    """start(n, *sitl-quad flags, **Fleet options): a real `sitl-quad --count n` with its listeners
+    (fleet_client.Fleet); every fleet started is closed (by PID) after the test."""
+    started: list[Fleet] = []
+
+    def start(n: int, *args: str, **kw) -> Fleet:
+        f = Fleet(n, list(args), **kw)
+        started.append(f)
+        return f
+
+    yield start
+    for f in started:
+        f.close()

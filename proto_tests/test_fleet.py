@@ -16,20 +16,6 @@ TARGETS = {0: (2.0, 0.0, -1.5), 1: (0.0, 3.0, -2.0), 2: (-1.0, -1.0, -1.0), 3: (
 """Vehicle index -> its own NED setpoint (m); vehicle 4 is given nothing."""
 
 
-@pytest.fixture
-def start_fleet():
-    started: list[Fleet] = []
-
-    def start(n: int, *args: str, **kw) -> Fleet:
-        f = Fleet(n, list(args), **kw)
-        started.append(f)
-        return f
-
-    yield start
-    for f in started:
-        f.close()
-
-
 def _last_position(f: Fleet, sysid: int) -> tuple[float, float, float]:
     lp = f.from_system(sysid, "LOCAL_POSITION_NED")[-1]
     return lp.x, lp.y, lp.z

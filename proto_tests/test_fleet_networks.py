@@ -10,20 +10,6 @@ from fleet_client import Fleet
 from vehicle_client import mavlink
 
 
-@pytest.fixture
-def start_fleet():
-    started: list[Fleet] = []
-
-    def start(n: int, *args: str, **kw) -> Fleet:
-        f = Fleet(n, list(args), **kw)
-        started.append(f)
-        return f
-
-    yield start
-    for f in started:
-        f.close()
-
-
 def _assert_one_vehicle_per_id(f: Fleet, k: int) -> dict[int, int]:
     """Network k's telemetry: every system id's frames numbered 0, 1, 2, ... by one encoder (a
     second vehicle with that id on the network would interleave a second numbering); returns

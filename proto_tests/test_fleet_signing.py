@@ -7,8 +7,6 @@ from __future__ import annotations
 import hashlib
 import time
 
-import pytest
-
 from fleet_client import Fleet
 from vehicle_client import mavlink
 
@@ -19,20 +17,6 @@ EPOCH_2015 = 1420070400
 
 def now_ticks() -> int:
     return int((time.time() - EPOCH_2015) * 1e5)
-
-
-@pytest.fixture
-def start_fleet():
-    started: list[Fleet] = []
-
-    def start(n: int, *args: str, **kw) -> Fleet:
-        f = Fleet(n, list(args), **kw)
-        started.append(f)
-        return f
-
-    yield start
-    for f in started:
-        f.close()
 
 
 def _arm(f: Fleet, k: int, sysid: int):

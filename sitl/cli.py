@@ -289,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
         home = home_from_text(args.home) if homes is None else homes[0]
         p = _parameters(args)
         _resolve(args.target_host)
-        signing = _signing(args) if args.count == 1 else _fleet_signing(args)
+        signing = _signing(args, fleet=args.count > 1)
     except ValueError as exc:
         parser.error(str(exc))  # usage and the message, exit 2, as for any other bad flag
     from sitl.mav import coldstart
@@ -304,31 +304,14 @@ def main(argv: list[str] | None = None) -> int:
     return _serve(args, p, home, sysid, *ports, signing)
 
 
-def _signing(args):
-    """The vehicle's signing from --signing-key / --signing-store; ValueError names the flag."""
-    from sitl.mav.signing import SetupPolicy, Signing, Store, key_from_text
+def _signing(args, fleet: bool = False):
+    """The vehicle's signing from --signing-key / --signing-store (a fleet's: one key for every
+    vehicle, or None without any --signing-* flag: the vehicles do not sign and, with no secure
+    link, no SETUP_SIGNING can turn it on); ValueError names the flag."""
+    from sitl.mav.signing import FleetSigning, SetupPolicy, Signing, Store, key_from_text
 
-    key = None
-    if args.signing_key is not None:
-        try:
-            key = key_from_text(args.signing_key)
-        except ValueError as exc:
-            raise ValueError(f"argument --signing-key: {exc}") from None
-    try:
-        return Signing(key, Store(args.signing_store) if args.signing_store else None,
-                       setup=SetupPolicy(args.signing_setup))
-    except ValueError as exc:
-        raise ValueError(f"argument --signing-store: {exc}") from None
-
-
-def _fleet_signing(args):
-    """A fleet's signing (one key for every vehicle) from the --signing-* flags, None without any
-    (the vehicles do not sign and, with no secure link, no SETUP_SIGNING can turn it on);
-    ValueError names the flag."""
-    if args.signing_key is None and not args.signing_store and args.signing_setup == "secure":
+    if fleet and args.signing_key is None and not args.signing_store and args.signing_setup == "secure":
         return None
-    from sitl.mav.signing import FleetSigning, SetupPolicy, Store, key_from_text
-
     key = None
     if args.signing_key is not None:
         try:
@@ -336,8 +319,8 @@ def _fleet_signing(args):
         except ValueError as exc:
             raise ValueError(f"argument --signing-key: {exc}") from None
     try:
-        return FleetSigning(key, Store(args.signing_store) if args.signing_store else None,
-                            setup=SetupPolicy(args.signing_setup))
+        return (FleetSigning if fleet else Signing)(key, Store(args.signing_store) if args.signing_store else None,
+                                                    setup=SetupPolicy(args.signing_setup))
     except ValueError as exc:
         raise ValueError(f"argument --signing-store: {exc}") from None
 
