@@ -237,18 +237,49 @@ def reading_after(state: BatteryState, load: tuple[float, float] | None, p: Mapp
 
 def idle_reading(state: BatteryState, p: Mapping[str, float]) -> Reading:
     """The reading with no load (before the first period, or with the motors off)."""
-    v_oc = open_circuit_cell_v(state_of_charge(state, p), p)
-    return reading(state, int(p["bat_n_cells"]) * v_oc, 0.0, p)
+    voltage = _unloaded_v(state.charge_c, float(int(p["bat_n_cells"])), capacity_c(p), p["bat_v_empty"],
+                          p["bat_v_charged"])
+    return reading(state, voltage, 0.0, p)
 
 
 def reading(state: BatteryState, voltage_v: float, current_a: float, p: Mapping[str, float]) -> Reading:
     n = int(p["bat_n_cells"])
-    soc = state_of_charge(state, p)
-    left_c = soc * capacity_c(p)
-    drain_a = current_a * p["bat_drain_mult"]
-    time_left = left_c / drain_a if drain_a >= MIN_CURRENT_FOR_ESTIMATE_A else math.nan
-    return Reading(voltage_v, voltage_v / n, current_a, soc, state.charge_c / COULOMB_PER_MAH,
-                   state.energy_j, time_left, n, state.warning)
+    cell_v, soc, consumed_mah, time_left = _reading_values(state.charge_c, float(voltage_v), float(current_a),
+                                                           float(n), capacity_c(p), p["bat_drain_mult"])
+    return Reading(voltage_v, cell_v, current_a, soc, consumed_mah, state.energy_j, time_left, n, state.warning)
+
+
+@njit(**_JIT)
+def _unloaded_v(charge_c, n_cells, capacity_c, v_empty, v_charged):
+    """The terminal voltage (V) with no load: n V_oc(s) of the state of charge s = 1 - q / Q."""
+    return n_cells * _open_circuit_cell_v(min(max(1.0 - charge_c / capacity_c, 0.0), 1.0), v_empty, v_charged)
+
+
+@njit(**_JIT)
+def _reading_values(charge_c, voltage_v, current_a, n_cells, capacity_c, drain_mult):
+    """The reading's derived fields of charge drawn charge_c (C) at terminal voltage voltage_v (V)
+    and current current_a (A): (cell voltage V, state of charge s, charge drawn mAh, time left at
+    this current s, NaN below MIN_CURRENT_FOR_ESTIMATE_A)."""
+    soc = min(max(1.0 - charge_c / capacity_c, 0.0), 1.0)
+    drain_a = current_a * drain_mult
+    time_left = soc * capacity_c / drain_a if drain_a >= MIN_CURRENT_FOR_ESTIMATE_A else math.nan
+    return voltage_v / n_cells, soc, charge_c / COULOMB_PER_MAH, time_left
+
+
+@njit(**_JIT)
+def status_row_into(out, i, charge_c, load, loaded, rp):
+    """Vehicle i's reading of a fleet's battery rows (charge_c (n,) C, load (2, n) the last
+    period's terminal voltage V and current A, loaded (n,): a last period, rp the columns of
+    row_values; unloaded: reading_after of None) into out: voltage V, current A, charge drawn mAh,
+    state of charge, time left s, cell count (battery_status's order)."""
+    n, capacity = rp[_ROW_N_CELLS, i], rp[_ROW_CAPACITY_C, i]
+    q = charge_c[i]
+    if loaded[i]:
+        voltage, current = load[0, i], load[1, i]
+    else:
+        voltage, current = _unloaded_v(q, n, capacity, rp[_ROW_V_EMPTY, i], rp[_ROW_V_CHARGED, i]), 0.0
+    _, soc, consumed_mah, time_left = _reading_values(q, voltage, current, n, capacity, rp[_ROW_DRAIN, i])
+    out[0], out[1], out[2], out[3], out[4], out[5] = voltage, current, consumed_mah, soc, time_left, n
 
 
 ROW_SYMBOLS = ("b", "bat_rotor_r", "bat_eta", "bat_n_cells", "bat_r_internal", "bat_drain_mult", "bat_capacity",

@@ -1,9 +1,9 @@
 """The vehicle's flight logs, as PX4's logger writes them: one ULog file per armed period
 (SDLOG_MODE 0), from boot to the first disarming (1) or from boot to shutdown (2); -1 none.
 
-Writes PX4's topics (sitl.ulog.topics): vehicle_status and battery_status from Python (on change,
-every 200 ms), and every per-period topic in one compiled call (sitl.mav.logvalues, sitl.ulog.packer) from the arrays
-the vehicle's fleet already holds, with the snapshot's own conversions (sitl.mav.snapshot,
+Writes PX4's topics (sitl.ulog.topics): vehicle_status from Python (on change), and every
+per-period topic, battery_status with them (every 200 ms), in one compiled call
+(sitl.mav.logvalues, sitl.ulog.packer) from the arrays the vehicle's fleet already holds, with the snapshot's own conversions (sitl.mav.snapshot,
 sitl.frames: the wire's NED/FRD numbers). The file is DIR/YYYY-MM-DD/HH_MM_SS.ulg from the wall
 clock (UTC) at its start, as PX4 names its logs; a second file of the same second gets a _1,
 _2, ... suffix. Buffered: one write and flush per simulated second (a kill loses at most that),
@@ -21,7 +21,7 @@ import numpy as np
 
 from sitl import jit, params
 from sitl.mav import logvalues
-from sitl.mav.logvalues import BATTERY_AT, BATTERY_BIT, DUE_AT, RAW_WIDTH, capture
+from sitl.mav.logvalues import DUE_AT, RAW_WIDTH, capture
 from sitl.ulog import packer
 from sitl.ulog import topics as T
 from sitl.ulog.writer import Writer, parameter_entry
@@ -30,13 +30,15 @@ log = logging.getLogger(__name__)
 
 _STATUS, _BATTERY = T.MSG_ID["vehicle_status"], T.MSG_ID["battery_status"]
 _BATTERY_INTERVAL_US = T.INTERVAL_US["battery_status"]
+_BATTERY_SLOT = T.COMPILED.index("battery_status")
 _ROWS, _CODES, _PERIOD_BYTES = packer.PLAN.rows, packer.PLAN.codes, packer.PLAN.max_bytes
 _ROW_LIST = packer.PLAN.rows.tolist()
-_INTERVALS = np.ascontiguousarray(packer.PLAN.intervals[:-1])
-"""The intervals capture schedules: every compiled topic but battery_status (this module's)."""
+_INTERVALS = packer.PLAN.intervals
+"""The intervals capture schedules: every compiled topic's."""
 CAPTURED_ROWS = 256
 """Periods captured at most before they are packed (they are packed earlier whenever something
-else is written: a vehicle_status, a battery_status, a string, a parameter, a flush)."""
+else is written: a vehicle_status, a battery_status of a period without a sample, a string, a
+parameter, a flush)."""
 SDLOG_DISABLED, SDLOG_ARMED, SDLOG_BOOT_UNTIL_DISARM, SDLOG_BOOT_UNTIL_SHUTDOWN = -1, 0, 1, 2
 """SDLOG_MODE's values (PX4's logger; PX4's 3, by an RC switch, is not offered: no RC)."""
 
@@ -79,12 +81,12 @@ class FlightLog:
         self.paths: list[Path] = []
         """Every file written, in order."""
         self._next_us = _next_due()
-        """Each compiled topic's next due time (us), kept by logvalues.capture."""
+        """Each compiled topic's next due time (us), kept by logvalues.capture (battery_status's
+        also here, in a period without a sample)."""
         self._next_capture = 0
         """The soonest of them: no capture before."""
         self._next_any = 0
         """The soonest time anything periodic is due (a capture, vehicle_status, battery_status, the flush)."""
-        self._battery_next_us = 0
         self._raw = np.empty((CAPTURED_ROWS, RAW_WIDTH))
         self._raw_t = np.zeros(CAPTURED_ROWS, dtype=np.int64)
         self._pending = 0
@@ -157,7 +159,6 @@ class FlightLog:
         self._next_us = _next_due()
         self._next_any = self._next_capture = 0
         self._pending = 0
-        self._battery_next_us = 0
         self._armed_in_file = False
         self._mode = int(p["sdlog_mode"])
         self._last_armed = self._last_mode = None
@@ -206,41 +207,36 @@ class FlightLog:
             self._abandon(exc)
 
     def _periodic(self, w: Writer, v, home, t: int, armed: bool, mode) -> None:
-        """Whatever is due at t: vehicle_status again (STATUS_REPEAT_US), battery_status, a capture
-        of the compiled topics (logvalues.capture), the flush; then the soonest next time."""
+        """Whatever is due at t: vehicle_status again (STATUS_REPEAT_US), a capture of the compiled
+        topics (logvalues.capture, battery_status with them), the flush; then the soonest next time."""
         if t - self._status_us >= T.STATUS_REPEAT_US:
             self._drain()
             self._status_changed(w, t, armed, mode)
-        battery_due = t >= self._battery_next_us
-        if (battery_due or t >= self._next_capture) and v.has_sample:
-            fleet = v.fleet
-            cached = self._arrays
-            if cached is None or cached[0] is not fleet:
-                cached = self._arrays = (fleet, logvalues.fleet_arrays(fleet, 0), logvalues.fleet_arrays(fleet, 1))
-            k = self._pending
-            raw = self._raw
-            self._next_capture = capture(raw, k, t, self._next_us, _INTERVALS, v.index, *cached[1 + fleet._parity])
-            if battery_due:
-                b = v.battery_reading
-                raw[k, BATTERY_AT:BATTERY_AT + 8] = (1.0, b.voltage_v, b.current_a, b.consumed_mah, b.remaining,
-                                                     b.time_left_s, b.n_cells, int(b.warning))
-                raw[k, DUE_AT] += BATTERY_BIT
-                self._battery_next_us = t + _BATTERY_INTERVAL_US
-            self._raw_t[k] = t
-            self._pending = k + 1
-            self._home = home
-            if k + 1 == len(self._raw_t) or not self.compiled or jit.interpreting():
+        if t >= self._next_capture:
+            if v.has_sample:
+                fleet = v.fleet
+                cached = self._arrays
+                if cached is None or cached[0] is not fleet:
+                    cached = self._arrays = (fleet, logvalues.fleet_arrays(fleet, 0), logvalues.fleet_arrays(fleet, 1))
+                k = self._pending
+                self._next_capture = capture(self._raw, k, t, self._next_us, _INTERVALS, v.index,
+                                             *cached[1 + fleet._parity], *logvalues.battery_arrays(fleet))
+                self._raw_t[k] = t
+                self._pending = k + 1
+                self._home = home
+                if k + 1 == CAPTURED_ROWS or not self.compiled or jit.interpreting():
+                    self._drain()
+            elif t >= self._next_us[_BATTERY_SLOT]:  # no sample to go with it (the period right after a reboot)
                 self._drain()
-        elif battery_due:  # no sample to go with it (the period right after a reboot)
-            self._drain()
-            b = v.battery_reading
-            w.data(_BATTERY, t, True, b.voltage_v, b.current_a, b.consumed_mah, b.remaining, b.time_left_s,
-                   b.n_cells, int(b.warning))
-            self._battery_next_us = t + _BATTERY_INTERVAL_US
+                b = v.battery_reading
+                w.data(_BATTERY, t, True, b.voltage_v, b.current_a, b.consumed_mah, b.remaining, b.time_left_s,
+                       b.n_cells, int(b.warning))
+                self._next_us[_BATTERY_SLOT] = t + _BATTERY_INTERVAL_US
+                self._next_capture = int(self._next_us.min())
         if t - w.last_flush_us >= w.flush_interval_us:
             self._drain()
             w.tick(t)
-        self._next_any = min(self._status_us + T.STATUS_REPEAT_US, self._battery_next_us, self._next_capture,
+        self._next_any = min(self._status_us + T.STATUS_REPEAT_US, self._next_capture,
                              w.last_flush_us + w.flush_interval_us)
 
     def _status_changed(self, w: Writer, t: int, armed: bool, mode) -> None:

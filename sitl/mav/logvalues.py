@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from sitl import frames, kernels
+from sitl import battery, frames, kernels
 from sitl.mav import fields
 from sitl.mav.snapshot import _COV_LAYOUT, _F_COV, _F_TRUTH, _N_FLOATS, _N_INTS, _wire_parts
 from sitl.ulog import topics as T
@@ -69,7 +69,7 @@ RAW = {"x0": (0, 12), "xh0": (12, 12), "P0": (24, 24), "acc0": (48, 6), "q": (54
        "b_pos": (149, 1), "due": (150, 1), "battery": (151, 8)}
 """One period's raw row (capture): what period_values needs, copied from the fleet's arrays, the
 bits of the compiled topics due at that period (bit j: topics.COMPILED[j]), and battery_status's
-fields after its timestamp (put in from Python when it is due: BATTERY_AT)."""
+fields after its timestamp (battery.status_row_into, when it is due: BATTERY_AT)."""
 RAW_WIDTH = 159
 DUE_AT = 150
 BATTERY_AT = 151
@@ -86,16 +86,17 @@ def _copy(row, at, a):
 
 @njit(cache=True, nogil=True)
 def capture(raw, k, t_us, next_us, interval_us, i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S, truth_acc,
-            ref_pos, ref_vel, ref_acc, c):
-    """The compiled topics due at t_us (next_us[j] <= t_us; then next_us[j] = t_us + interval_us[j],
-    for the first len(next_us) of them: battery_status's bit is the caller's) as bits in
-    raw[k, DUE_AT], and row i's numbers of this period into raw[k] (RAW); returns the
+            ref_pos, ref_vel, ref_acc, c, bat_charge_c, bat_warning, bat_load, bat_loaded, bat_params):
+    """The compiled topics due at t_us (next_us[j] <= t_us; then next_us[j] = t_us + interval_us[j])
+    as bits in raw[k, DUE_AT], and row i's numbers of this period into raw[k] (RAW); returns the
     next time (us) a topic is due (the caller captures again only then). The numbers: buffer 0
     of the fleet (before the step:
     the truth x0 of the sample, the filter's x(k-1|k-1) xh0, P0, its input acc0, its noise state
     ad0: the Q and R this update used, kernels.filter_noise), buffer 1 (after it: P(k|k) P1, the
     command's accelerations acc1 and rotor speeds omega1), the record (est, nu, S, truth_acc),
-    the reference and the period and input gain of the packed parameters c."""
+    the reference and the period and input gain of the packed parameters c; when battery_status
+    is due, the battery's reading of row i (battery.status_row_into of the fleet's battery rows,
+    its warning level)."""
     row = raw[k]
     _copy(row, 0, x0[i])
     _copy(row, 12, xh0[i])
@@ -120,6 +121,10 @@ def capture(raw, k, t_us, next_us, interval_us, i, x0, xh0, P0, acc0, ad0, P1, a
             next_us[j] = t_us + interval_us[j]
         soonest = min(soonest, next_us[j])
     row[DUE_AT] = due
+    if due & BATTERY_BIT:
+        row[BATTERY_AT] = 1.0
+        battery.status_row_into(row[BATTERY_AT + 1:BATTERY_AT + 7], i, bat_charge_c, bat_load, bat_loaded, bat_params)
+        row[BATTERY_AT + 7] = bat_warning[i]
     return soonest
 
 
@@ -196,11 +201,18 @@ def fleet_arrays(fleet, parity: int) -> tuple[np.ndarray, ...]:
     """The arrays capture reads of a fleet (sitl.flight.rows.Fleet) whose current buffer is
     `parity`: (x0, xh0, P0, acc0, ad0) of the buffer before the step, (P1, acc1, omega1) of the
     current one, the record's est, nu, S, truth_acc, the reference rows and the packed
-    parameters. The same array objects every period of that parity (made once, kept)."""
+    parameters. The same array objects every period of that parity (made once, kept); the
+    battery's rows (battery_arrays) are not: a fleet of several replaces them every period."""
     before, after = fleet._buffers[1 - parity], fleet._buffers[parity]
     rec = fleet.record
     return (before.x, before.xh, before.P, before.acc_cmd, before.ad, after.P, after.acc_cmd, after.omega,
             rec["est"], rec["nu"], rec["S"], rec["truth_acc"], fleet.ref_pos, fleet.ref_vel, fleet.ref_acc, fleet.c)
+
+
+def battery_arrays(fleet) -> tuple[np.ndarray, ...]:
+    """The battery rows capture reads of a fleet, as they are this period: charge drawn (C),
+    warning levels, load (terminal voltage V, current A), loaded, the parameter columns."""
+    return fleet.bat_charge_c, fleet.bat_warning, fleet.bat_load, fleet.bat_loaded, fleet.bat_params
 
 
 def values(row: np.ndarray, home, t_us: int) -> np.ndarray:

@@ -88,8 +88,9 @@ COMPILED = ("vehicle_local_position", "vehicle_local_position_groundtruth", "veh
             "vehicle_attitude_groundtruth", "vehicle_local_position_setpoint", "actuator_outputs", "estimator_okf",
             "battery_status")
 """The topics sitl.ulog.packer packs from a period's captured row, in this order (vehicle_status,
-on change, is written from Python). battery_status is last: its values are put into the row from
-Python (the battery's reading), the others are copied in compiled code."""
+on change, is written from Python). battery_status is last: its values are the battery's reading
+of the fleet's battery rows (sitl.battery.status_row_into), the others are copied from the fleet's
+arrays; both in compiled code (sitl.mav.logvalues.capture)."""
 STATUS_REPEAT_US = 1_000_000
 
 ARMING_STATE_DISARMED, ARMING_STATE_ARMED = 1, 2
