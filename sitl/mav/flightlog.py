@@ -33,12 +33,6 @@ _BATTERY_INTERVAL_US = T.INTERVAL_US["battery_status"]
 _BATTERY_SLOT = T.COMPILED.index("battery_status")
 _ROWS, _CODES, _PERIOD_BYTES = packer.PLAN.rows, packer.PLAN.codes, packer.PLAN.max_bytes
 _ROW_LIST = packer.PLAN.rows.tolist()
-_INTERVALS = packer.PLAN.intervals
-"""The intervals capture schedules: every compiled topic's."""
-CAPTURED_ROWS = 256
-"""Periods captured at most before they are packed (they are packed earlier whenever something
-else is written: a vehicle_status, a battery_status of a period without a sample, a string, a
-parameter, a flush)."""
 SDLOG_DISABLED, SDLOG_ARMED, SDLOG_BOOT_UNTIL_DISARM, SDLOG_BOOT_UNTIL_SHUTDOWN = -1, 0, 1, 2
 """SDLOG_MODE's values (PX4's logger; PX4's 3, by an RC switch, is not offered: no RC)."""
 
@@ -60,7 +54,7 @@ def log_path(log_dir: Path, when: datetime.datetime) -> Path:
 
 def _next_due():
     """Each compiled topic's next due time (us), all due now."""
-    return np.zeros(len(_INTERVALS), dtype=np.int64)
+    return np.zeros(len(_ROW_LIST), dtype=np.int64)
 
 
 class FlightLog:
@@ -72,7 +66,7 @@ class FlightLog:
                  now: Callable[[], datetime.datetime] = _utc_now, compiled: bool = True):
         self.log_dir = Path(log_dir)
         self.compiled = compiled
-        """Pack the per-period topics in compiled code (sitl.mav.logvalues.pack_rows); False: the
+        """Pack the per-period topics in compiled code (sitl.mav.logvalues.capture); False: the
         reference path (the same values, struct-packed by Writer.data; the tests compare both)."""
         self.sysid, self.compid, self.mav_type = sysid, compid, mav_type
         self.now = now
@@ -87,11 +81,8 @@ class FlightLog:
         """The soonest of them: no capture before."""
         self._next_any = 0
         """The soonest time anything periodic is due (a capture, vehicle_status, battery_status, the flush)."""
-        self._raw = np.empty((CAPTURED_ROWS, RAW_WIDTH))
-        self._raw_t = np.zeros(CAPTURED_ROWS, dtype=np.int64)
-        self._pending = 0
-        """Rows of _raw captured and not yet packed."""
-        self._home = (0.0, 0.0, 0.0)
+        self._row = np.empty(RAW_WIDTH)
+        """The last capture's raw row (logvalues.RAW)."""
         self._arrays: tuple | None = None
         """(fleet, its arrays for parity 0, for parity 1): logvalues.fleet_arrays, made once."""
         self._boot: int | None = None
@@ -158,7 +149,6 @@ class FlightLog:
         self.paths.append(path)
         self._next_us = _next_due()
         self._next_any = self._next_capture = 0
-        self._pending = 0
         self._armed_in_file = False
         self._mode = int(p["sdlog_mode"])
         self._last_armed = self._last_mode = None
@@ -168,7 +158,6 @@ class FlightLog:
     def text(self, severity: int, text: str, t_us: int) -> None:
         """A STATUSTEXT, as a logged string of the open file (none: not logged)."""
         if self.writer is not None:
-            self._drain()
             self.writer.log_string(severity, t_us, text)
 
     def params_changed(self, p: dict[str, float]) -> None:
@@ -179,7 +168,6 @@ class FlightLog:
         for d in params.PARAMS:
             value = p[d.symbol]
             if self._logged_params.get(d.symbol) != value:
-                self._drain()
                 self._logged_params[d.symbol] = value
                 w.parameter(*parameter_entry(d.mav_name, d.integer, value))
 
@@ -196,7 +184,6 @@ class FlightLog:
             t_us, armed = int(round(v.last_sample_t * 1e6)), v.armed
         mode = v.mode
         if armed is not self._last_armed or mode is not self._last_mode:
-            self._drain()
             self._status_changed(w, t_us, armed, mode)
         try:
             if t_us >= self._next_any:
@@ -210,7 +197,6 @@ class FlightLog:
         """Whatever is due at t: vehicle_status again (STATUS_REPEAT_US), a capture of the compiled
         topics (logvalues.capture, battery_status with them), the flush; then the soonest next time."""
         if t - self._status_us >= T.STATUS_REPEAT_US:
-            self._drain()
             self._status_changed(w, t, armed, mode)
         if t >= self._next_capture:
             if v.has_sample:
@@ -218,23 +204,23 @@ class FlightLog:
                 cached = self._arrays
                 if cached is None or cached[0] is not fleet:
                     cached = self._arrays = (fleet, logvalues.fleet_arrays(fleet, 0), logvalues.fleet_arrays(fleet, 1))
-                k = self._pending
-                self._next_capture = capture(self._raw, k, t, self._next_us, _INTERVALS, v.index,
-                                             *cached[1 + fleet._parity], *logvalues.battery_arrays(fleet))
-                self._raw_t[k] = t
-                self._pending = k + 1
-                self._home = home
-                if k + 1 == CAPTURED_ROWS or not self.compiled or jit.interpreting():
-                    self._drain()
+                packed = self.compiled and not jit.interpreting()
+                if packed and w.n + _PERIOD_BYTES > len(w.buf):
+                    w.reserve(_PERIOD_BYTES)
+                lat0, lon0, alt0 = home
+                w.n, self._next_capture = capture(w.buf, w.n, self._row, t, self._next_us, v.index,
+                                                  *cached[1 + fleet._parity], fleet.bat_charge_c, fleet.bat_warning,
+                                                  fleet.bat_load, fleet.bat_loaded, fleet.bat_params, float(lat0),
+                                                  float(lon0), float(alt0), _ROWS, _CODES, packed)
+                if not packed:
+                    self._pack_reference(w, home, t)
             elif t >= self._next_us[_BATTERY_SLOT]:  # no sample to go with it (the period right after a reboot)
-                self._drain()
                 b = v.battery_reading
                 w.data(_BATTERY, t, True, b.voltage_v, b.current_a, b.consumed_mah, b.remaining, b.time_left_s,
                        b.n_cells, int(b.warning))
                 self._next_us[_BATTERY_SLOT] = t + _BATTERY_INTERVAL_US
                 self._next_capture = int(self._next_us.min())
         if t - w.last_flush_us >= w.flush_interval_us:
-            self._drain()
             w.tick(t)
         self._next_any = min(self._status_us + T.STATUS_REPEAT_US, self._next_capture,
                              w.last_flush_us + w.flush_interval_us)
@@ -251,33 +237,21 @@ class FlightLog:
         w.data(_STATUS, t, self._armed_us, T.ARMING_STATE_ARMED if armed else T.ARMING_STATE_DISARMED,
                self._nav_since_us, nav, self.mav_type, self.sysid, self.compid)
 
-    def _drain(self) -> None:
-        """Convert and pack the rows captured since the last drain into the file's buffer, in
-        order: compiled (logvalues.pack_rows), or by the reference path (logvalues.values, struct) while
-        the vehicle runs interpreted or when not `compiled`."""
-        k, w = self._pending, self.writer
-        if not k or w is None:
-            self._pending = 0
-            return
-        self._pending = 0
-        home = self._home
-        if self.compiled and not jit.interpreting():
-            w.reserve(k * _PERIOD_BYTES)
-            w.n = logvalues.pack_rows(w.buf, w.n, self._raw, self._raw_t, k, _ROWS, _CODES, home[0], home[1], home[2])
-            return
-        for j in range(k):
-            vals = logvalues.values(self._raw[j], home, int(self._raw_t[j]))
-            due = int(self._raw[j, DUE_AT])
-            for r, (msg_id, _, first, count, _) in enumerate(_ROW_LIST):
-                if (due >> r) & 1:
-                    w.data(msg_id, *packer.typed(vals, first, count))
+    def _pack_reference(self, w: Writer, home, t: int) -> None:
+        """The reference path of the captured row's topics (logvalues.values, struct-packed by
+        Writer.data): while the vehicle runs interpreted, or when not `compiled`."""
+        row = self._row
+        vals = logvalues.values(row, home, t)
+        due = int(row[DUE_AT])
+        for r, (msg_id, _, first, count, _) in enumerate(_ROW_LIST):
+            if (due >> r) & 1:
+                w.data(msg_id, *packer.typed(vals, first, count))
 
     def _abandon(self, exc: OSError) -> None:
         """A write failed (disk full, file gone): log it once and stop logging this flight; the
         vehicle flies on, and the file keeps what was flushed."""
         log.error("flight log %s: %s; the rest of this flight is not logged", self.path, exc)
         self._given_up = True
-        self._pending = 0
         w, self.writer = self.writer, None
         if w is not None:
             try:
@@ -290,7 +264,6 @@ class FlightLog:
         w = self.writer
         if w is None:
             return
-        self._drain()
         self.writer = None
         try:
             w.close()

@@ -1,10 +1,10 @@
 """The values of the flight log's per-period topics (sitl.ulog.topics.COMPILED, in that order)
 for one row of a fleet, compiled, and their packing (sitl.ulog.packer.pack_due) in one call.
 
-Each period in which a topic is due, sitl.mav.flightlog copies the vehicle's numbers into a raw
-row (`capture`: a copy, and the schedule); `pack_rows` converts and packs the rows gathered before
-anything else is written to the file and at every flush, so the file's order is the periods'
-order; `values` is the reference path's conversion. The snapshot's own conversions
+Each period in which a topic is due, sitl.mav.flightlog makes one call (`capture`): the vehicle's
+numbers copied into a raw row (and the schedule), converted (`period_values`) and packed into the
+file's buffer there and then, so the file's order is the periods' order with nothing held back;
+the reference path takes the raw row only and converts it with `values`. The snapshot's own conversions
 (sitl.mav.snapshot._wire_parts: the wire's NED/FRD numbers, sitl.frames), the reference in NED
 (frames.setpoint_ned_into), and the filter's update of the period recomputed from its own kernels
 (the noise it used, sitl.kernels.filter_noise; its prediction, sitl.kernels.okf_predict: the gain
@@ -85,19 +85,21 @@ def _copy(row, at, a):
 
 
 @njit(cache=True, nogil=True)
-def capture(raw, k, t_us, next_us, interval_us, i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S, truth_acc,
-            ref_pos, ref_vel, ref_acc, c, bat_charge_c, bat_warning, bat_load, bat_loaded, bat_params):
-    """The compiled topics due at t_us (next_us[j] <= t_us; then next_us[j] = t_us + interval_us[j])
-    as bits in raw[k, DUE_AT], and row i's numbers of this period into raw[k] (RAW); returns the
-    next time (us) a topic is due (the caller captures again only then). The numbers: buffer 0
-    of the fleet (before the step:
+def capture(out, n, row, t_us, next_us, i, x0, xh0, P0, acc0, ad0, P1, acc1, omega1, est, nu, S, truth_acc, ref_pos,
+            ref_vel, ref_acc, c, bat_charge_c, bat_warning, bat_load, bat_loaded, bat_params, lat0, lon0, alt0, rows,
+            codes, pack):
+    """The compiled topics due at t_us (next_us[j] <= t_us; then next_us[j] = t_us + their interval,
+    rows[j, 1]: packer.PLAN)
+    as bits in row[DUE_AT], and row i's numbers of this period into the raw row `row` (RAW); with
+    `pack`, their values (period_values about lat0, lon0, alt0) packed (packer.pack_due) into
+    out[n:] (room for PLAN.max_bytes). Returns (the buffer's new end, the next time (us) a topic
+    is due: the caller captures again only then). The numbers: buffer 0 of the fleet (before the step:
     the truth x0 of the sample, the filter's x(k-1|k-1) xh0, P0, its input acc0, its noise state
     ad0: the Q and R this update used, kernels.filter_noise), buffer 1 (after it: P(k|k) P1, the
     command's accelerations acc1 and rotor speeds omega1), the record (est, nu, S, truth_acc),
     the reference and the period and input gain of the packed parameters c; when battery_status
     is due, the battery's reading of row i (battery.status_row_into of the fleet's battery rows,
     its warning level)."""
-    row = raw[k]
     _copy(row, 0, x0[i])
     _copy(row, 12, xh0[i])
     _copy(row, 24, P0[i])
@@ -118,14 +120,18 @@ def capture(raw, k, t_us, next_us, interval_us, i, x0, xh0, P0, acc0, ad0, P1, a
     for j in range(next_us.shape[0]):
         if t_us >= next_us[j]:
             due |= 1 << j
-            next_us[j] = t_us + interval_us[j]
+            next_us[j] = t_us + rows[j, 1]
         soonest = min(soonest, next_us[j])
     row[DUE_AT] = due
     if due & BATTERY_BIT:
         row[BATTERY_AT] = 1.0
         battery.status_row_into(row[BATTERY_AT + 1:BATTERY_AT + 7], i, bat_charge_c, bat_load, bat_loaded, bat_params)
         row[BATTERY_AT + 7] = bat_warning[i]
-    return soonest
+    if pack:
+        vals = np.empty(codes.shape[0])
+        period_values(row, lat0, lon0, alt0, float(t_us), vals)
+        n = pack_due(out, n, np.int64(due), rows, codes, vals)
+    return n, soonest
 
 
 @njit(cache=True, nogil=True)
@@ -184,17 +190,6 @@ def period_values(row, lat0, lon0, alt0, t_us, vals):
     vals[o] = t_us
     for j in range(8):
         vals[o + 1 + j] = row[BATTERY_AT + j]
-
-
-@njit(cache=True, nogil=True)
-def pack_rows(out, n, raw, times, count, rows, codes, lat0, lon0, alt0):
-    """The first `count` raw rows (capture; times[k] their time in us), in order:
-    period_values, then pack_due (the row's topics due), into out[n:]; returns the buffer's new end."""
-    vals = np.empty(codes.shape[0])
-    for k in range(count):
-        period_values(raw[k], lat0, lon0, alt0, float(times[k]), vals)
-        n = pack_due(out, n, np.int64(raw[k, DUE_AT]), rows, codes, vals)
-    return n
 
 
 def fleet_arrays(fleet, parity: int) -> tuple[np.ndarray, ...]:

@@ -35,8 +35,6 @@ class Plan(NamedTuple):
 
     rows: np.ndarray
     codes: np.ndarray
-    intervals: np.ndarray
-    """rows[:, 1]: each topic's interval (us), contiguous (what sitl.mav.logvalues.capture takes)."""
     n_values: int
     max_bytes: int
 
@@ -49,7 +47,7 @@ def _plan() -> Plan:
         rows.append((T.MSG_ID[name], T.INTERVAL_US[name], len(codes), len(c), sum(_SIZE[k] for k in c)))
         codes += c
     table = np.array(rows, dtype=np.int64)
-    return Plan(table, np.array(codes, dtype=np.int64), np.ascontiguousarray(table[:, 1]), len(codes),
+    return Plan(table, np.array(codes, dtype=np.int64), len(codes),
                 int(np.sum(table[:, 4] + 5)))
 
 
