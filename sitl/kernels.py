@@ -109,9 +109,21 @@ def input_terms(u, omega, c, terms):
 @njit(**JIT)
 def accelerations(x, terms, c, out):
     """Eqs. 1-2: out (6,) = [x'', y'', z'', phi'', theta'', psi''] of state x under `terms`."""
-    cphi, sphi = math.cos(x[3]), math.sin(x[3])
-    cth, sth = math.cos(x[4]), math.sin(x[4])
-    cpsi, spsi = math.cos(x[5]), math.sin(x[5])
+    accelerations_at(x, math.cos(x[3]), math.sin(x[3]), math.cos(x[4]), math.sin(x[4]), math.cos(x[5]),
+                     math.sin(x[5]), terms, c, out)
+
+
+@njit(**JIT)
+def angles_trig(x, out):
+    """out (6,) = [cos phi, sin phi, cos theta, sin theta, cos psi, sin psi] of the state (or estimate) x (12,)."""
+    out[0], out[1] = math.cos(x[3]), math.sin(x[3])
+    out[2], out[3] = math.cos(x[4]), math.sin(x[4])
+    out[4], out[5] = math.cos(x[5]), math.sin(x[5])
+
+
+@njit(**JIT)
+def accelerations_at(x, cphi, sphi, cth, sth, cpsi, spsi, terms, c, out):
+    """accelerations with the cosines and sines of x's angles given (computed once, used twice)."""
     phid, thetad, psid = x[9], x[10], x[11]
     thrust_m = terms[0]
     out[0] = (cphi * sth * cpsi + sphi * spsi) * thrust_m - c[K1_M] * x[6]  # Eq. 1
@@ -143,18 +155,22 @@ def ground_contact(x):
 
 
 @njit(**JIT)
-def rk4(x, terms, w, c, out, work):
+def rk4(x, terms, w, c, out, k1, k2, k3, k4, xs, acc, acc0):
     """Classical RK4 over one period, N_STEPS equal steps H_STEP, u and w held (plant.rk4).
 
-    work (6, 12) is scratch: rows k1..k4, the stage state, the accelerations.
+    k1..k4, xs (12,) and acc (6,) are scratch: the stages, the stage state, the accelerations
+    (separate arrays, not rows of one: a view costs two atomic reference counts a call). acc0 (6,)
+    receives Eqs. 1-2 at x itself without w (the first stage's accelerations).
     """
     n, h = int(c[N_STEPS]), c[H_STEP]
     half, sixth = 0.5 * h, h / 6.0
-    k1, k2, k3, k4, xs, acc = work[0], work[1], work[2], work[3], work[4], work[5]
     for i in range(12):
         out[i] = x[i]
-    for _ in range(n):
+    for step in range(n):
         _derivative(out, terms, w, c, acc, k1)
+        if step == 0:
+            for i in range(6):
+                acc0[i] = acc[i]
         for i in range(12):
             xs[i] = out[i] + half * k1[i]
         _derivative(xs, terms, w, c, acc, k2)
@@ -412,14 +428,14 @@ def _limit_tilt(q, dq, q_max):
 
 
 @njit(**JIT)
-def control(est, ref_pos, ref_vel, ref_acc, omega_prev, c, u, s, work):
+def control(est, trig, ref_pos, ref_vel, ref_acc, omega_prev, c, u, s, terms, acc, now):
     """Eq. 4 from the estimate est (12,): writes u (4,) and s (4,) = [s1, s2, s3, s4] (smc.control).
 
-    work (2, 6) is scratch (the input terms and the accelerations of Eq. 1 at u1(k)).
+    trig (6,): angles_trig(est). terms (6,), acc (6,) and now (4,) are scratch (the input terms, the
+    accelerations of Eq. 1 at u1(k) and that input).
     """
     fixed = c[FIXED] != 0.0
     m, g, Ix, Iy, Iz, Jr = c[M], c[G], c[IX], c[IY], c[IZ], c[JR]
-    phi, theta, psi = est[3], est[4], est[5]
     phid, thetad, psid = est[9], est[10], est[11]
     e3, e4, e5 = ref_pos[3] - est[3], ref_pos[4] - est[4], ref_pos[5] - est[5]  # (q_d - q)
     ed2, ed3, ed4, ed5 = ref_vel[2] - est[8], ref_vel[3] - est[9], ref_vel[4] - est[10], ref_vel[5] - est[11]
@@ -428,7 +444,7 @@ def control(est, ref_pos, ref_vel, ref_acc, omega_prev, c, u, s, work):
     # altitude, Eq. 4 u1 with d1 = K3 z'
     s1 = c[CZ] * (ref_pos[2] - est[2]) + ed2
     u1 = (m * (c[CZ] * ed2 + ref_acc[2] + g + c[EPS1] * _switch(s1, c[W1], fixed) + c[ETA1] * s1)
-          + c[K3] * est[8]) / (math.cos(phi) * math.cos(theta))
+          + c[K3] * est[8]) / (trig[0] * trig[2])  # cos phi cos theta
     if fixed:
         u1 = _not_below_zero(u1)
 
@@ -438,25 +454,23 @@ def control(est, ref_pos, ref_vel, ref_acc, omega_prev, c, u, s, work):
           - phid * thetad * (Ix - Iy) + c[K6] * psid)
 
     # x and y accelerations the estimate implies with u1(k) (Eq. 1), for the c1 x'' and c5 y'' terms
-    terms, acc = work[0], work[1]
-    now = work[1, 0:4]
     now[0], now[1], now[2], now[3] = u1, 0.0, 0.0, u4
     input_terms(now, omega_prev, c, terms)
-    accelerations(est, terms, c, acc)
+    accelerations_at(est, trig[0], trig[1], trig[2], trig[3], trig[4], trig[5], terms, c, acc)
     ex, ey = ref_pos[0] - est[0], ref_pos[1] - est[1]
     exd, eyd = ref_vel[0] - est[6], ref_vel[1] - est[7]
     exa, eya = ref_acc[0] - acc[0], ref_acc[1] - acc[1]  # (x_d'' - x''), (y_d'' - y'')
     if fixed:  # errors in the heading frame
-        cpsi, spsi = math.cos(psi), math.sin(psi)
+        cpsi, spsi = trig[4], trig[5]
         ex, ey = cpsi * ex + spsi * ey, -spsi * ex + cpsi * ey
         exd, eyd = cpsi * exd + spsi * eyd, -spsi * exd + cpsi * eyd
         exa, eya = cpsi * exa + spsi * eya, -spsi * exa + cpsi * eya
         heading = 1.0
         thrust = u1 if u1 > 1e-6 else 1e-6
     else:
-        heading = math.cos(psi)
+        heading = trig[4]
         thrust = u1
-    cos_phi = math.cos(phi)
+    cos_phi = trig[0]
     c1 = c[SK1] * m / (thrust * cos_phi * heading)  # Table 2
     c2 = c[SK2] * m / (thrust * cos_phi * heading)
     c5 = -c[SK5] * m / (thrust * heading)
@@ -484,9 +498,17 @@ def control(est, ref_pos, ref_vel, ref_acc, omega_prev, c, u, s, work):
 
 
 @njit(**JIT)
+def scratch():
+    """The scratch arrays of vehicle_period, in its order (k1 .. Pp)."""
+    return (np.empty(12), np.empty(12), np.empty(12), np.empty(12), np.empty(12), np.empty(6), np.empty(6),
+            np.empty(6), np.empty(6), np.empty(6), np.empty(6), np.empty(4), np.empty(4), np.empty(6), np.empty(6),
+            np.empty((6, 2)), np.empty((6, 2, 2)))
+
+
+@njit(**JIT)
 def vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos, amp_ang,
                    amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc,
-                   work, xp, Pp):
+                   k1, k2, k3, k4, xs, rk_acc, Q, R, trig, c_terms, c_acc, now, delivered, terms, w, xp, Pp):
     """One period of one vehicle: sense -> estimate -> control -> integrate (see sitl.loop.step).
 
     draws (12,): uniform draws in [0, 1), the first six for the measurement, the last six for
@@ -494,13 +516,13 @@ def vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, arme
     ad (6, N_AD): the adaptive noise estimator's state (the columns AD_* above).
     Writes the next state (x_out, xh_out, P_out, acc_out, omega_out, ad_out) and this period's record
     (y, est, nu, S, u, s, truth_acc = Eqs. 1-2 on the truth with the delivered input, without w).
-    work (12, 12), xp (6, 2) and Pp (6, 2, 2) are scratch. Returns True when the controller's
+    k1 .. Pp are scratch (scratch() makes them: separate arrays, as a view of one would cost two
+    atomic reference counts a period). Returns True when the controller's
     command was not finite.
     """
     for i in range(6):  # sense, Eq. 6: y = C x + v, v uniform on [-a, a]
         amp = (amp_pos if i < 3 else amp_ang) * on
         y[i] = x[i] + amp * (-1.0 + 2.0 * draws[i])
-    Q, R = work[6, 0:6], work[6, 6:12]
     filter_noise(ad, c, Q, R)
     okf_predict(xh, P, acc_cmd, c, Q, xp, Pp)  # estimate, Eqs. 8-9
     okf_update(xp, Pp, y, R, xh_out, P_out, nu, S)  # Eqs. 10-12
@@ -511,8 +533,9 @@ def vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, arme
         xh_out[2, 1] = _not_below_zero(xh_out[2, 1])
     for i in range(6):
         est[i], est[6 + i] = xh_out[i, 0], xh_out[i, 1]
+    angles_trig(est, trig)  # of the estimate's angles: for the controller and the filter's next input
 
-    control(est, ref_pos, ref_vel, ref_acc, omega, c, u, s, work[9:11, 0:6])  # Eq. 4
+    control(est, trig, ref_pos, ref_vel, ref_acc, omega, c, u, s, c_terms, c_acc, now)  # Eq. 4
     bad = False
     for i in range(4):
         if not math.isfinite(u[i]):
@@ -521,15 +544,13 @@ def vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, arme
         for i in range(4):
             u[i] = 0.0
 
-    delivered, terms, w = work[11, 0:4], work[11, 4:10], work[10, 6:12]
     applied_input(u, c, delivered, omega_out)
     input_terms(delivered, omega_out, c, terms)
     for i in range(6):
         w[i] = amp_acc * on * (-1.0 + 2.0 * draws[6 + i])
-    rk4(x, terms, w, c, x_out, work[0:6])  # integrate
-    accelerations(x, terms, c, truth_acc)
+    rk4(x, terms, w, c, x_out, k1, k2, k3, k4, xs, rk_acc, truth_acc)  # integrate; truth_acc: Eqs. 1-2 at x
 
-    accelerations(est, terms, c, acc_out)  # the filter's next input u(k)
+    accelerations_at(est, trig[0], trig[1], trig[2], trig[3], trig[4], trig[5], terms, c, acc_out)  # u(k)
     for i in range(6):
         if not math.isfinite(acc_out[i]):
             acc_out[i] = 0.0
@@ -567,7 +588,7 @@ def step_one(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, dra
         truth[i] = x[i]
     bad = vehicle_period(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, draws, on, amp_pos,
                          amp_ang, amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S,
-                         u, s, truth_acc, np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2)))
+                         u, s, truth_acc, *scratch())
     noise_of_one(ad_out, q, r)
     return bad
 
@@ -578,14 +599,15 @@ def step_batch(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, d
                truth):
     """vehicle_period for every row of a batch (the first axis of every array; armed (n,) bool);
     truth (n, 12) receives a copy of x (x itself when the caller keeps x as the truth)."""
-    work, xp, Pp = np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2))
+    k1, k2, k3, k4, xs, rk_acc, Q, R, trig, c_terms, c_acc, now, delivered, terms, w, xp, Pp = scratch()
     for i in range(x.shape[0]):
         for j in range(12):
             truth[i, j] = x[i, j]
         bad[i] = vehicle_period(x[i], xh[i], P[i], acc_cmd[i], omega[i], ad[i], ref_pos[i], ref_vel[i],
                                 ref_acc[i], armed[i], draws[i], on, amp_pos, amp_ang, amp_acc, c, x_out[i],
                                 xh_out[i], P_out[i], acc_out[i], omega_out[i], ad_out[i], y[i], est[i], nu[i],
-                                S[i], u[i], s[i], truth_acc[i], work, xp, Pp)
+                                S[i], u[i], s[i], truth_acc[i], k1, k2, k3, k4, xs, rk_acc, Q, R, trig, c_terms, c_acc, now,
+                                delivered, terms, w, xp, Pp)
 
 
 @njit(**JIT)
@@ -593,9 +615,92 @@ def step_fleet(x, xh, P, acc_cmd, omega, ad, ref_pos, ref_vel, ref_acc, armed, d
                amp_acc, c, x_out, xh_out, P_out, acc_out, omega_out, ad_out, y, est, nu, S, u, s, truth_acc, bad):
     """vehicle_period for every row of a fleet: as step_batch, but every vehicle has its own noise
     (on, amp_pos, amp_ang, amp_acc: (n,)) and its own packed parameters (c: (n, N_PACKED))."""
-    work, xp, Pp = np.empty((12, 12)), np.empty((6, 2)), np.empty((6, 2, 2))
+    k1, k2, k3, k4, xs, rk_acc, Q, R, trig, c_terms, c_acc, now, delivered, terms, w, xp, Pp = scratch()
     for i in range(x.shape[0]):
         bad[i] = vehicle_period(x[i], xh[i], P[i], acc_cmd[i], omega[i], ad[i], ref_pos[i], ref_vel[i],
                                 ref_acc[i], armed[i], draws[i], on[i], amp_pos[i], amp_ang[i], amp_acc[i], c[i],
                                 x_out[i], xh_out[i], P_out[i], acc_out[i], omega_out[i], ad_out[i], y[i], est[i],
-                                nu[i], S[i], u[i], s[i], truth_acc[i], work, xp, Pp)
+                                nu[i], S[i], u[i], s[i], truth_acc[i], k1, k2, k3, k4, xs, rk_acc, Q, R, trig, c_terms, c_acc, now,
+                                delivered, terms, w, xp, Pp)
+
+
+@njit(**JIT)
+def run_periods(x, xh, P0, acc_cmd, omega, ad, fault, ref_pos, ref_vel, ref_acc, draws, on, amp_pos, amp_ang,
+                amp_acc, c, k0, k1, truth, y, est, P, nu, S, u, s, q, r):
+    """Periods k0..k1-1 of a batch that holds its reference, every vehicle through vehicle_period,
+    each period's record written into the vehicle-major trace (n, K, ...): truth, y, est, P, nu, S,
+    u, s, q, r (the rows of loop.Sample; the truth's accelerations are not kept).
+
+    The state (x, xh, P0, acc_cmd, omega, ad: (n, ...); fault (n,) bool, sticky) is advanced in
+    place. draws (n, (k1 - k0) 12): each vehicle's uniform draws of these periods in its stream's
+    order (12 a period: six for the measurement, six for the process noise); on, amp_pos, amp_ang,
+    amp_acc (K,): the noise of each period. One vehicle at a time runs the block's periods, in
+    order, on its own draws: run i is a single run of its seed. Its state lives in two sets of
+    small arrays between the periods, read from one and written to the other in turn (no array
+    view or rebinding per period: each costs two atomic reference counts).
+    """
+    n = x.shape[0]
+    xa, xha, Pa, acca, omegaa, ada = (np.empty(12), np.empty((6, 2)), np.empty((6, 2, 2)), np.empty(6), np.empty(4),
+                                      np.empty((6, N_AD)))
+    xb, xhb, Pb, accb, omegab, adb = (np.empty(12), np.empty((6, 2)), np.empty((6, 2, 2)), np.empty(6), np.empty(4),
+                                      np.empty((6, N_AD)))
+    rp, rv, ra, dr = np.empty(6), np.empty(6), np.empty(6), np.empty(12)
+    yl, estl, nul, Sl, ul, sl, truth_acc, ql, rl = (np.empty(6), np.empty(12), np.empty(6), np.empty(6), np.empty(4),
+                                                   np.empty(4), np.empty(6), np.empty(6), np.empty(6))
+    st1, st2, st3, st4, xs, rk_acc, Q, R, trig, c_terms, c_acc, now, delivered, terms, w, xp, Pp = scratch()
+    for i in range(n):
+        xa[:] = x[i]
+        xha[:] = xh[i]
+        Pa[:] = P0[i]
+        acca[:] = acc_cmd[i]
+        omegaa[:] = omega[i]
+        ada[:] = ad[i]
+        rp[:] = ref_pos[i]
+        rv[:] = ref_vel[i]
+        ra[:] = ref_acc[i]
+        di = draws[i]
+        tr_truth, tr_y, tr_est, tr_P, tr_nu, tr_S = truth[i], y[i], est[i], P[i], nu[i], S[i]
+        tr_u, tr_s, tr_q, tr_r = u[i], s[i], q[i], r[i]
+        for k in range(k0, k1):
+            j = (k - k0) * 12
+            for m in range(12):
+                dr[m] = di[j + m]
+            if (k - k0) % 2 == 0:  # from the a arrays to the b arrays, or back
+                bad = vehicle_period(xa, xha, Pa, acca, omegaa, ada, rp, rv, ra, True, dr, on[k], amp_pos[k],
+                                     amp_ang[k], amp_acc[k], c, xb, xhb, Pb, accb, omegab, adb, yl, estl, nul, Sl, ul,
+                                     sl, truth_acc, st1, st2, st3, st4, xs, rk_acc, Q, R, trig, c_terms, c_acc, now,
+                                     delivered, terms, w, xp, Pp)
+                noise_of_one(adb, ql, rl)
+                _record(k, xa, Pb, yl, estl, nul, Sl, ul, sl, ql, rl, tr_truth, tr_y, tr_est, tr_P, tr_nu, tr_S, tr_u,
+                        tr_s, tr_q, tr_r)
+            else:
+                bad = vehicle_period(xb, xhb, Pb, accb, omegab, adb, rp, rv, ra, True, dr, on[k], amp_pos[k],
+                                     amp_ang[k], amp_acc[k], c, xa, xha, Pa, acca, omegaa, ada, yl, estl, nul, Sl, ul,
+                                     sl, truth_acc, st1, st2, st3, st4, xs, rk_acc, Q, R, trig, c_terms, c_acc, now,
+                                     delivered, terms, w, xp, Pp)
+                noise_of_one(ada, ql, rl)
+                _record(k, xb, Pa, yl, estl, nul, Sl, ul, sl, ql, rl, tr_truth, tr_y, tr_est, tr_P, tr_nu, tr_S, tr_u,
+                        tr_s, tr_q, tr_r)
+            if bad:
+                fault[i] = True
+        if (k1 - k0) % 2 == 1:  # the last period wrote the b arrays
+            xa[:], xha[:], Pa[:], acca[:], omegaa[:], ada[:] = xb, xhb, Pb, accb, omegab, adb
+        x[i] = xa
+        xh[i] = xha
+        P0[i] = Pa
+        acc_cmd[i] = acca
+        omega[i] = omegaa
+        ad[i] = ada
+
+
+@njit(**JIT)
+def _record(k, x, P, y, est, nu, S, u, s, q, r, t_truth, t_y, t_est, t_P, t_nu, t_S, t_u, t_s, t_q, t_r):
+    """Row k of one vehicle's trace (run_periods): the truth x at the period's start and its record."""
+    for m in range(12):
+        t_truth[k, m] = x[m]
+        t_est[k, m] = est[m]
+    for m in range(6):
+        t_y[k, m], t_nu[k, m], t_S[k, m], t_q[k, m], t_r[k, m] = y[m], nu[m], S[m], q[m], r[m]
+        t_P[k, m, 0, 0], t_P[k, m, 0, 1], t_P[k, m, 1, 0], t_P[k, m, 1, 1] = P[m, 0, 0], P[m, 0, 1], P[m, 1, 0], P[m, 1, 1]
+    for m in range(4):
+        t_u[k, m], t_s[k, m] = u[m], s[m]

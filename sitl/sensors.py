@@ -5,7 +5,8 @@ period, always (scaled by 0 before they are switched on), so that a run's random
 depend on when noise starts: the same seed gives the same run, bit for bit.
 
 `SeededBatch` and `DrawnAhead` draw each generator's stream ahead in blocks and serve it in
-order (the same numbers as call by call): a fleet's rows and the campaigns both use them.
+order (the same numbers as call by call): a fleet's rows and loop.step's batches use them
+(batch.run fills its own blocks, the same numbers: sitl.campaign.batch).
 """
 
 from __future__ import annotations

@@ -72,10 +72,12 @@ def test_rk4_over_one_period_equals_the_reference(ground):
     touched = 0
     for x, u, w in zip(xs, us, ws):
         c, _, _, terms = _terms(u, p)
-        out = np.empty(12)
-        kernels.rk4(x, terms, w, c, out, np.empty((6, 12)))
+        out, acc0, acc = np.empty(12), np.empty(6), np.empty(6)
+        kernels.rk4(x, terms, w, c, out, *(np.empty(12) for _ in range(5)), np.empty(6), acc0)
         want = plant.rk4(x, u, p, p["dt"], p["h_max"], w, ground=bool(ground))
         np.testing.assert_allclose(out, want, **TOL)
+        kernels.accelerations(x, terms, c, acc)
+        assert acc0.tobytes() == acc.tobytes()  # the first stage's accelerations, at x without w
         touched += bool(plant.on_ground(want))
     assert touched > 0 or not ground  # the ground case did hit the ground
 
@@ -114,8 +116,9 @@ def test_controller_equals_the_reference(form, dt):
     limited = 0
     for est in _random_states(rng, 200) + np.array(scenarios.PAPER_REF * 2):
         omega_prev = rng.uniform(0.0, 3.0, 4)
-        u, s = np.empty(4), np.empty(4)
-        kernels.control(est, ref.pos, ref.vel, ref.acc, omega_prev, c, u, s, np.empty((2, 6)))
+        u, s, trig = np.empty(4), np.empty(4), np.empty(6)
+        kernels.angles_trig(est, trig)
+        kernels.control(est, trig, ref.pos, ref.vel, ref.acc, omega_prev, c, u, s, np.empty(6), np.empty(6), np.empty(4))
         want_u, want_s = smc.control(est, ref, omega_prev, p, dt)
         np.testing.assert_allclose(u, want_u, **TOL)
         np.testing.assert_allclose(s, want_s, **TOL)

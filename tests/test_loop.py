@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from sitl import loop, params, plant, scenarios, smc
+from sitl.sensors import SeededBatch
 
 
 from sitl.campaign import batch, metrics
@@ -33,6 +34,28 @@ def test_same_seed_same_run_bit_for_bit_and_another_seed_differs():
         np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
         np.testing.assert_array_equal(getattr(a, field)[1], getattr(single, field)[0])
     assert not np.array_equal(a.truth[0], a.truth[1])
+
+
+@pytest.mark.parametrize("dt, block", [(0.2, 1 << 20), (0.2, 7 * 12 * 3), (0.002, 1 << 20)])
+def test_batch_run_is_loop_step_period_by_period_bit_for_bit(dt, block, monkeypatch):
+    """batch.run's compiled loop over periods (kernels.run_periods, draws ahead in blocks) against
+    loop.step (the live vehicle's and the tests' step) period by period, every traced field; a
+    block of 7 periods makes the periods cross block boundaries (an odd count: the state ends in
+    the second set of arrays)."""
+    monkeypatch.setattr(batch, "DRAWS_AHEAD", block)
+    sc = scenarios.SCENARIOS["qstep"]
+    sc = sc._replace(duration_s=50 * dt, noise=sc.noise._replace(start_s=10 * dt), proc_from_s=20 * dt)
+    p = params.with_overrides(params.defaults(), {"dt": dt})
+    seeds = [3, 4, 5]
+    tr = batch.run(p, sc, seeds)
+    state, ref = loop.initial_state(p, (3,)), smc.hold(scenarios.reference(sc, (3,)))
+    rng = SeededBatch(seeds)
+    for k in range(scenarios.steps(sc, p)):
+        state, sample = loop.step(state, ref, p, scenarios.noise_at(sc, k * dt), rng)
+        assert sample.t == tr.t[k]
+        for name in batch.SAMPLE_SHAPES:
+            assert getattr(sample, name).tobytes() == np.ascontiguousarray(getattr(tr, name)[:, k]).tobytes(), (k, name)
+    np.testing.assert_array_equal(state.fault, tr.fault)
 
 
 def _raw_command(sample, ref, omega_prev, p):
