@@ -41,8 +41,9 @@ SAMPLE_SHAPES = {"truth": (12,), "y": (6,), "est": (12,), "P": (6, 2, 2), "nu": 
 """The per-period, per-run fields `run` records, and their shapes."""
 TRACE_BYTES_PER_PERIOD_RUN = 8 * sum(int(np.prod(shape)) for shape in SAMPLE_SHAPES.values())
 """Bytes of trace one run holds per period (float64)."""
-DRAWS_AHEAD = 1 << 20
-"""About how many uniform draws `run` holds ahead for the whole batch (8 MB): a block of periods."""
+DRAWS_AHEAD = 1 << 22
+"""About how many uniform draws `run` holds ahead for the whole batch (32 MB, as sensors.SeededBatch): a
+block of periods (fewer generator calls per period at large N)."""
 
 
 def run(p: Mapping[str, float], scenario: scenarios.Scenario, seeds: Sequence[int],
