@@ -8,7 +8,7 @@ when it has several links), fds() (descriptors to wait on), send() (live only) a
 from itertools import islice
 import time
 
-from gcs.fastdecode import read_tlog_fast
+from gcs.fastwire import read_tlog_fast
 from gcs.link import Link
 from gcs.model import USED_TYPES
 from gcs.outgoing import Outgoing
@@ -58,8 +58,8 @@ class LiveSource:
 
 class ReplaySource:
     """A tlog played back; times are the log's (s since the epoch). Only the message types the model
-    reads are decoded (gcs.fastdecode.read_tlog_fast, which gives what gcs.tlog.read_tlog gives: the
-    model's high-rate types in one compiled pass, the others by pymavlink); the others count in the
+    reads are decoded (gcs.fastwire.read_tlog_fast, which gives what gcs.tlog.read_tlog gives: the
+    streamed types the model reads in one pass, the others by pymavlink); the others count in the
     link statistics by their header.
 
     speed > 0 paces the replay against the wall clock (1.0 = as recorded); speed None plays as fast as

@@ -1,4 +1,4 @@
-"""The replay's decoder (gcs.fastdecode) against pymavlink on a real flight: a real sitl-quad at
+"""The replay's decoder (gcs.fastwire) against pymavlink on a real flight: a real sitl-quad at
 --speed 10 with every default stream (ODOMETRY with its covariance, SIM_STATE, HIL_STATE_QUATERNION),
 flown to a point by a real gcs-monitor that records the tlog; then every record decoded both ways, and
 the summary of a real `gcs-monitor --replay --summary-json` process against a replay with every frame
@@ -10,7 +10,7 @@ import pytest
 
 from gcs_helpers import Processes, free_port
 
-from tests.gcs.fastdecode_reference import assert_same_records, pymavlink_everything, replay_summary
+from tests.gcs.fastwire_reference import assert_same_records, pymavlink_everything, replay_summary
 
 FLIGHT_S = 4.0
 """Wall-clock seconds of the flight (40 simulated seconds at --speed 10)."""
@@ -39,7 +39,7 @@ def test_every_record_of_a_real_flight_decodes_as_pymavlink(recorded_flight):
     for name in ("ODOMETRY", "SIM_STATE", "HIL_STATE_QUATERNION", "ATTITUDE", "LOCAL_POSITION_NED",
                  "LOCAL_POSITION_NED_COV", "POSITION_TARGET_LOCAL_NED"):
         assert kinds[f"fast {name}"] > 20, name
-    assert kinds["header only"] > 0 and kinds["pymavlink HEARTBEAT"] > 0
+    assert kinds["header only"] > 0 and kinds["fast HEARTBEAT"] > 0
 
 
 def test_replay_process_summary_is_that_of_pymavlinks_decoding(recorded_flight, tmp_path):

@@ -1,4 +1,4 @@
-"""pymavlink as the reference of gcs.fastdecode: the same records of a tlog, message for message.
+"""pymavlink as the reference of gcs.fastwire's tlog path: the same records of a tlog, message for message.
 
 The reference is gcs.tlog.read_tlog with every frame decoded by pymavlink's MAVLink.decode (no
 decode_types), so a corrupted frame of any type is pymavlink's BAD_DATA there.
@@ -8,15 +8,16 @@ from collections import Counter
 from pathlib import Path
 import struct
 
-from gcs.fastdecode import FastMessage, read_tlog_fast
+from gcs.fastwire import read_tlog_fast
 from gcs.model import USED_TYPES
 from gcs.tlog import HeaderOnly, read_tlog
 
 
 def same_value(ours, theirs) -> bool:
-    """Equal and of the same type, lists element by element, floats bit for bit (NaN included)."""
+    """Equal and of the same type, arrays element by element (a FastMessage's are tuples where
+    pymavlink gives lists), floats bit for bit (NaN included)."""
     if isinstance(theirs, list):
-        return isinstance(ours, list) and len(ours) == len(theirs) and all(map(same_value, ours, theirs))
+        return isinstance(ours, (list, tuple)) and len(ours) == len(theirs) and all(map(same_value, ours, theirs))
     if isinstance(theirs, float):
         return type(ours) is float and struct.pack("<d", ours) == struct.pack("<d", theirs)
     return type(ours) is type(theirs) and ours == theirs
@@ -28,8 +29,8 @@ def header(msg) -> tuple:
 
 
 def assert_same_records(path, decode_types=USED_TYPES) -> Counter:
-    """Every record of the log through gcs.fastdecode and through pymavlink: the same time, type,
-    header and field values (of every field fastdecode decodes; all of them for the messages it hands
+    """Every record of the log through gcs.fastwire and through pymavlink: the same time, type,
+    header and field values (of every field fastwire decodes; all of them for the messages it hands
     to pymavlink). Returns how many of each kind it saw ("fast TYPE", "header only", "pymavlink TYPE")."""
     ours, theirs = list(read_tlog_fast(str(path), decode_types)), list(read_tlog(str(path)))
     assert len(ours) == len(theirs)
@@ -43,7 +44,7 @@ def assert_same_records(path, decode_types=USED_TYPES) -> Counter:
             kinds["pymavlink BAD_DATA"] += 1
             continue
         assert header(our_msg) == header(their_msg), where
-        if isinstance(our_msg, FastMessage):
+        if isinstance(our_msg, tuple):
             for name, value in our_msg.fields().items():
                 theirs_value = getattr(their_msg, name)
                 assert same_value(value, theirs_value), f"{where}.{name}: {value} != {theirs_value}"
