@@ -2,6 +2,7 @@
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_gcs.py [--rounds 5] [--messages 50000] [--baseline-rev 7b093c7]
                                                           [--record] [--from-tlog RECORDED.tlog]
+                                                          [--only fleet] [--fleet-baseline-rev a4fd1ac]
 
 Writes a deterministic PX4-like tlog (sitl-quad's default streams, about 195 vehicle messages/s, plus
 the ground station's heartbeat and 20 Hz setpoints, a STATUSTEXT every 10 s) with pymavlink, then
@@ -28,7 +29,8 @@ The fleet case (`--only fleet` runs it alone): 1000 vehicles over 4 links (syste
 streaming sitl-quad's --streams fleet profile (about 35,000 messages/s), the monitor taking every
 datagram as gcs.link does (gcs.fastwire), every message applied, the fleet screen (the table sorted by
 error/2-sigma with the map beside it, 160 x 50) drawn at 5 Hz, over --fleet-s simulated seconds: its
-CPU share of one core beside pymavlink's bare parse_buffer of the same datagrams in the same round.
+CPU share of one core beside pymavlink's bare parse_buffer of the same datagrams in the same round;
+--fleet-baseline-rev REV runs REV's monitor over it as well, interleaved ("old").
 """
 
 from __future__ import annotations
@@ -533,6 +535,9 @@ def main() -> None:
     ap.add_argument("--fleet-s", type=float, default=10.0,
                     help="simulated seconds of the fleet case (1000 vehicles x the fleet streams over 4 links)")
     ap.add_argument("--only", choices=("single", "fleet"), help="run only the one-vehicle cases or the fleet case")
+    ap.add_argument("--fleet-baseline-rev", default="",
+                    help="git revision of an 'old' monitor to run the fleet case with as well, interleaved "
+                    "(one with the fleet table: a4fd1ac or later)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--tlog", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -568,6 +573,9 @@ def main() -> None:
                 cases[("generated PX4-like log", screen)] = ("screen", generated, root)
         if args.only != "single":
             cases[("fleet", FLEET_BASELINE)] = ("fleet_parse", generated, REPO)
+            if args.fleet_baseline_rev:
+                old_root = _extract(args.fleet_baseline_rev, Path(tmp) / "fleet-old")
+                cases[("fleet", f"{FLEET_CASE}, old")] = ("fleet_screen", generated, old_root)
             cases[("fleet", FLEET_CASE)] = ("fleet_screen", generated, REPO)
         results: dict[tuple[str, str], list[dict]] = {key: [] for key in cases}
         for _ in range(args.rounds):
@@ -580,6 +588,8 @@ def main() -> None:
             _report(label, count, {name: runs for (lab, name), runs in results.items() if lab == label},
                     args.rounds)
     if args.only != "single":
+        if args.fleet_baseline_rev:
+            print(f"fleet baseline ('old'): {args.fleet_baseline_rev}")
         _print_fleet({name: runs for (lab, name), runs in results.items() if lab == "fleet"}, args.rounds)
 
 
@@ -588,8 +598,8 @@ FLEET_CASE = "fleet: gcs-monitor, table + map at 5 Hz"
 
 
 def _print_fleet(results: dict, rounds: int) -> None:
-    """The fleet case: % of one core of the monitor and of pymavlink's bare parse of the same datagrams,
-    and their ratio per round."""
+    """The fleet case: % of one core of the monitor (this checkout, and the old one when run) and of
+    pymavlink's bare parse of the same datagrams, and their ratio per round."""
     base, case = results[FLEET_BASELINE], results[FLEET_CASE]
     first = case[0]
     print(f"fleet case: {first['vehicles']} vehicles over {FLEET_LINKS} links x the fleet streams, "
@@ -597,15 +607,18 @@ def _print_fleet(results: dict, rounds: int) -> None:
           f"{first['draws']} draws ({FLEET_SCREEN[0]} x {FLEET_SCREEN[1]}); {rounds} interleaved rounds, "
           f"medians (min .. max)")
     print(f"{'case':52s} {'% of one core':>30s}")
-    for name, runs in ((FLEET_BASELINE, base), (FLEET_CASE, case)):
-        share = [100.0 * r["cpu_share"] for r in runs]
+    monitors = [name for name in results if name != FLEET_BASELINE]
+    for name in [FLEET_BASELINE] + monitors:
+        share = [100.0 * r["cpu_share"] for r in results[name]]
         print(f"{name:52s} {statistics.median(share):9.2f}  ({min(share):.2f} .. {max(share):.2f})")
-    drawing = [100.0 * r["draw_share"] for r in case]
-    print(f"{'  of which drawing the screen':52s} {statistics.median(drawing):9.2f}  "
-          f"({min(drawing):.2f} .. {max(drawing):.2f})")
-    ratio = [c["cpu_share"] / b["cpu_share"] for b, c in zip(base, case)]
-    print(f"{'monitor / bare pymavlink parse, same round':52s} {statistics.median(ratio):9.2f}  "
-          f"({min(ratio):.2f} .. {max(ratio):.2f})")
+        if name != FLEET_BASELINE:
+            drawing = [100.0 * r["draw_share"] for r in results[name]]
+            print(f"{'  of which drawing the screen':52s} {statistics.median(drawing):9.2f}  "
+                  f"({min(drawing):.2f} .. {max(drawing):.2f})")
+    for name in monitors:
+        ratio = [c["cpu_share"] / b["cpu_share"] for b, c in zip(base, results[name])]
+        label = "monitor / bare pymavlink parse, same round" + name[len(FLEET_CASE):]
+        print(f"{label:52s} {statistics.median(ratio):9.2f}  ({min(ratio):.2f} .. {max(ratio):.2f})")
 
 
 if __name__ == "__main__":

@@ -196,7 +196,7 @@ def add_sample(track: ErrorTrack, group: int, sample: Sample, is_truth: bool, no
     """
     waiting = track.groups[group]
     own, counterparts = (waiting.truths, waiting.estimates) if is_truth else (waiting.estimates, waiting.truths)
-    match = _best_match(sample, counterparts)
+    match = _best_match(sample, counterparts) if counterparts else None
     if match is None:
         own.append(sample)
         if len(own) > MAX_WAITING:

@@ -88,23 +88,25 @@ def apply(fleet: FleetView, msg, now_s: float, source=None, applied: GcsState | 
     not two)."""
     if model.is_bad(msg):
         return
-    key = (link, msg.get_srcSystem())
+    system = msg.get_srcSystem()
+    key = (link, system)
     state = fleet.states.get(key)
     if state is None:
         if not model.is_vehicle_heartbeat(msg):
             return
-        if applied is not None and applied.vehicle is not None and applied.vehicle.system_id == key[1] \
+        if applied is not None and applied.vehicle is not None and applied.vehicle.system_id == system \
                 and applied not in fleet.states.values():
             state = applied
         else:
-            state = GcsState(started_s=fleet.started_s, target_system=key[1])
+            state = GcsState(started_s=fleet.started_s, target_system=system)
             if fleet.history:
                 state.errors.history = estimation.PairHistory()
         fleet.states[key] = state
-    if source is not None and msg.get_type() == "HEARTBEAT":
+    msg_type = msg.get_type()
+    if source is not None and msg_type == "HEARTBEAT":
         _heard(fleet, key, source, now_s)
     if state is not applied:
-        model.apply(state, msg, now_s)
+        model.apply_valid(state, msg, now_s, msg_type, system)
 
 
 def _heard(fleet: FleetView, key: VehicleKey, source, now_s: float) -> None:

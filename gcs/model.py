@@ -167,30 +167,35 @@ def is_bad(msg) -> bool:
     msg_type = msg.get_type()
     if msg_type in USED_TYPES:  # decoded as one of the types the model reads: good (the common case)
         return False
-    return msg_type == "BAD_DATA" or msg.get_msgId() < 0 or msg_type.startswith("UNKNOWN")
+    return msg_type == "BAD_DATA" or msg_type.startswith("UNKNOWN") or msg.get_msgId() < 0
 
 
 def apply(state: GcsState, msg, now_s: float) -> GcsState:
     """Update state with msg (a pymavlink message, or any object with its get_* header methods and,
     for the types in HANDLERS, its fields) received at now_s. Returns state."""
-    link = state.link
     if is_bad(msg):
-        linkstats.count_bad_frame(link, getattr(msg, "reason", ""), bytes(getattr(msg, "data", b"") or b""))
+        linkstats.count_bad_frame(state.link, getattr(msg, "reason", ""), bytes(getattr(msg, "data", b"") or b""))
         return state
-    system, component = msg.get_srcSystem(), msg.get_srcComponent()
+    return apply_valid(state, msg, now_s, msg.get_type(), msg.get_srcSystem())
+
+
+def apply_valid(state: GcsState, msg, now_s: float, msg_type: str, system: int) -> GcsState:
+    """apply() of a message known to be valid (not is_bad), whose type and system the caller has read
+    already (gcs.fleet reads them for every message: they are not read twice). Returns state."""
+    link = state.link
     vehicle = state.vehicle
     if vehicle is None:
         if not (is_vehicle_heartbeat(msg) and state.target_system in (0, system)):
             link.other_messages += 1
             return state
-        state.vehicle = Vehicle(system, component, msg.type, msg.autopilot)
+        state.vehicle = Vehicle(system, msg.get_srcComponent(), msg.type, msg.autopilot)
     elif system != vehicle.system_id:
         link.other_messages += 1
         return state
-    msg_type = msg.get_type()
     if msg.get_signed():
         link.signed += 1
-    linkstats.count_message(link, msg_type, (system, component), msg.get_seq(), len(msg.get_msgbuf()), now_s)
+    linkstats.count_message(link, msg_type, (system, msg.get_srcComponent()), msg.get_seq(), len(msg.get_msgbuf()),
+                            now_s)
     handler = HANDLERS.get(msg_type)
     if handler is not None:
         handler(state, msg, now_s)
