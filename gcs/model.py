@@ -33,6 +33,7 @@ from sitl.mav.protocol import COMPILED_TEXT, COMPILING_REPEAT_S, COMPILING_TEXT,
 
 
 NAN = math.nan
+new_tuple = tuple.__new__
 NOT_VEHICLE_TYPES = {mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_TYPE_GIMBAL,
                      mavlink.MAV_TYPE_ADSB}
 STATUSTEXT_KEEP = 30
@@ -165,7 +166,7 @@ def is_vehicle_heartbeat(msg) -> bool:
 def is_bad(msg) -> bool:
     """A frame that did not decode: bad CRC, garbage bytes, or an id this dialect does not know."""
     msg_type = msg.get_type()
-    if msg_type in USED_TYPES:  # decoded as one of the types the model reads: good (the common case)
+    if msg_type in DIALECT_TYPES:  # decoded as (or the header of) one of the dialect's types: good, the common case
         return False
     return msg_type == "BAD_DATA" or msg_type.startswith("UNKNOWN") or msg.get_msgId() < 0
 
@@ -250,14 +251,14 @@ def _estimate_without_sigma(state: GcsState, group: int, time_s: float, values: 
                             source: str, now_s: float) -> None:
     """_estimate of a sample that carries no covariance (LOCAL_POSITION_NED, ATTITUDE), its Sample
     built once with the last 2-sigma known (the fleet's most frequent messages: 20 a second per
-    vehicle)."""
+    vehicle), by tuple.__new__ (the same Sample as Sample(...), without its Python __new__)."""
     a, b, c = estimation.GROUPS[group]
     estimate, sigma = state.estimate, state.estimate_two_sigma
     estimate[a], estimate[b], estimate[c] = values
     if state.estimate_source == "ODOMETRY" and source != "ODOMETRY":
         return
-    estimation.add_sample(state.errors, group, Sample(time_s, values, (sigma[a], sigma[b], sigma[c])),
-                          is_truth=False, now_s=now_s)
+    estimation.add_sample(state.errors, group, new_tuple(Sample, (time_s, values, (sigma[a], sigma[b], sigma[c]))),
+                          False, now_s)
     state.estimate_source = source
 
 
@@ -379,6 +380,8 @@ HANDLERS = {
 """Message type -> handler(state, msg, now_s) for messages from the vehicle; they update state."""
 USED_TYPES = frozenset(HANDLERS)
 """The message types whose fields the model reads; of any other type only the header counts."""
+DIALECT_TYPES = frozenset(USED_TYPES | {cls.msgname for cls in mavlink.mavlink_map.values()})
+"""Every message type of the dialect by name (no BAD_DATA, no UNKNOWN_n): is_bad's quick answer."""
 
 
 def add_command(state: GcsState, **fields) -> tuple[GcsState, commandlog.CommandRecord]:
