@@ -273,7 +273,8 @@ def walker(stamp_bytes: int, by_id: dict) -> Callable:
                 fields = unpacker.unpack(data[start:crc_at] + bytes(unpacker.size - crc_at + start))
             if groups is not None:
                 fields = groups(fields)
-            out.append(new(message_class, (data[seq_at], data[seq_at + 1], data[seq_at + 2], frame, link, source) + fields))
+            header = (data[seq_at], data[seq_at + 1], data[seq_at + 2], frame, link, source)
+            out.append(new(message_class, header + fields))
         return at
 
     return walk
