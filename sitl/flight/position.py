@@ -75,17 +75,41 @@ class PositionControl:
     """The reference of one vehicle (`ref`), moved once per period by `update`."""
 
     def __init__(self):
-        self.ref = smc.hold(np.zeros(6))
+        self._ref = smc.hold(np.zeros(6))
+        self._rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        """Set by idle_in_rows: the reference is the one in these rows (pos, vel, acc (6,) views
+        of a fleet's reference rows), built as an object only when read."""
         self._built: tuple[list[float], list[float], smc.Reference] | None = None
         """(pos, vel, the reference) that _from built last."""
         self._settled: tuple[Target, smc.Reference, object] | None = None
         """(target, reference, mode) where the reference stopped changing: nothing to compute."""
+
+    @property
+    def ref(self) -> smc.Reference:
+        """This period's reference (the same object while it does not change)."""
+        if self._rows is not None:
+            pos, vel, acc = self._rows
+            self._rows = None
+            self._ref = smc.Reference(pos.copy(), vel.copy(), acc.copy())
+            self._built = (pos.tolist(), vel.tolist(), self._ref)  # as idle's _from would have left it
+        return self._ref
+
+    @ref.setter
+    def ref(self, ref: smc.Reference) -> None:
+        self._rows = None
+        self._ref = ref
 
     def idle(self, xh: np.ndarray) -> smc.Reference:
         """Disarmed: the reference sits on the estimate (position and heading), at rest."""
         (x, _), (y, _), (z, _), _, _, (psi, _) = xh.tolist()
         self.ref = self._from([x, y, z, 0.0, 0.0, psi], _ZEROS6)
         return self.ref
+
+    def idle_in_rows(self, rows: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        """idle() for a vehicle of a fleet: the fleet writes the same reference (the estimate's
+        position and heading, at rest) into `rows` for all its idle vehicles at once
+        (sitl.flight.rows.Fleet.step), and `ref` builds the object from them when it is read."""
+        self._rows = rows
 
     def follow(self, sp: Setpoint, p: Mapping[str, float]) -> Target:
         """OFFBOARD: the reference follows the setpoint; returns the target it implies."""

@@ -44,7 +44,9 @@ class Stepped(Protocol):
     armed: bool
     period_noise: sensors.NoiseModel
 
-    def prepare(self) -> None: ...
+    def prepare(self) -> bool:
+        """The period's mode logic; True: disarmed, the fleet writes its idle reference (Fleet._idle)."""
+        ...
 
     def check_envelope(self) -> None: ...
 
@@ -136,16 +138,22 @@ class Fleet:
             raise ValueError(f"{len(self.vehicles)} of the fleet's {self.n} vehicles attached")
         refs, noises, vehicles = self._refs, self._noise, self.vehicles
         ref_pos, ref_vel, ref_acc, armed = self.ref_pos, self.ref_vel, self.ref_acc, self.armed
+        idle = []
         for i, v in enumerate(vehicles):
-            v.prepare()
-            ref = v.ref
-            if ref is not refs[i]:
-                refs[i] = ref
-                ref_pos[i], ref_vel[i], ref_acc[i] = ref.pos, ref.vel, ref.acc
-            armed[i] = v.armed
+            if v.prepare():
+                idle.append(i)
+                refs[i] = None
+            else:
+                ref = v.ref
+                if ref is not refs[i]:
+                    refs[i] = ref
+                    ref_pos[i], ref_vel[i], ref_acc[i] = ref.pos, ref.vel, ref.acc
+                armed[i] = v.armed
             noise = v.period_noise
             if noise is not noises[i] and noise != noises[i]:
                 self._set_noise(i, noise)
+        if idle:
+            self._idle(idle)
         if self._stale:
             self._refresh(self._stale)
             self._stale.clear()
@@ -166,6 +174,18 @@ class Fleet:
         self._discharge()
         for i in np.flatnonzero(outside_envelope(nxt.x)).tolist():
             vehicles[i].check_envelope()
+
+    def _idle(self, rows: list[int]) -> None:
+        """The reference of the disarmed vehicles `rows` (their prepare() returned True), at once:
+        the estimate's position and heading, at rest (PositionControl.idle's values), unarmed."""
+        if len(rows) == self.n:
+            rows = slice(None)
+        xh = self._buffers[self._parity].xh
+        self.ref_pos[rows] = xh[rows, :, 0]
+        self.ref_pos[rows, 3:5] = 0.0
+        self.ref_vel[rows] = 0.0
+        self.ref_acc[rows] = 0.0
+        self.armed[rows] = False
 
     def _step_one(self, v: Stepped) -> None:
         """The period of a fleet of one on its row's views, with the scalar forms of the same

@@ -49,6 +49,8 @@ class Vehicle(Row):
         self.p, self.rng = p, rng
         fleet = Fleet(1, p["dt"]) if fleet is None else fleet
         super().__init__(fleet, fleet.attach(self))
+        self._ref_rows = (fleet.ref_pos[self.index], fleet.ref_vel[self.index], fleet.ref_acc[self.index])
+        """Views of this vehicle's reference rows in the fleet (PositionControl.idle_in_rows)."""
         self.messages: deque[tuple[int, str]] = deque(maxlen=MAX_QUEUED_TEXTS)
         """(MAV_SEVERITY, text) waiting to go out as STATUSTEXT."""
         self._noticed_at: dict[str, float] = {}
@@ -214,11 +216,13 @@ class Vehicle(Row):
         self.fleet.step()
         return self.last_sample
 
-    def prepare(self) -> None:
+    def prepare(self) -> bool:
         """The mode logic before a period's step: failsafes, navigation, this period's reference
         (self.ref) and noise (self.period_noise). Run for every vehicle of a fleet every period:
         the commander's state is read from it directly (before each detector, after the last
-        action), not through the properties."""
+        action), not through the properties. True when the vehicle is disarmed (not in PAPER)
+        after it: its reference is then the estimate's position and heading at rest, which the
+        fleet writes into its rows for all such vehicles at once (PositionControl.idle_in_rows)."""
         commander = self.commander
         if commander.mode is not Mode.PAPER:
             if not failsafe.quiet(self, commander.mode, commander.armed):
@@ -231,8 +235,13 @@ class Vehicle(Row):
                         self.say(trigger.severity, trigger.text + done)
             if commander.mode in _FLYING:
                 commander.navigate()
-            self._position(commander.mode, commander.armed)
+            if not commander.armed:
+                self.position.idle_in_rows(self._ref_rows)
+                self.period_noise = self.noise()
+                return True
+            self._position(commander.mode, True)
         self.period_noise = self.noise()
+        return False
 
     def check_envelope(self) -> None:
         """Crash when the state has left the flight envelope: motors off, disarmed, the wreck at
