@@ -69,6 +69,7 @@ def serve(args, p: dict[str, float], home, first_sysid: int, networks: list[list
     log.info("fleet of %d in %d network(s) of up to %d: system ids %d..%d, %s, T = %g s, homes %g m apart "
              "from %.7f,%.7f,%g", n, len(server.networks), size, first_sysid, first_sysid + min(n, size) - 1,
              args.autopilot, p["dt"], args.spacing, home.lat0_deg, home.lon0_deg, home.alt0_m)
+    server.resting = True  # only the wire acts on the vehicles
     if args.log_dir != "none":
         attach_flight_logs(server, Path(args.log_dir))
     freeze_heap()

@@ -76,9 +76,12 @@ class PositionControl:
 
     def __init__(self):
         self._ref = smc.hold(np.zeros(6))
-        self._rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._rows: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], object] | None = None
         """Set by idle_in_rows: the reference is the one in these rows (pos, vel, acc (6,) views
-        of a fleet's reference rows), built as an object only when read."""
+        of a fleet's reference rows) of that fleet, built as an object only when read (again
+        after the fleet's next step)."""
+        self._rows_k = -1
+        """The fleet's k when _ref was built from the rows."""
         self._built: tuple[list[float], list[float], smc.Reference] | None = None
         """(pos, vel, the reference) that _from built last."""
         self._settled: tuple[Target, smc.Reference, object] | None = None
@@ -87,9 +90,9 @@ class PositionControl:
     @property
     def ref(self) -> smc.Reference:
         """This period's reference (the same object while it does not change)."""
-        if self._rows is not None:
-            pos, vel, acc = self._rows
-            self._rows = None
+        if self._rows is not None and self._rows[1].k != self._rows_k:
+            (pos, vel, acc), fleet = self._rows
+            self._rows_k = fleet.k
             self._ref = smc.Reference(pos.copy(), vel.copy(), acc.copy())
             self._built = (pos.tolist(), vel.tolist(), self._ref)  # as idle's _from would have left it
         return self._ref
@@ -105,11 +108,12 @@ class PositionControl:
         self.ref = self._from([x, y, z, 0.0, 0.0, psi], _ZEROS6)
         return self.ref
 
-    def idle_in_rows(self, rows: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
-        """idle() for a vehicle of a fleet: the fleet writes the same reference (the estimate's
-        position and heading, at rest) into `rows` for all its idle vehicles at once
-        (sitl.flight.rows.Fleet.step), and `ref` builds the object from them when it is read."""
-        self._rows = rows
+    def idle_in_rows(self, rows: tuple[np.ndarray, np.ndarray, np.ndarray], fleet) -> None:
+        """idle() for a vehicle of a fleet (a sitl.flight.rows.Fleet): the fleet writes the same
+        reference (the estimate's position and heading, at rest) into `rows` for all its idle
+        vehicles at once at every step (Fleet._idle) until the reference is set again, and `ref`
+        builds the object from them when it is read."""
+        self._rows, self._rows_k = (rows, fleet), -1
 
     def follow(self, sp: Setpoint, p: Mapping[str, float]) -> Target:
         """OFFBOARD: the reference follows the setpoint; returns the target it implies."""

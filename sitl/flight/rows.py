@@ -35,6 +35,14 @@ _STATE_SHAPES = {"x": (12,), "xh": (6, 2), "P": (6, 2, 2), "acc_cmd": (6,), "ome
 _RECORD_SHAPES = {"y": (6,), "est": (12,), "nu": (6,), "S": (6,), "u": (4,), "s": (4,), "truth_acc": (6,)}
 
 
+IDLE = 1
+"""Vehicle.prepare: disarmed, the fleet writes the idle reference (Fleet._idle)."""
+RESTING = 2
+"""Vehicle.prepare: IDLE, and its next prepare() would do nothing but the same unless something
+acts on the vehicle (a command, a parameter, a reboot, its battery level, a crash): a fleet
+stepped with `changed` (Fleet.step) skips it until then."""
+
+
 class Stepped(Protocol):
     """What the rows need of a vehicle each period (sitl.flight.vehicle.Vehicle)."""
 
@@ -44,8 +52,9 @@ class Stepped(Protocol):
     armed: bool
     period_noise: sensors.NoiseModel
 
-    def prepare(self) -> bool:
-        """The period's mode logic; True: disarmed, the fleet writes its idle reference (Fleet._idle)."""
+    def prepare(self) -> int:
+        """The period's mode logic: 0, IDLE (disarmed: the fleet writes its idle reference,
+        Fleet._idle) or RESTING (IDLE, and nothing else to do until acted on)."""
         ...
 
     def check_envelope(self) -> None: ...
@@ -101,6 +110,9 @@ class Fleet:
         self._refs: list = [None] * n
         self._noise: list = [None] * n
         self._stale: set[int] = set(range(n))
+        self._resting = np.zeros(n, dtype=bool)
+        """The rows whose last prepare() returned RESTING (sitl.flight.vehicle), with nothing
+        acting on them since: step(changed) skips their prepare."""
         self.vehicles: list[Stepped] = []
         self._uniforms: sensors.SeededBatch | None = None
         """Each vehicle's generator drawn ahead in blocks, served in order (built at the first step)."""
@@ -132,17 +144,33 @@ class Fleet:
         return tuple(tuple(a[i] for a in buf.arrays()) for buf in self._buffers)
 
     # ----- one period -----------------------------------------------------------------------------
-    def step(self) -> None:
-        """One control period for every vehicle: prepare all, one compiled step, the envelope."""
+    def step(self, changed: list[int] | None = None) -> None:
+        """One control period for every vehicle: prepare all, one compiled step, the envelope.
+
+        `changed`: the driver vouches that nothing acted on any vehicle since the last step but
+        on these rows (commands, parameters, reboots: what arrives over the wire, see
+        sitl.mav.fleetserver.FleetServer.resting); the vehicles whose last prepare() returned
+        RESTING and that are not among them are not prepared (what they would do is what they
+        did: their idle reference, written with the others). None: every vehicle prepares."""
         if len(self.vehicles) != self.n:
             raise ValueError(f"{len(self.vehicles)} of the fleet's {self.n} vehicles attached")
         refs, noises, vehicles = self._refs, self._noise, self.vehicles
         ref_pos, ref_vel, ref_acc, armed = self.ref_pos, self.ref_vel, self.ref_acc, self.armed
-        idle = []
-        for i, v in enumerate(vehicles):
-            if v.prepare():
+        resting = self._resting
+        if changed is None:
+            resting[:] = False
+            idle, awake = [], range(self.n)
+        else:
+            resting[changed] = False
+            idle, awake = np.flatnonzero(resting).tolist(), np.flatnonzero(~resting).tolist()
+        for i in awake:
+            v = vehicles[i]
+            state = v.prepare()
+            if state:
                 idle.append(i)
                 refs[i] = None
+                if state == RESTING and changed is not None:
+                    resting[i] = True
             else:
                 ref = v.ref
                 if ref is not refs[i]:
@@ -173,6 +201,7 @@ class Fleet:
         self.k += 1
         self._discharge()
         for i in np.flatnonzero(outside_envelope(nxt.x)).tolist():
+            resting[i] = False
             vehicles[i].check_envelope()
 
     def _idle(self, rows: list[int]) -> None:
@@ -215,6 +244,7 @@ class Fleet:
         self.bat_load[0, 0], self.bat_load[1, 0] = voltage, current
         self.bat_loaded[0] = True
         if breach_code(nxt[0]) != 0:
+            self._resting[0] = False
             v.check_envelope()
 
     def held_noise(self) -> tuple[np.ndarray, np.ndarray]:
@@ -231,6 +261,7 @@ class Fleet:
             self.bat_charge_c, self.bat_energy_j, self.bat_warning, self.current.omega, self.dt, self.bat_params)
         for i in np.flatnonzero(warning != self.bat_warning).tolist():
             self.bat_levels[i] = battery.BatteryWarning(int(warning[i]))
+            self._resting[i] = False  # its battery failsafe may have something to say
         self.bat_charge_c, self.bat_energy_j, self.bat_warning = charge, energy, warning
         self.bat_load[0], self.bat_load[1] = voltage, current
         self.bat_loaded[:] = True

@@ -24,7 +24,7 @@ from sitl.flight.commander import Commander
 from sitl.flight.envelope import ENVELOPE_POS_M, envelope_breach
 from sitl.flight.navigator import Navigator
 from sitl.flight.position import PositionControl
-from sitl.flight.rows import Fleet, Row
+from sitl.flight.rows import IDLE, RESTING, Fleet, Row
 from sitl.flight.types import (ARRIVED_M, GROUND_REF_M, LANDED_ALT_M, LANDED_SPEED_M_S, MAX_QUEUED_TEXTS,
                                NOTICE_INTERVAL_S, Mode, Refused, Setpoint)
 
@@ -216,16 +216,20 @@ class Vehicle(Row):
         self.fleet.step()
         return self.last_sample
 
-    def prepare(self) -> bool:
+    def prepare(self) -> int:
         """The mode logic before a period's step: failsafes, navigation, this period's reference
-        (self.ref) and noise (self.period_noise). Run for every vehicle of a fleet every period:
-        the commander's state is read from it directly (before each detector, after the last
-        action), not through the properties. True when the vehicle is disarmed (not in PAPER)
-        after it: its reference is then the estimate's position and heading at rest, which the
-        fleet writes into its rows for all such vehicles at once (PositionControl.idle_in_rows)."""
+        (self.ref) and noise (self.period_noise). Run for every vehicle of a fleet every period
+        (but see RESTING): the commander's state is read from it directly (before each detector,
+        after the last action), not through the properties. Returns IDLE when the vehicle is
+        disarmed (not in PAPER) after it: its reference is then the estimate's position and
+        heading at rest, which the fleet writes into its rows for all such vehicles at once
+        (PositionControl.idle_in_rows); RESTING when, besides, nothing else ran (no detector,
+        no navigation, the noise unchanged); else 0."""
         commander = self.commander
         if commander.mode is not Mode.PAPER:
+            resting = self.paper is None and commander.mode not in _FLYING
             if not failsafe.quiet(self, commander.mode, commander.armed):
+                resting = False
                 for detect in failsafe.DETECTORS:
                     trigger = detect(self, commander.mode, commander.armed)
                     if trigger is not None:
@@ -236,12 +240,14 @@ class Vehicle(Row):
             if commander.mode in _FLYING:
                 commander.navigate()
             if not commander.armed:
-                self.position.idle_in_rows(self._ref_rows)
-                self.period_noise = self.noise()
-                return True
+                self.position.idle_in_rows(self._ref_rows, self.fleet)
+                noise = self.noise()
+                resting = resting and noise is self.period_noise
+                self.period_noise = noise
+                return RESTING if resting else IDLE
             self._position(commander.mode, True)
         self.period_noise = self.noise()
-        return False
+        return 0
 
     def check_envelope(self) -> None:
         """Crash when the state has left the flight envelope: motors off, disarmed, the wreck at

@@ -249,6 +249,12 @@ class FleetServer:
         """Due streams (in the schedule's order) -> their wirespec rows, the snapshot parts they
         read, and whether HEARTBEAT is among them."""
         self._out = np.empty(0, dtype=np.uint8)
+        self.resting = False
+        """Nothing acts on the vehicles but the messages this server hands them (sitl-quad --count,
+        sitl.fleetcli): the fleet steps with the vehicles a message was handled for as `changed`
+        and skips the prepare() of the others that rest, disarmed with nothing to do
+        (sitl.flight.rows.Fleet.step). False (an in-process driver that also calls the vehicles'
+        methods): every vehicle prepares every period."""
         self.batched = np.zeros(len(servers), dtype=np.int64)
         """Per vehicle: the periods whose streams the batch framed (the rest went through its Server)."""
 
@@ -315,11 +321,11 @@ class FleetServer:
         (its API port quiet), is framed with the others like it in one compiled call per shared
         endpoint (_frame_batch); every other due vehicle goes through its Server (Server.emit)."""
         self.handle_incoming(send)
-        self.fleet.step()
+        touched_rows = [self._index[key] for key in self._touched]
+        self.fleet.step(touched_rows if self.resting else None)
         t = (self.fleet.k - 1) * self.fleet.dt + 1e-9
         modes, touched, mission_due, busy = self._modes, self._touched, self._mission_due, self._mission_busy
         servers, next_due = self.servers, self._next_due
-        touched_rows = [self._index[key] for key in touched]
         for i in touched_rows:
             next_due[i] = servers[i].schedule.next_due_s
         for i in (range(len(servers)) if self._periods % PEER_CHECK_PERIODS == 0 else touched_rows):
