@@ -110,6 +110,9 @@ class Fleet:
         self._refs: list = [None] * n
         self._noise: list = [None] * n
         self._stale: set[int] = set(range(n))
+        self.prepared: list[int] | None = None
+        """The rows the last step prepared or crashed (None: all of them): only their vehicles'
+        mode and messages can have changed in it."""
         self._resting = np.zeros(n, dtype=bool)
         """The rows whose last prepare() returned RESTING (sitl.flight.vehicle), with nothing
         acting on them since: step(changed) skips their prepare."""
@@ -160,9 +163,11 @@ class Fleet:
         if changed is None:
             resting[:] = False
             idle, awake = [], range(self.n)
+            self.prepared = None
         else:
             resting[changed] = False
             idle, awake = np.flatnonzero(resting).tolist(), np.flatnonzero(~resting).tolist()
+            self.prepared = awake
         for i in awake:
             v = vehicles[i]
             state = v.prepare()
@@ -201,7 +206,9 @@ class Fleet:
         self.k += 1
         self._discharge()
         for i in np.flatnonzero(outside_envelope(nxt.x)).tolist():
-            resting[i] = False
+            if resting[i]:
+                resting[i] = False
+                self.prepared.append(i)
             vehicles[i].check_envelope()
 
     def _idle(self, rows: list[int]) -> None:
@@ -244,7 +251,9 @@ class Fleet:
         self.bat_load[0, 0], self.bat_load[1, 0] = voltage, current
         self.bat_loaded[0] = True
         if breach_code(nxt[0]) != 0:
-            self._resting[0] = False
+            if self._resting[0]:
+                self._resting[0] = False
+                self.prepared.append(0)
             v.check_envelope()
 
     def held_noise(self) -> tuple[np.ndarray, np.ndarray]:

@@ -217,6 +217,8 @@ class FleetServer:
         what MISSION_CURRENT reports can change."""
         self._mission_due = np.zeros(len(servers))
         self._mission_busy = np.zeros(len(servers), dtype=bool)
+        self._looked: set[int] = set()
+        """The rows whose Server emitted or ticked its missions in the last period."""
         self._touched: set[int] = set()
         """id() of the Servers whose handlers ran since the last period (their mission or their
         stream rates may have changed)."""
@@ -360,7 +362,11 @@ class FleetServer:
         looked = set(singles)  # and the vehicles whose mission protocol may have something to do (see below)
         looked.update(touched_rows)
         looked.update(np.flatnonzero((mission_due <= t_next) | busy).tolist())
-        looked.update(i for i, v in enumerate(self._vehicles) if v.messages or v.commander.mode is not modes[i])
+        vehicles = self._vehicles
+        prepared = self.fleet.prepared  # (with resting) the others' mode and messages are as they were
+        scan = range(len(vehicles)) if prepared is None else set(prepared).union(self._looked)
+        looked.update(i for i in scan if vehicles[i].messages or vehicles[i].commander.mode is not modes[i])
+        self._looked = looked  # a mission protocol that ticked may have queued a message since
         for i in sorted(looked):
             server = servers[i]
             v = server.v
