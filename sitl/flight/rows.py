@@ -212,7 +212,7 @@ class Fleet:
             vehicles[i].check_envelope()
 
     def _idle(self, rows: list[int]) -> None:
-        """The reference of the disarmed vehicles `rows` (their prepare() returned True), at once:
+        """The reference of the disarmed vehicles `rows` (their prepare() returned IDLE or RESTING), at once:
         the estimate's position and heading, at rest (PositionControl.idle's values), unarmed."""
         if len(rows) == self.n:
             rows = slice(None)

@@ -245,7 +245,7 @@ class Vehicle(Row):
                 resting = resting and noise is self.period_noise
                 self.period_noise = noise
                 return RESTING if resting else IDLE
-            self._position(commander.mode, True)
+            self._position(commander.mode)
         self.period_noise = self.noise()
         return 0
 
@@ -270,11 +270,10 @@ class Vehicle(Row):
         self.say(2, f"Crash: {cause}; motors off. Reboot to restart")
 
     # ----- the modes' parts -----------------------------------------------------------------------
-    def _position(self, mode: Mode, armed: bool) -> None:
-        """This period's reference from the target (sitl.flight.position)."""
-        if not armed:
-            self.position.idle(self.state.xh)
-        elif mode is Mode.OFFBOARD and self.last_setpoint is not None:
+    def _position(self, mode: Mode) -> None:
+        """This period's reference from the target while armed (sitl.flight.position; disarmed,
+        the fleet writes it: PositionControl.idle_in_rows)."""
+        if mode is Mode.OFFBOARD and self.last_setpoint is not None:
             self.nav.target = self.position.follow(self.last_setpoint, self.p)
         else:
             mission = mode is Mode.MISSION
