@@ -24,7 +24,7 @@ from sitl.flight.commander import Commander
 from sitl.flight.envelope import ENVELOPE_POS_M, envelope_breach
 from sitl.flight.navigator import Navigator
 from sitl.flight.position import PositionControl
-from sitl.flight.rows import Fleet, Row
+from sitl.flight.rows import IDLE, RESTING, Fleet, Row
 from sitl.flight.types import (ARRIVED_M, GROUND_REF_M, LANDED_ALT_M, LANDED_SPEED_M_S, MAX_QUEUED_TEXTS,
                                NOTICE_INTERVAL_S, Mode, Refused, Setpoint)
 
@@ -49,6 +49,8 @@ class Vehicle(Row):
         self.p, self.rng = p, rng
         fleet = Fleet(1, p["dt"]) if fleet is None else fleet
         super().__init__(fleet, fleet.attach(self))
+        self._ref_rows = (fleet.ref_pos[self.index], fleet.ref_vel[self.index], fleet.ref_acc[self.index])
+        """Views of this vehicle's reference rows in the fleet (PositionControl.idle_in_rows)."""
         self.messages: deque[tuple[int, str]] = deque(maxlen=MAX_QUEUED_TEXTS)
         """(MAV_SEVERITY, text) waiting to go out as STATUSTEXT."""
         self._noticed_at: dict[str, float] = {}
@@ -214,14 +216,20 @@ class Vehicle(Row):
         self.fleet.step()
         return self.last_sample
 
-    def prepare(self) -> None:
+    def prepare(self) -> int:
         """The mode logic before a period's step: failsafes, navigation, this period's reference
-        (self.ref) and noise (self.period_noise). Run for every vehicle of a fleet every period:
-        the commander's state is read from it directly (before each detector, after the last
-        action), not through the properties."""
+        (self.ref) and noise (self.period_noise). Run for every vehicle of a fleet every period
+        (but see RESTING): the commander's state is read from it directly (before each detector,
+        after the last action), not through the properties. Returns IDLE when the vehicle is
+        disarmed (not in PAPER) after it: its reference is then the estimate's position and
+        heading at rest, which the fleet writes into its rows for all such vehicles at once
+        (PositionControl.idle_in_rows); RESTING when, besides, nothing else ran (no detector,
+        no navigation, the noise unchanged); else 0."""
         commander = self.commander
         if commander.mode is not Mode.PAPER:
+            resting = self.paper is None and commander.mode not in _FLYING
             if not failsafe.quiet(self, commander.mode, commander.armed):
+                resting = False
                 for detect in failsafe.DETECTORS:
                     trigger = detect(self, commander.mode, commander.armed)
                     if trigger is not None:
@@ -231,8 +239,15 @@ class Vehicle(Row):
                         self.say(trigger.severity, trigger.text + done)
             if commander.mode in _FLYING:
                 commander.navigate()
-            self._position(commander.mode, commander.armed)
+            if not commander.armed:
+                self.position.idle_in_rows(self._ref_rows, self.fleet)
+                noise = self.noise()
+                resting = resting and noise is self.period_noise
+                self.period_noise = noise
+                return RESTING if resting else IDLE
+            self._position(commander.mode)
         self.period_noise = self.noise()
+        return 0
 
     def check_envelope(self) -> None:
         """Crash when the state has left the flight envelope: motors off, disarmed, the wreck at
@@ -255,11 +270,10 @@ class Vehicle(Row):
         self.say(2, f"Crash: {cause}; motors off. Reboot to restart")
 
     # ----- the modes' parts -----------------------------------------------------------------------
-    def _position(self, mode: Mode, armed: bool) -> None:
-        """This period's reference from the target (sitl.flight.position)."""
-        if not armed:
-            self.position.idle(self.state.xh)
-        elif mode is Mode.OFFBOARD and self.last_setpoint is not None:
+    def _position(self, mode: Mode) -> None:
+        """This period's reference from the target while armed (sitl.flight.position; disarmed,
+        the fleet writes it: PositionControl.idle_in_rows)."""
+        if mode is Mode.OFFBOARD and self.last_setpoint is not None:
             self.nav.target = self.position.follow(self.last_setpoint, self.p)
         else:
             mission = mode is Mode.MISSION

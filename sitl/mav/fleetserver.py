@@ -217,6 +217,8 @@ class FleetServer:
         what MISSION_CURRENT reports can change."""
         self._mission_due = np.zeros(len(servers))
         self._mission_busy = np.zeros(len(servers), dtype=bool)
+        self._looked: set[int] = set()
+        """The rows whose Server emitted or ticked its missions in the last period."""
         self._touched: set[int] = set()
         """id() of the Servers whose handlers ran since the last period (their mission or their
         stream rates may have changed)."""
@@ -249,6 +251,12 @@ class FleetServer:
         """Due streams (in the schedule's order) -> their wirespec rows, the snapshot parts they
         read, and whether HEARTBEAT is among them."""
         self._out = np.empty(0, dtype=np.uint8)
+        self.resting = False
+        """Nothing acts on the vehicles but the messages this server hands them (sitl-quad --count,
+        sitl.fleetcli): the fleet steps with the vehicles a message was handled for as `changed`
+        and skips the prepare() of the others that rest, disarmed with nothing to do
+        (sitl.flight.rows.Fleet.step). False (an in-process driver that also calls the vehicles'
+        methods): every vehicle prepares every period."""
         self.batched = np.zeros(len(servers), dtype=np.int64)
         """Per vehicle: the periods whose streams the batch framed (the rest went through its Server)."""
 
@@ -315,11 +323,11 @@ class FleetServer:
         (its API port quiet), is framed with the others like it in one compiled call per shared
         endpoint (_frame_batch); every other due vehicle goes through its Server (Server.emit)."""
         self.handle_incoming(send)
-        self.fleet.step()
+        touched_rows = [self._index[key] for key in self._touched]
+        self.fleet.step(touched_rows if self.resting else None)
         t = (self.fleet.k - 1) * self.fleet.dt + 1e-9
         modes, touched, mission_due, busy = self._modes, self._touched, self._mission_due, self._mission_busy
         servers, next_due = self.servers, self._next_due
-        touched_rows = [self._index[key] for key in touched]
         for i in touched_rows:
             next_due[i] = servers[i].schedule.next_due_s
         for i in (range(len(servers)) if self._periods % PEER_CHECK_PERIODS == 0 else touched_rows):
@@ -354,7 +362,11 @@ class FleetServer:
         looked = set(singles)  # and the vehicles whose mission protocol may have something to do (see below)
         looked.update(touched_rows)
         looked.update(np.flatnonzero((mission_due <= t_next) | busy).tolist())
-        looked.update(i for i, v in enumerate(self._vehicles) if v.messages or v.commander.mode is not modes[i])
+        vehicles = self._vehicles
+        prepared = self.fleet.prepared  # (with resting) the others' mode and messages are as they were
+        scan = range(len(vehicles)) if prepared is None else set(prepared).union(self._looked)
+        looked.update(i for i in scan if vehicles[i].messages or vehicles[i].commander.mode is not modes[i])
+        self._looked = looked  # a mission protocol that ticked may have queued a message since
         for i in sorted(looked):
             server = servers[i]
             v = server.v
