@@ -26,7 +26,7 @@ and HIL_STATE_QUATERNION included) and measures it the same way;
 --from-tlog measures a given recorded log as well.
 
 The fleet case (`--only fleet` runs it alone): 1000 vehicles over 4 links (system ids 1-250 on each)
-streaming sitl-quad's --streams fleet profile (about 35,000 messages/s), the monitor taking every
+streaming sitl-quad's --streams fleet profile (about 36,000 messages/s), the monitor taking every
 datagram as gcs.link does (gcs.fastwire), every message applied, the fleet screen (the table sorted by
 error/2-sigma with the map beside it, 160 x 50) drawn at 5 Hz, over --fleet-s simulated seconds: its
 CPU share of one core beside pymavlink's bare parse_buffer of the same datagrams in the same round;
@@ -127,6 +127,10 @@ def _vehicle_message(mav, name: str, t_s: float, tick: int):
         return mav.vfr_hud_encode(0.1, 0.1, int(math.degrees(yaw)) % 360, 50, alt, 0.0)
     if name == "EXTENDED_SYS_STATE":
         return mav.extended_sys_state_encode(0, mavlink.MAV_LANDED_STATE_IN_AIR)
+    if name == "LOCAL_POSITION_NED_COV":  # variances of x, y, z at indices 0, 9, 17 of the upper triangle
+        covariance = [0.0] * 45
+        covariance[0] = covariance[9] = covariance[17] = 1e-4
+        return mav.local_position_ned_cov_encode(us, 2, north + wobble, east, down, 0, 0, 0, 0, 0, 0, covariance)
     if name == "HOME_POSITION":
         return mav.home_position_encode(int(HOME_LAT_DEG * 1e7), int(HOME_LON_DEG * 1e7), int(HOME_ALT_M * 1000),
                                         0, 0, 0, [1, 0, 0, 0], 0, 0, 0, us)
@@ -294,7 +298,7 @@ def child_screen(path: str, seconds: float) -> dict:
 FLEET_VEHICLES = 1000
 FLEET_LINKS = 4
 FLEET_RATES_HZ = {"HEARTBEAT": 1.0, "GLOBAL_POSITION_INT": 10.0, "ATTITUDE": 10.0, "LOCAL_POSITION_NED": 10.0,
-                  "SIM_STATE": 2.0, "HIL_STATE_QUATERNION": 2.0}
+                  "SIM_STATE": 2.0, "HIL_STATE_QUATERNION": 2.0, "LOCAL_POSITION_NED_COV": 1.0}
 """sitl-quad's --streams fleet (sitl.mav.protocol.FLEET_STREAM_RATES_HZ; checked in fleet_datagrams)."""
 FLEET_SPACING_M = 5.0
 FLEET_SCREEN = (160, 50)
@@ -360,6 +364,10 @@ def _fleet_message(mav, name: str, t_s: float, lat0: float, lon0: float, index: 
     if name == "HIL_STATE_QUATERNION":
         return mav.hil_state_quaternion_encode(us, _quaternion(roll, pitch, yaw), 0, 0, 0, int(lat * 1e7),
                                                int(lon * 1e7), int(alt * 1000), 0, 0, 0, 10, 10, 0, 0, 0)
+    if name == "LOCAL_POSITION_NED_COV":  # variances of x, y, z at indices 0, 9, 17 of the upper triangle
+        covariance = [0.0] * 45
+        covariance[0] = covariance[9] = covariance[17] = 1e-4
+        return mav.local_position_ned_cov_encode(us, 2, north + wobble, east, down, 0, 0, 0, 0, 0, 0, covariance)
     if name == "HOME_POSITION":
         return mav.home_position_encode(int(lat0 * 1e7), int(lon0 * 1e7), int(HOME_ALT_M * 1000), 0, 0, 0,
                                         [1, 0, 0, 0], 0, 0, 0, us)

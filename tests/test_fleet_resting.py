@@ -69,3 +69,18 @@ def test_resting_vehicles_of_a_fleet_fly_as_their_single_twins():
     assert rested[1] == k - 1  # vehicle 1 rested from its second period on
     assert 0 < rested[2] < 120 and 0 < rested[3] < 200  # the others until they armed
     assert rested[0] == 0
+
+
+def test_the_fleets_idle_reference_is_position_control_idle():
+    """Fleet._idle writes, for every disarmed vehicle at once, what PositionControl.idle gives one
+    vehicle: the reference sits on the estimate (position and heading), at rest."""
+    from sitl.flight.position import PositionControl
+
+    fl = fleet_of([vs.flight_params() for _ in SEEDS], [np.random.default_rng(s) for s in SEEDS])
+    for _ in range(25):
+        before = [v.state.xh.copy() for v in fl.vehicles]  # the period's reference is set from these
+        fl.step()
+        for v, xh in zip(fl.vehicles, before):
+            expected = PositionControl().idle(xh)
+            for got, want in zip(v.ref, expected):
+                np.testing.assert_array_equal(got, want)

@@ -102,9 +102,11 @@ FLEET_STREAM_RATES_HZ = {name: 0.0 for name in DEFAULT_STREAM_RATES_HZ} | {
     "LOCAL_POSITION_NED": 10.0,
     "SIM_STATE": 2.0,
     "HIL_STATE_QUATERNION": 2.0,
+    "LOCAL_POSITION_NED_COV": 1.0,
 }
-"""`--streams fleet`: what a ground station needs to show a fleet, and the truth at 2 Hz; every
-other message off until SET_MESSAGE_INTERVAL asks for it."""
+"""`--streams fleet`: what a ground station needs to show a fleet (the estimate's position
+covariance at 1 Hz, so a fleet table can judge each vehicle's error against its 2-sigma), and
+the truth at 2 Hz; every other message off until SET_MESSAGE_INTERVAL asks for it."""
 STREAM_PROFILES = {"default": DEFAULT_STREAM_RATES_HZ, "fleet": FLEET_STREAM_RATES_HZ}
 """--streams NAME -> the rates at start."""
 
