@@ -512,3 +512,41 @@ def test_only_a_tcp_client_on_this_machine_is_the_secure_link():
         theirs.close()
     finally:
         ep.close()
+
+
+def raw_datagrams(sock: socket.socket) -> list[bytes]:
+    """Every datagram waiting on a test socket now (loopback delivers within sendto), as received."""
+    out: list[bytes] = []
+    while True:
+        try:
+            out.append(sock.recv(65535))
+        except BlockingIOError:
+            return out
+
+
+def test_udp_write_frames_sends_the_same_datagrams_as_one_write_per_run():
+    """UdpEndpoint.write_frames (the fleet's batch: one call per shared endpoint) cuts the runs into
+    exactly the datagrams that one write() per run gives, also after frames already queued."""
+    runs = [bytes([k % 251]) * (40 + (k * 37) % 300) for k in range(60)]
+    data = b"".join(runs)
+    ends, end = [], 0
+    for run in runs:
+        end += len(run)
+        ends.append(end)
+    got = {}
+    for how in ("write", "write_frames"):
+        remote = udp_socket()
+        ep = UdpEndpoint(remote.getsockname(), 0, 1, 1, bind_host="127.0.0.1")
+        ep.write(b"\xfe" * 1000)  # queued before: the first run must already cut a datagram
+        if how == "write":
+            for run in runs:
+                ep.write(run)
+        else:
+            ep.write_frames(data, ends)
+        ep.send_pending()
+        got[how] = raw_datagrams(remote)
+        ep.close()
+        remote.close()
+    assert len(got["write"]) > 5
+    assert all(len(d) <= linkmod.DATAGRAM_BYTES for d in got["write"])
+    assert got["write_frames"] == got["write"]

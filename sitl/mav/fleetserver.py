@@ -485,7 +485,7 @@ class FleetServer:
                     firsts = np.concatenate(([0], np.cumsum(np.diff(first_all)[on])))
                     sel = np.concatenate([msgs_all[first_all[j]:first_all[j + 1]] for j in np.flatnonzero(on)])
                 data, ends = frame(table, rows, firsts, sel, parts, stat, slots)
-                writes.append(([ep] * len(ends), data, ends))
+                writes.append((ep, data, ends))
             if beats:
                 rows = rows_all[beats]
                 data, ends = frame(self._api_table, rows, np.arange(len(beats) + 1, dtype=np.int64),
@@ -500,6 +500,11 @@ class FleetServer:
             return False
         self.batched[rows_all] += 1
         for eps, data, ends in writes:
+            if not isinstance(eps, list):  # one shared endpoint: every run goes into its datagrams
+                if isinstance(eps, UdpEndpoint):
+                    eps.write_frames(data, ends)
+                    continue
+                eps = [eps] * len(ends)
             start = 0
             for ep, end in zip(eps, ends):
                 ep.write(data[start:end])

@@ -221,6 +221,25 @@ class UdpEndpoint(Endpoint):
         self._pending.append(buf)
         self._pending_bytes += len(buf)
 
+    def write_frames(self, data: bytes, ends: list[int]) -> None:
+        """Queue the runs data[0:ends[0]], data[ends[0]:ends[1]], ... as that many write()s would
+        (the same datagrams go out, cut before the run that would make one longer than
+        DATAGRAM_BYTES), with one slice per datagram instead of one write per run."""
+        start = prev = 0
+        pending_bytes = self._pending_bytes
+        for end in ends:
+            if pending_bytes + end - prev > DATAGRAM_BYTES:
+                if prev > start:
+                    self._pending.append(data[start:prev])
+                    start = prev
+                self.send_pending()
+                pending_bytes = 0
+            pending_bytes += end - prev
+            prev = end
+        if prev > start:
+            self._pending.append(data[start:prev])
+        self._pending_bytes = pending_bytes
+
     def send_pending(self) -> None:
         if not self._pending:
             return
