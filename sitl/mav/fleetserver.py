@@ -338,13 +338,16 @@ class FleetServer:
         batch: list[int] = []
         plans: list[tuple[list[int], int]] = []
         dues: list[list[str]] = []
+        vehicles, eligible = self._vehicles, self._eligible
+        t_sample = (self.fleet.k - 1) * self.fleet.dt  # Vehicle.last_sample_t of a vehicle with a sample
         for i in candidates:
             server = servers[i]
-            if not (batching and server.v.has_sample):  # a vehicle just reset reports its state: its Server
+            v = vehicles[i]
+            if not (batching and v.has_sample):  # a vehicle just reset reports its state: its Server
                 singles[i] = None
                 continue
-            due = server.schedule.due(server.v.last_sample_t)
-            plan = self._plan(i, server, due)
+            due = server.schedule.due(t_sample)
+            plan = None if v.messages or not eligible[i] else self._plan(i, server, due)
             if plan is None:
                 singles[i] = due
             else:
@@ -362,7 +365,6 @@ class FleetServer:
         looked = set(singles)  # and the vehicles whose mission protocol may have something to do (see below)
         looked.update(touched_rows)
         looked.update(np.flatnonzero((mission_due <= t_next) | busy).tolist())
-        vehicles = self._vehicles
         prepared = self.fleet.prepared  # (with resting) the others' mode and messages are as they were
         scan = range(len(vehicles)) if prepared is None else set(prepared).union(self._looked)
         looked.update(i for i in scan if vehicles[i].messages or vehicles[i].commander.mode is not modes[i])

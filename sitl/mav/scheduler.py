@@ -37,14 +37,15 @@ class StreamScheduler:
 
     def due(self, t: float) -> list[str]:
         """The messages to send at simulated time t (s), advancing their due times."""
-        if t + 1e-9 < self._earliest:
+        now = t + 1e-9
+        if now < self._earliest:
             return []
         out = []
         next_due = self.next_due
         earliest = math.inf
         for name, interval in self._active:
             due_s = next_due[name]
-            if t + 1e-9 >= due_s:
+            if now >= due_s:
                 out.append(name)
                 nxt = due_s + interval
                 due_s = next_due[name] = nxt if nxt > t - interval else t + interval
