@@ -456,6 +456,7 @@ class FleetServer:
         parts_all = np.array([plan[1] for plan in plans], dtype=np.int64)
         first_all = np.array(first, dtype=np.int64)
         msgs_all = np.array(msgs, dtype=np.int64)
+        counts_all = np.diff(first_all)  # each vehicle's number of due messages
         usec = int(round((f.k - 1) * f.dt * 1e6))  # Snapshot.time_usec of this period's sample
         need = wirespec.MAX_FRAME_BYTES * len(msgs)
         if self._out.shape[0] < need:
@@ -484,8 +485,8 @@ class FleetServer:
                     if not on.any():
                         continue
                     slots, rows, parts, stat = slots[on], rows_all[on], parts_all[on], status[on]
-                    firsts = np.concatenate(([0], np.cumsum(np.diff(first_all)[on])))
-                    sel = np.concatenate([msgs_all[first_all[j]:first_all[j + 1]] for j in np.flatnonzero(on)])
+                    firsts = np.concatenate(([0], np.cumsum(counts_all[on])))
+                    sel = msgs_all[np.repeat(on, counts_all)]  # those vehicles' runs of messages, in order
                 data, ends = frame(table, rows, firsts, sel, parts, stat, slots)
                 writes.append((ep, data, ends))
             if beats:
