@@ -527,7 +527,8 @@ def raw_datagrams(sock: socket.socket) -> list[bytes]:
 def test_udp_write_frames_sends_the_same_datagrams_as_one_write_per_run():
     """UdpEndpoint.write_frames (the fleet's batch: one call per shared endpoint) cuts the runs into
     exactly the datagrams that one write() per run gives, also after frames already queued."""
-    runs = [bytes([k % 251]) * (40 + (k * 37) % 300) for k in range(60)]
+    runs = [b"\x01" * 400, b"\x02" * 1400, b"\x03" * 700, b"\x04" * 700]  # datagrams of exactly DATAGRAM_BYTES
+    runs += [bytes([k % 251]) * (40 + (k * 37) % 300) for k in range(60)]
     data = b"".join(runs)
     ends, end = [], 0
     for run in runs:
@@ -548,5 +549,6 @@ def test_udp_write_frames_sends_the_same_datagrams_as_one_write_per_run():
         ep.close()
         remote.close()
     assert len(got["write"]) > 5
+    assert [len(d) for d in got["write"][:3]] == [linkmod.DATAGRAM_BYTES] * 3
     assert all(len(d) <= linkmod.DATAGRAM_BYTES for d in got["write"])
     assert got["write_frames"] == got["write"]
