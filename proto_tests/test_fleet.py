@@ -159,13 +159,15 @@ def test_fleet_stream_profile_and_set_message_interval_per_vehicle(start_fleet):
     f = start_fleet(2, "--streams", "fleet")
     f.step(100)
     expected = {"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED", "SIM_STATE",
-                "HIL_STATE_QUATERNION", "MISSION_CURRENT"}  # the last: the mission protocol's own, at 1 Hz
+                "HIL_STATE_QUATERNION", "LOCAL_POSITION_NED_COV",
+                "MISSION_CURRENT"}  # the last: the mission protocol's own, at 1 Hz
     for sysid in (1, 2):
         types = {r.type for r in f.log if r.msg.get_srcSystem() == sysid}
         assert types == expected, types
     k0 = f.k
     counts = vehicle_client.rate_counts([r for r in f.log if r.msg.get_srcSystem() == 1], 0, k0)
     assert counts["ATTITUDE"] == pytest.approx(10 * k0 * f.dt, abs=2) and counts["SIM_STATE"] <= 2 * k0 * f.dt + 1
+    assert counts["LOCAL_POSITION_NED_COV"] == pytest.approx(k0 * f.dt, abs=1)
     f.command_long(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ODOMETRY, 40000, target_system=2)
     f.step(100)
     odometry = {r.msg.get_srcSystem() for r in f.log if r.type == "ODOMETRY" and r.k > k0}

@@ -56,6 +56,7 @@ PX4_GROUPS = (
     ("RTL_", "Return Mode"),
     ("BAT", "Battery Calibration"),
     ("GF_", "Geofence"),
+    ("SDLOG_", "SD Logging"),
 )
 """Groups of the PX4-named parameters, by name prefix (first match), as PX4's own metadata groups them."""
 OWN_GROUPS = (
