@@ -338,7 +338,7 @@ class FleetServer:
         batch: list[int] = []
         plans: list[tuple[list[int], int]] = []
         dues: list[list[str]] = []
-        vehicles, eligible = self._vehicles, self._eligible
+        vehicles = self._vehicles
         t_sample = (self.fleet.k - 1) * self.fleet.dt  # Vehicle.last_sample_t of a vehicle with a sample
         for i in candidates:
             server = servers[i]
@@ -347,7 +347,7 @@ class FleetServer:
                 singles[i] = None
                 continue
             due = server.schedule.due(t_sample)
-            plan = None if v.messages or not eligible[i] else self._plan(i, server, due)
+            plan = self._plan(i, due)
             if plan is None:
                 singles[i] = due
             else:
@@ -413,10 +413,10 @@ class FleetServer:
             and framing.can_take_frames(self._channels_of[i]) and len(server._framed) == len(wirespec.INDEX)
         self._beats[i] = beats
 
-    def _plan(self, i: int, server: Server, due: list[str]) -> tuple[list[int], int, bool] | None:
+    def _plan(self, i: int, due: list[str]) -> tuple[list[int], int, bool] | None:
         """(wirespec rows, snapshot parts, HEARTBEAT among them) of vehicle i's due streams when
         the batch can frame them (see period and _check), else None: its Server sends them."""
-        if not due or server.v.messages or not self._eligible[i]:
+        if not due or self._vehicles[i].messages or not self._eligible[i]:
             return None
         key = tuple(due)
         plan = self._plans.get(key)
