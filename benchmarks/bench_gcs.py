@@ -410,7 +410,9 @@ class _PacedFleetSource:
         out = []
         parsers = self.parsers
         try:
-            from gcs.fastwire import AVAILABLE, decode_datagram
+            from gcs import fastwire
+            from gcs.fastwire import decode_datagram
+            AVAILABLE = getattr(fastwire, "AVAILABLE", True)  # a revision whose decoder needed fastcrc
         except ImportError:  # a revision before gcs.fastwire
             AVAILABLE = False
         while self.tick < len(self.ticks) and self.tick * TICK_S <= self.now_s:

@@ -57,8 +57,6 @@ from gcs.mav import mavlink
 from gcs.model import USED_TYPES
 from gcs.tlog import HeaderOnly, MAGIC_V1, MAGIC_V2, STAMP_BYTES, TIMESTAMP, _resync
 
-AVAILABLE = True
-"""The decoder needs nothing beyond the standard library (kept for callers that ask)."""
 FAST_TYPES = ("HEARTBEAT", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
               "ODOMETRY", "LOCAL_POSITION_NED_COV", "SIM_STATE", "HIL_STATE_QUATERNION", "SYS_STATUS",
               "BATTERY_STATUS", "HOME_POSITION", "POSITION_TARGET_LOCAL_NED", "EXTENDED_SYS_STATE",

@@ -110,7 +110,7 @@ class Link:
         self.signing = signing_key is not None
         if signing_key is not None:
             self.connection.setup_signing(signing_key, sign_outgoing=True)
-        self.fast = fastwire.AVAILABLE and not self.signing and isinstance(self.connection, mavutil.mavudp)
+        self.fast = not self.signing and isinstance(self.connection, mavutil.mavudp)
         """Datagrams decoded by gcs.fastwire (else by pymavlink's recv_msg)."""
         self.forwards = [(forward_url, open_connection(forward_url)) for forward_url in forward_urls]
         self.record = record or (lambda frame: None)
